@@ -2,8 +2,9 @@
 
 File layout (HDF5, written atomically with :func:`fibrejax.io.atomic.atomic_path`):
 
-  attrs  format = "fibrejax-checkpoint", format_version = 1, n_leaves,
-         meta (JSON text, see below), fibrejax_version
+  attrs  format = "fibrejax-checkpoint", format_version = 2, n_leaves,
+         meta (JSON text, see below), fibrejax_version, sha256 (checksum of
+         every leaf, the meta text and the meta arrays: see :func:`_digest`)
   /leaves/NNNNN   leaf k of jax.tree_util.tree_flatten(state), exactly as stored
                   in memory (dtype and bits), attrs ``path`` (the leaf's key path,
                   e.g. ".nbrs.idx") and ``kind`` ("array", "python" or "prng_key")
@@ -22,6 +23,8 @@ JSON, so a :meth:`fibrejax.io.results.ResultsRecorder.to_state_dict` fits in it.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import numbers
 
@@ -33,8 +36,41 @@ import numpy as np
 from .atomic import atomic_path
 
 FORMAT = "fibrejax-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _ARRAY_TAG = "__ndarray__"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: unreadable, corrupted, or of another config."""
+
+
+def _digest(meta_json: str, leaves, meta_arrays) -> str:
+    """sha256 over the meta text, then every (name, dtype, shape, bytes) of leaves and arrays."""
+    h = hashlib.sha256(meta_json.encode("utf-8"))
+    for name, arr in list(leaves) + list(meta_arrays):
+        arr = np.ascontiguousarray(arr)
+        h.update(f"{name}|{arr.dtype.str}|{arr.shape}|".encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def _open(path: str):
+    """h5py.File(path, "r") with every HDF5 failure turned into a CheckpointError naming path."""
+    try:
+        f = h5py.File(path, "r")
+    except FileNotFoundError:
+        raise CheckpointError(f"no checkpoint at {path}") from None
+    except OSError as e:
+        raise CheckpointError(f"{path} is not a readable checkpoint (HDF5: {e}); "
+                              "start the run again without --resume") from None
+    try:
+        yield f
+    except (OSError, KeyError, RuntimeError) as e:
+        raise CheckpointError(f"{path} is damaged (HDF5: {e}); start the run again "
+                              "without --resume") from None
+    finally:
+        f.close()
 
 
 # --------------------------------------------------------------------------- meta
@@ -108,6 +144,9 @@ def save_checkpoint(path: str, state_pytree, meta: dict | None = None) -> None:
     meta_json = json.dumps(_encode_meta(dict(meta or {}), arrays), allow_nan=True)
     from .. import __version__
 
+    records = [_leaf_record(leaf) for _, leaf in leaves_with_path]
+    digest = _digest(meta_json, ((f"{k:05d}", r[0]) for k, r in enumerate(records)), arrays)
+
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT
@@ -115,9 +154,9 @@ def save_checkpoint(path: str, state_pytree, meta: dict | None = None) -> None:
             f.attrs["fibrejax_version"] = __version__
             f.attrs["n_leaves"] = len(leaves_with_path)
             f.attrs["meta"] = meta_json
+            f.attrs["sha256"] = digest
             g = f.create_group("leaves")
-            for k, (kp, leaf) in enumerate(leaves_with_path):
-                data, kind, extra = _leaf_record(leaf)
+            for k, ((kp, leaf), (data, kind, extra)) in enumerate(zip(leaves_with_path, records)):
                 ds = g.create_dataset(f"{k:05d}", data=data)
                 ds.attrs["path"] = jax.tree_util.keystr(kp)
                 ds.attrs["kind"] = kind
@@ -130,16 +169,31 @@ def save_checkpoint(path: str, state_pytree, meta: dict | None = None) -> None:
 
 def _open_checked(f: h5py.File, path: str):
     if f.attrs.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a fibrejax checkpoint (format attribute missing)")
+        raise CheckpointError(f"{path} is not a fibrejax checkpoint (format attribute missing)")
     if int(f.attrs["format_version"]) != FORMAT_VERSION:
-        raise ValueError(f"{path}: checkpoint format version {int(f.attrs['format_version'])}, "
-                         f"this fibrejax reads version {FORMAT_VERSION}")
+        raise CheckpointError(f"{path}: checkpoint format version "
+                              f"{int(f.attrs['format_version'])}, this fibrejax reads version "
+                              f"{FORMAT_VERSION}")
+
+
+def _verify(f: h5py.File, path: str) -> dict:
+    """Check the stored checksum against the content; return {dataset name: array} of leaves."""
+    leaves = {k: f["leaves"][k][()] for k in sorted(f["leaves"])}
+    arrays = [(k, f["meta_arrays"][k][()]) for k in sorted(f["meta_arrays"])]
+    want = f.attrs.get("sha256")
+    got = _digest(str(f.attrs["meta"]), leaves.items(), arrays)
+    if want != got:
+        raise CheckpointError(f"{path} is corrupted: its content does not match the checksum "
+                              "written with it; start the run again without --resume (or use "
+                              "an intact copy)")
+    return leaves
 
 
 def read_checkpoint_meta(path: str) -> dict:
-    """Only the metadata of a checkpoint (no template needed)."""
-    with h5py.File(path, "r") as f:
+    """Only the metadata of a checkpoint (no template needed); the checksum is verified."""
+    with _open(path) as f:
         _open_checked(f, path)
+        _verify(f, path)
         return _decode_meta(json.loads(f.attrs["meta"]), f["meta_arrays"])
 
 
@@ -150,7 +204,7 @@ def checkpoint_leaves(path: str) -> list:
     ``.nbrs.idx``; build the template with a matching capacity before loading
     (fibrejax.dem.system.with_table_capacity).
     """
-    with h5py.File(path, "r") as f:
+    with _open(path) as f:
         _open_checked(f, path)
         g = f["leaves"]
         return [(g[k].attrs["path"], tuple(g[k].shape), str(g[k].dtype)) for k in sorted(g)]
@@ -169,36 +223,38 @@ def load_checkpoint(path: str, like):
       arrays, numpy where numpy, Python scalars where Python scalars); the
       metadata is read by :func:`read_checkpoint_meta`.
     Raises:
-      ValueError "checkpoint does not match this config: ..." naming the first
-      leaf whose count, key path, shape or dtype differs.
+      CheckpointError (a ValueError) "checkpoint does not match this config: ..."
+      naming the first leaf whose count, key path, shape or dtype differs, or
+      naming the file when it is unreadable or fails its checksum.
     """
     t_leaves, treedef = jax.tree_util.tree_flatten_with_path(like)
     out = []
-    with h5py.File(path, "r") as f:
+    with _open(path) as f:
         _open_checked(f, path)
+        stored = _verify(f, path)
         n = int(f.attrs["n_leaves"])
         if n != len(t_leaves):
-            raise ValueError(f"checkpoint does not match this config: {n} leaves stored vs "
+            raise CheckpointError(f"checkpoint does not match this config: {n} leaves stored vs "
                              f"{len(t_leaves)} in the template state")
         g = f["leaves"]
         for k, (kp, tleaf) in enumerate(t_leaves):
             ds = g[f"{k:05d}"]
             want_path = jax.tree_util.keystr(kp)
             if ds.attrs["path"] != want_path:
-                raise ValueError(f"checkpoint does not match this config: leaf {k} is "
+                raise CheckpointError(f"checkpoint does not match this config: leaf {k} is "
                                  f"{ds.attrs['path']!r} in the checkpoint vs {want_path!r}")
             kind, shape, dtype = _template_signature(tleaf)
             got = (ds.attrs["kind"], tuple(ds.shape), str(ds.dtype))
             if got[0] != kind:
-                raise ValueError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
+                raise CheckpointError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
                                  f"is a {got[0]} leaf vs {kind} in the template")
             if got[1] != shape:
-                raise ValueError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
+                raise CheckpointError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
                                  f"shape {got[1]} vs {shape}")
             if got[2] != dtype:
-                raise ValueError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
+                raise CheckpointError(f"checkpoint does not match this config: leaf {k} ({want_path}) "
                                  f"dtype {got[2]} vs {dtype}")
-            data = ds[()]
+            data = stored[f"{k:05d}"]
             if kind == "prng_key":
                 out.append(jax.random.wrap_key_data(jnp.asarray(data), impl=ds.attrs["impl"]))
             elif kind == "python":
