@@ -503,8 +503,8 @@ def test_xdmf_particles_and_gas_share_one_frame(tmp_path):
 
 
 def test_xdmf_with_vtk_reader(tmp_path):
-    # The same placement through VTK's XDMF reader (ParaView's), when VTK is installed.
-    vtk_xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2")
+    # The same placement through VTK's XDMF reader (ParaView's); VTK is a test dependency.
+    import vtkmodules.vtkIOXdmf2 as vtk_xdmf
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     path, cells, eps = _xdmf_case(tmp_path)
