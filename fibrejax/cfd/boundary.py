@@ -9,13 +9,13 @@ asks the helpers below for it, so there are no special cases elsewhere:
   tangential velocity "no-slip" (u = w = 0 on the plane, the seed paper's purely
   vertical inflow, default) or "slip" (zero normal gradient). The pressure
   correction has a homogeneous Neumann condition there (v is prescribed).
-- outlet, y = Ly: "pressure" (default, seed paper §3): zero-gradient velocity
-  (u, w and v copied across the plane) and Dirichlet reference pressure
-  p = p_out on the outlet face (p_out = 0 by the contract); or "wall": an
-  impermeable slip lid (v = 0, zero-gradient u, w, Neumann pressure). With a
-  wall and U_in = 0 the domain is a closed box and the pressure is fixed only up
-  to a constant (its mean is set to 0); this case exists for closed-box tests
-  such as the Taylor-Green vortex.
+- outlet, y = Ly: a condition registered in :data:`fibrejax.cfd.outlets.OUTLETS`:
+  "pressure" (default, seed paper §3): zero-gradient velocity (u, w and v copied
+  across the plane) and Dirichlet reference pressure p = p_out on the outlet
+  face (p_out = 0 by default); or "wall": an impermeable slip lid (v = 0,
+  zero-gradient u, w, Neumann pressure). With a wall and U_in = 0 the domain is
+  a closed box and the pressure is fixed only up to a constant (its mean is set
+  to 0); this case exists for closed-box tests such as the Taylor-Green vortex.
 
 Ghost values (cell rows outside y in [0, Ly]) for the cell-row fields u, w:
   Dirichlet 0 on the plane -> ghost = -first row (linear interpolation gives 0);
@@ -27,9 +27,9 @@ import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass, static
 from .grid import Grid
+from .outlets import OUTLETS, Outlet
 
 INLET_TANGENTIAL = ("no-slip", "slip")
-OUTLET_KINDS = ("pressure", "wall")
 
 
 @pytree_dataclass
@@ -40,7 +40,8 @@ class GasBC:
       U_in: superficial gas velocity through the inlet y = 0 (m/s), traced.
       p_out: outlet reference pressure (Pa), traced; used by the "pressure" outlet.
       inlet_tangential: "no-slip" (u = w = 0 at y = 0) or "slip" (zero gradient).
-      outlet: "pressure" (zero-gradient velocity, p = p_out) or "wall" (slip lid).
+      outlet: a name in :data:`fibrejax.cfd.outlets.OUTLETS`, "pressure" (zero-gradient
+        velocity, p = p_out) or "wall" (slip lid).
     """
 
     U_in: jnp.ndarray
@@ -52,8 +53,9 @@ class GasBC:
         if self.inlet_tangential not in INLET_TANGENTIAL:
             raise ValueError(f"GasBC.inlet_tangential must be one of {INLET_TANGENTIAL}, "
                              f"got {self.inlet_tangential!r}")
-        if self.outlet not in OUTLET_KINDS:
-            raise ValueError(f"GasBC.outlet must be one of {OUTLET_KINDS}, got {self.outlet!r}")
+        if self.outlet not in OUTLETS:
+            raise ValueError(f"GasBC.outlet must be one of {OUTLETS.names()}, "
+                             f"got {self.outlet!r}")
 
     @staticmethod
     def create(U_in, p_out=0.0, inlet_tangential="no-slip", outlet="pressure") -> "GasBC":
@@ -67,13 +69,19 @@ class GasBC:
         return GasBC.create(params.U_in, **kwargs)
 
     @property
+    def outlet_condition(self) -> Outlet:
+        """The registered :class:`~fibrejax.cfd.outlets.Outlet` named by ``outlet``."""
+        return OUTLETS.get(self.outlet)
+
+    @property
     def pressure_outlet(self) -> bool:
-        return self.outlet == "pressure"
+        """True when the outlet plane carries the Dirichlet pressure p_out."""
+        return self.outlet_condition.dirichlet_pressure
 
     @property
     def closed(self) -> bool:
         """True when no face carries a pressure condition (null space = constants)."""
-        return self.outlet == "wall"
+        return self.outlet_condition.closed
 
 
 # --- velocity ghost values --------------------------------------------------------
@@ -92,12 +100,11 @@ def pad_tangential(f, bc: GasBC):
 def pad_normal(v, bc: GasBC):
     """y-face field v of shape (nx, ny+1, nz) -> (nx, ny+2, nz) with a ghost above the outlet.
 
-    Pressure outlet: zero gradient, v[ny+1] = v[ny]. Wall: odd reflection,
-    v[ny+1] = -v[ny-1] (v[ny] = 0). The inlet face itself is prescribed, so no
-    ghost is needed below it.
+    The ghost is the outlet condition's (pressure outlet: zero gradient,
+    v[ny+1] = v[ny]; wall: odd reflection, v[ny+1] = -v[ny-1]). The inlet face
+    itself is prescribed, so no ghost is needed below it.
     """
-    hi = v[:, -1:] if bc.pressure_outlet else -v[:, -2:-1]
-    return jnp.concatenate([v, hi], axis=1)
+    return jnp.concatenate([v, bc.outlet_condition.normal_ghost(v)], axis=1)
 
 
 def inlet_velocity(eps_face_y, bc: GasBC):
@@ -106,11 +113,10 @@ def inlet_velocity(eps_face_y, bc: GasBC):
 
 
 def apply_velocity_bc(v, eps_face_y, bc: GasBC):
-    """Overwrite the prescribed normal velocities: inlet face, and the lid for a wall outlet."""
+    """Overwrite the prescribed normal velocities: inlet face, and the outlet face where
+    the outlet condition prescribes it (the lid of a wall outlet)."""
     v = v.at[:, 0, :].set(inlet_velocity(eps_face_y, bc))
-    if not bc.pressure_outlet:
-        v = v.at[:, -1, :].set(0.0)
-    return v
+    return bc.outlet_condition.prescribe(v)
 
 
 def updated_v_faces(grid: Grid, bc: GasBC) -> slice:

@@ -1,6 +1,6 @@
 """The staggered (MAC) Cartesian grid of the gas phase and its difference operators.
 
-Layout (GAS_CONTRACT.md, seed paper §2.2 "staggered grid"): the domain is
+Layout (docs/gas.md, seed paper §2.2 "staggered grid"): the domain is
 [0, Lx) x [0, Ly] x [0, Lz), periodic in x and z, bounded in y (inlet at y = 0,
 outlet at y = Ly). Cell (i, j, k) has centre ((i+1/2)dx, (j+1/2)dy, (k+1/2)dz).
 

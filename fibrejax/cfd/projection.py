@@ -1,7 +1,7 @@
 """Volume-averaged incompressible gas: explicit transport, implicit drag, pressure projection.
 
 Equations (seed paper §2.2, eqs 2.14-2.15 with constant rho_g, in the "model A"
-split of GAS_CONTRACT.md): on every face f of the MAC grid
+split of docs/gas.md): on every face f of the MAC grid
 
   eps_f rho_g (du/dt + u.grad u) = -eps_f grad p + eps_f div(tau) - beta_f (u - vs_f)
                                    + eps_f rho_g g + f_f                       (M)
@@ -85,7 +85,7 @@ class GasParams:
 
 @pytree_dataclass
 class GasState:
-    """Gas fields on the MAC grid (GAS_CONTRACT.md).
+    """Gas fields on the MAC grid (layout in :mod:`fibrejax.cfd.grid`).
 
     Attributes:
       u, v, w: interstitial gas velocity on x-, y- and z-faces (m/s).
