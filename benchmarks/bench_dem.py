@@ -5,7 +5,7 @@
                                    [--scene settled[,falling]] [--resettle 2000]
                                    [--cache DIR] [--peer-log lammps_1rank.log ...]
 
-The scene is the peer's (``/work/shared/peer``, see benchmarks/README.md): fibres of six
+The scene is the peer's (see benchmarks/README.md): fibres of six
 bonded 2.184 mm spheres, rho 500 kg/m^3, E_c = E_b = 4.4e7 Pa, the paper's friction and
 damping, dt = 1e-6 s, periodic in x and z, walls at y = 0 and 150 mm, gravity along -y,
 with the peer's floor area per fibre (120 x 24 mm for 1,728 fibres).
@@ -53,6 +53,7 @@ from fibrejax.dem import bonds as bonds_mod
 from fibrejax.dem import neighbours as nb
 from fibrejax.dem import system as dem
 from fibrejax.dem.integrate import leapfrog_update
+from fibrejax.dem.tangential import empty_history
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.precision import set_precision
 from fibrejax.scene.build import build_scene, model_from_config, params_from_config
@@ -238,7 +239,7 @@ def bench_one(x, v, w, lengths, precision, steps, skin, resettle, scene="settled
     cfg = scene_config(n_fibres, lengths, E_TARGET, DT_TARGET, skin, precision=precision)
     params = params_from_config(cfg)
     model = model_from_config(cfg)
-    system = dem.make_system(model, D_SPHERE / 2.0, skin=model.skin)
+    system = dem.make_system(model, params, skin=model.skin)
     dtype = jnp.result_type(float)
     state = dem.init_state(system, jnp.asarray(x, dtype), jnp.asarray(v, dtype),
                            jnp.asarray(w, dtype))
@@ -285,9 +286,9 @@ def bench_one(x, v, w, lengths, precision, steps, skin, resettle, scene="settled
     def rebuild_part(s, p):
         x_flat = s.spheres.x.reshape(-1, 3)
         nbrs = nb.rebuild(x_flat, s.nbrs, system.spec)
-        empty = dem.contact_mod.empty_history(nbrs.idx.shape, dtype=x_flat.dtype)
+        empty = empty_history(model.tangential, nbrs.idx.shape, dtype=x_flat.dtype)
         hist = nb.carry_history(s.nbrs.idx, s.contacts, nbrs.idx, empty)
-        return used(s.replace(nbrs=nbrs, contacts=hist), nbrs.idx, hist.fn)
+        return used(s.replace(nbrs=nbrs, contacts=hist), nbrs.idx, hist.mode)
 
     def pairs_part(s, p):
         f, t, h = dem.pair_contact_forces(*flat(s), s.nbrs.idx, s.contacts, p, model, dt)
@@ -299,8 +300,8 @@ def bench_one(x, v, w, lengths, precision, steps, skin, resettle, scene="settled
         return used(s.replace(contacts=h), f, t)
 
     def walls_part(s, p):
-        f, t, h = dem.wall_contact_forces(*flat(s), s.walls, p, model, dt)
-        return used(s.replace(walls=h), f, t)
+        f, t, h, load = dem.wall_contact_forces(*flat(s), s.walls, p, model, dt)
+        return used(s.replace(walls=h), f, t, load)
 
     def bonds_part(s, p):
         f, t, b = bonds_mod.bond_forces(s.spheres.x, s.spheres.v, s.spheres.w, s.bonds, p, dt)

@@ -27,7 +27,7 @@ class DEMParams:
       mu_wall: sliding friction coefficient sphere-wall.
       beta_c: contact damping coefficient (eqs 2.7-2.8).
       E_b: bond Young's modulus (Pa), eqs 2.1, 2.4.
-      nu_b: bond Poisson's ratio zeta, G_b = E_b / (2 (1 + zeta)).
+      zeta: bond Poisson's ratio zeta (eq 2.2), G_b = E_b / (2 (1 + zeta)).
       beta_b: bond damping coefficient (eqs 2.9-2.12).
       gravity: gravitational acceleration vector (m/s^2), shape (3,).
     """
@@ -40,20 +40,20 @@ class DEMParams:
     mu_wall: jnp.ndarray
     beta_c: jnp.ndarray
     E_b: jnp.ndarray
-    nu_b: jnp.ndarray
+    zeta: jnp.ndarray
     beta_b: jnp.ndarray
     gravity: jnp.ndarray
 
     @staticmethod
     def create(radius, rho=500.0, E_c=4.4e9, nu_c=0.3, mu=0.485, mu_wall=None,
-               beta_c=1.63e-2, E_b=4.4e9, nu_b=0.3, beta_b=3.35e-2,
+               beta_c=1.63e-2, E_b=4.4e9, zeta=0.3, beta_b=3.35e-2,
                gravity=(0.0, -9.81, 0.0)) -> "DEMParams":
         """Build parameters with the seed paper's materials as defaults."""
         f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
         return DEMParams(
             radius=f(radius), rho=f(rho), E_c=f(E_c), nu_c=f(nu_c), mu=f(mu),
             mu_wall=f(mu if mu_wall is None else mu_wall), beta_c=f(beta_c),
-            E_b=f(E_b), nu_b=f(nu_b), beta_b=f(beta_b), gravity=f(gravity))
+            E_b=f(E_b), zeta=f(zeta), beta_b=f(beta_b), gravity=f(gravity))
 
     # --- derived quantities (cheap, recomputed where used) -------------------
     @property
@@ -84,7 +84,7 @@ class DEMParams:
     @property
     def G_b(self):
         """Bond shear modulus G_b = E_b / (2 (1 + zeta)) (Pa)."""
-        return self.E_b / (2.0 * (1.0 + self.nu_b))
+        return self.E_b / (2.0 * (1.0 + self.zeta))
 
 
 @pytree_dataclass
@@ -109,8 +109,15 @@ class DEMModel:
       n_fibres: number of fibres N_f.
       n_per_fibre: spheres per fibre n (1 = plain spheres, no bonds).
       domain: the :class:`Domain`.
-      tangential: "thornton-yin" (Mindlin-Deresiewicz with Thornton & Yin 1991
-        loading history) or "mindlin-coulomb" (no-slip Mindlin stiffness, Coulomb cap).
+      tangential: name of the tangential contact model, registered in
+        :data:`fibrejax.dem.tangential.TANGENTIAL_MODELS`: "thornton-yin"
+        (Mindlin-Deresiewicz with Thornton & Yin 1991 loading history) or
+        "mindlin-coulomb" (no-slip Mindlin stiffness, Coulomb cap).
+      normal_clamp: False (default) applies eq 2.7 as written, whose net normal force
+        turns slightly attractive late in a damped rebound, and which gives exactly
+        the restitution of beta = -ln e / sqrt(pi^2 + ln^2 e); True clamps the net
+        normal force at >= 0 (no attraction), which raises e (0.9506 instead of
+        0.9501 at beta_c = 1.63e-2). Sphere-sphere and sphere-wall contacts alike.
       skin: neighbour-list skin (m); the list is rebuilt when a sphere has moved
         more than skin/2 since the last build.
       walls: whether sphere-wall contacts are computed (False for wall-free tests).
@@ -120,6 +127,7 @@ class DEMModel:
     n_per_fibre: int = static()
     domain: Domain = static()
     tangential: str = static(default="thornton-yin")
+    normal_clamp: bool = static(default=False)
     skin: float = static(default=0.0)
     walls: bool = static(default=True)
 
@@ -140,5 +148,3 @@ def equal_volume_sphere_diameter(d_eq: float, n_per_fibre: int) -> float:
     """
     return d_eq / n_per_fibre ** (1.0 / 3.0)
 
-
-TANGENTIAL_MODELS = ("thornton-yin", "mindlin-coulomb")

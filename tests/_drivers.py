@@ -12,17 +12,20 @@ from __future__ import annotations
 
 from functools import partial
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 
-from fibrejax.dem.contact import contact_force, effective_moduli, empty_history
+from fibrejax.dem.contact import contact_force, effective_moduli
 from fibrejax.dem.integrate import Spheres, leapfrog_update
+from fibrejax.dem.tangential import empty_history
 from fibrejax.dem.walls import empty_wall_history, wall_forces
 from fibrejax.params import DEMParams
 
 
-def _pair_forces(s, hist, params, dt, model, m_f):
+def _pair_forces(s, hist, params, dt, model, m_f, normal_clamp):
     """Contact force/torque between sphere 0 and sphere 1 (fibre masses m_f each)."""
     r = params.radius
     x, v, w = s.x[:, 0], s.v[:, 0], s.w[:, 0]
@@ -34,24 +37,25 @@ def _pair_forces(s, hist, params, dt, model, m_f):
     v_rel = (v[0] + jnp.cross(w[0], lever)) - (v[1] + jnp.cross(w[1], -lever))
     e_star, g_star = effective_moduli(params)
     f, hist = contact_force(n, delta, v_rel, hist, 0.5 * r, 0.5 * m_f, e_star, g_star,
-                            params.mu, params.beta_c, dt, model)
+                            params.mu, params.beta_c, dt, model, normal_clamp)
     tq = jnp.cross(lever, f)
     force = jnp.stack([f, -f])[:, None]
     torque = jnp.stack([tq, tq])[:, None]
     return force, torque, hist, delta, f
 
 
-def _wall_forces(s, hist, params, dt, model, m_f, Ly, top_wall):
+def _wall_forces(s, hist, params, dt, model, m_f, Ly, top_wall, normal_clamp):
     x, v, w = s.x[:, 0], s.v[:, 0], s.w[:, 0]
     f, tq, hist = wall_forces(x, v, w, params.radius, m_f, hist, params,
-                              Ly, top_wall, dt, model)
+                              Ly, top_wall, dt, model, normal_clamp)
+    f, tq = jnp.sum(f, axis=1), jnp.sum(tq, axis=1)      # both walls on each sphere
     y = x[0, 1]
     delta = params.radius - y if not top_wall else jnp.maximum(params.radius - y, y + params.radius - Ly)
     return f[:, None], tq[:, None], hist, delta, f[0]
 
 
 def simulate(params, x0, v0, w0, dt, Ly=1.0, fibre_mass=None, *, kind, model, n_steps,
-             top_wall=False):
+             top_wall=False, normal_clamp=False):
     """Run a batch of two-body problems.
 
     Args:
@@ -63,6 +67,7 @@ def simulate(params, x0, v0, w0, dt, Ly=1.0, fibre_mass=None, *, kind, model, n_
       fibre_mass: fibre mass per run [B] (kg) for the damping of eqs 2.7-2.8;
         default: the sphere mass (one-sphere fibres).
       kind: "pair" | "wall".
+      normal_clamp: clamp the net normal force at >= 0 (contact_force's option).
 
     Returns:
       dict with the final velocities "v", "w" [B, S, 3] and per-step records
@@ -74,25 +79,28 @@ def simulate(params, x0, v0, w0, dt, Ly=1.0, fibre_mass=None, *, kind, model, n_
         fibre_mass = params.sphere_mass
     return _simulate(params, x0, v0, w0, jnp.asarray(dt), jnp.asarray(Ly),
                      jnp.asarray(fibre_mass), kind=kind, model=model, n_steps=n_steps,
-                     top_wall=top_wall)
+                     top_wall=top_wall, normal_clamp=normal_clamp)
 
 
-@partial(jax.jit, static_argnames=("kind", "model", "n_steps", "top_wall"))
-def _simulate(params, x0, v0, w0, dt, Ly, fibre_mass, *, kind, model, n_steps, top_wall):
+@partial(jax.jit, static_argnames=("kind", "model", "n_steps", "top_wall", "normal_clamp"))
+def _simulate(params, x0, v0, w0, dt, Ly, fibre_mass, *, kind, model, n_steps, top_wall,
+              normal_clamp):
     def one(params, x0, v0, w0, dt, m_f):
         s = Spheres(x=x0[:, None], v=v0[:, None], w=w0[:, None])
         mass, inertia = params.sphere_mass, params.sphere_inertia
         if kind == "pair":
-            hist0 = empty_history((), x0.dtype)
+            hist0 = empty_history(model, (), x0.dtype)
         else:
-            hist0 = empty_wall_history(1, x0.dtype)
+            hist0 = empty_wall_history(1, model, x0.dtype)
 
         def step(carry, _):
             s, hist = carry
             if kind == "pair":
-                force, torque, hist, delta, f0 = _pair_forces(s, hist, params, dt, model, m_f)
+                force, torque, hist, delta, f0 = _pair_forces(s, hist, params, dt, model, m_f,
+                                                              normal_clamp)
             else:
-                force, torque, hist, delta, f0 = _wall_forces(s, hist, params, dt, model, m_f, Ly, top_wall)
+                force, torque, hist, delta, f0 = _wall_forces(s, hist, params, dt, model, m_f, Ly,
+                                                              top_wall, normal_clamp)
             force = force + mass * params.gravity
             s = leapfrog_update(s, force, torque, mass, inertia, dt)
             return (s, hist), (delta, f0, s.v[:, 0])
@@ -162,7 +170,7 @@ def drive_contact(delta, ddisp, R_eff, m_eff, E_eff, G_eff, mu, beta_c, dt, *, m
                                 beta_c, dt, model)
         return hist, (f, hist)
 
-    _, (f, hists) = jax.lax.scan(step, empty_history((), delta.dtype), (delta, ddisp))
+    _, (f, hists) = jax.lax.scan(step, empty_history(model, (), delta.dtype), (delta, ddisp))
     return f, hists
 
 
@@ -182,30 +190,38 @@ def hertz_impact_theory(m_eff, R_eff, E_eff, v):
     return d_max, 2.0 * integral * d_max / v
 
 
-def damped_hertz_restitution(beta):
+def damped_hertz_restitution(beta, clamp=False):
     """Restitution coefficient of a Hertz contact with eq 2.7 damping, by ODE.
 
     In units delta = L x, t = tau s (L, tau from m*, E*, R*, v) eq 2.7 with
-    K_n = 2 E* a becomes x'' = -max(x^(3/2) + sqrt(5) beta x^(1/4) x', 0) with
-    x(0) = 0, x'(0) = 1 (the max is the no-attraction clamp); e = -x' when x
-    returns to 0. No speed or material constant remains, so e depends on beta
-    only. Solved with scipy's DOP853 at rtol 1e-12 (an integrator independent of
-    the leapfrog DEM scheme).
+    K_n = 2 E* a becomes x'' = -(x^(3/2) + sqrt(5) beta x^(1/4) x') with x(0) = 0,
+    x'(0) = 1, or x'' = -max(x^(3/2) + sqrt(5) beta x^(1/4) x', 0) with the
+    no-attraction clamp; e = -x' when x returns to 0. No speed or material constant
+    remains, so e depends on beta only. Solved by diffrax (Dopri8, an integrator
+    independent of the leapfrog DEM scheme) at rtol 1e-13 / atol 1e-15, the
+    separation found by a Newton root of x = 0 on the dense output (an event).
+    Without the clamp the result equals exp(-pi beta / sqrt(1 - beta^2)) to ~3e-13.
     """
-    from scipy.integrate import solve_ivp
+    return float(_damped_hertz_restitution(jnp.asarray(beta, jnp.float64), clamp))
 
-    def rhs(_, y):
-        x, u = y
-        xp = max(x, 0.0)
-        return [u, -max(xp ** 1.5 + np.sqrt(5.0) * beta * xp ** 0.25 * u, 0.0)]
 
-    def back_at_zero(_, y):
-        return y[0]
+@partial(jax.jit, static_argnames=("clamp",))
+def _damped_hertz_restitution(beta, clamp):
+    def rhs(t, y, args):
+        x, u = y[0], y[1]
+        xp = jnp.maximum(x, 0.0)
+        f = xp ** 1.5 + jnp.sqrt(5.0) * beta * xp ** 0.25 * u
+        if clamp:
+            f = jnp.maximum(f, 0.0)
+        return jnp.stack([u, -f])
 
-    back_at_zero.terminal, back_at_zero.direction = True, -1
-    sol = solve_ivp(rhs, [0.0, 50.0], [0.0, 1.0], method="DOP853", rtol=1e-12,
-                    atol=1e-14, events=back_at_zero, first_step=1e-6)
-    return -sol.y_events[0][0][1]
+    back_at_zero = diffrax.Event(lambda t, y, args, **kw: y[0],
+                                 root_finder=optx.Newton(rtol=1e-13, atol=1e-15), direction=False)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(rhs), diffrax.Dopri8(), t0=0.0, t1=20.0, dt0=1e-4,
+        y0=jnp.array([0.0, 1.0]), stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-15),
+        event=back_at_zero, max_steps=100_000, saveat=diffrax.SaveAt(t1=True))
+    return -sol.ys[0, 1]
 
 
 def normal_impact_states(kind, speeds, dts, r):

@@ -45,7 +45,7 @@ N_STEPS = 20_000
 
 
 def make_params(beta_b=3.35e-2, E_b=E_B):
-    return DEMParams.create(radius=R, rho=RHO, E_b=E_b, nu_b=NU_B, beta_b=beta_b,
+    return DEMParams.create(radius=R, rho=RHO, E_b=E_b, zeta=NU_B, beta_b=beta_b,
                             gravity=(0.0, 0.0, 0.0))
 
 

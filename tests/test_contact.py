@@ -16,8 +16,9 @@ import pytest
 
 from _drivers import (batch_params, crossing_times, damped_hertz_restitution, drive_contact,
                       hertz_impact_theory, normal_impact_states, peak, simulate)
-from fibrejax.dem.contact import (TangentialHistory, contact_force, effective_moduli,
-                                  empty_history)
+from fibrejax.dem.contact import contact_force, effective_moduli
+from fibrejax.dem.tangential import TANGENTIAL_MODELS, empty_history
+from fibrejax.registry import UnknownName
 from fibrejax.params import DEMParams
 
 R_S, RHO, E_C, NU, MU = 1.092e-3, 500.0, 4.4e9, 0.3, 0.485
@@ -35,12 +36,18 @@ ELASTIC_SPEEDS = [0.5, 2.0, 5.0]
 PAPER_SPEEDS = [0.2, 1.0, 5.0]
 BETAS = [0.005, 0.0163, 0.05, 0.1, 0.2, 0.3]
 SWEEP_SPEEDS = [0.2, 5.0]
+# DEM (leapfrog, dt = t_c/2000) vs the ODE of the same impact law: the discretisation
+# error, measured 4.9e-7 (beta = 0.005) to 5.1e-5 (beta = 0.3) absolute without the clamp,
+# 1.0e-6 to 3.0e-5 with it; relative at most 1.4e-4 (unclamped, beta = 0.3).
+RTOL_ODE = 2e-4
+# eq 2.7 as written vs the paper's correlation, absolute: the same discretisation error
+# (the ODE equals the correlation to 3e-13); 1e-4 is twice the largest measured, and
+# below the gap the clamp opens at every beta of the sweep but the smallest (4.9e-5 at
+# beta = 0.005, which the clamped test resolves against its own ODE).
+ATOL_CORR = 1e-4
 
 
-@pytest.fixture(scope="module")
-def pair_impacts():
-    runs = ([(0.0, v) for v in ELASTIC_SPEEDS] + [(1.63e-2, v) for v in PAPER_SPEEDS]
-            + [(b, v) for b in BETAS for v in SWEEP_SPEEDS])
+def _pair_runs(runs, clamp):
     betas = np.array([b for b, _ in runs])
     speeds = np.array([v for _, v in runs])
     m_eff, r_eff = M_S / 2.0, R_S / 2.0
@@ -50,11 +57,31 @@ def pair_impacts():
                        nu_c=NU, mu=MU, gravity=(0.0, 0.0, 0.0))
     x0, v0, w0 = normal_impact_states("pair", speeds, dts, R_S)
     out = simulate(prm, x0, v0, w0, jnp.asarray(dts), kind="pair", model="thornton-yin",
-                   n_steps=N_STEPS)
+                   n_steps=N_STEPS, normal_clamp=clamp)
     v = np.asarray(out["v"])
     e = (v[:, 1, 0] - v[:, 0, 0]) / speeds      # separation / approach speed
     return dict(betas=betas, speeds=speeds, dts=dts, e=e, delta=np.asarray(out["delta"]),
                 force=np.asarray(out["force"]))
+
+
+@pytest.fixture(scope="module")
+def pair_impacts():
+    """Eq 2.7 as written (the default): elastic runs, the paper's beta_c, a beta sweep."""
+    runs = ([(0.0, v) for v in ELASTIC_SPEEDS] + [(1.63e-2, v) for v in PAPER_SPEEDS]
+            + [(b, v) for b in BETAS for v in SWEEP_SPEEDS])
+    return _pair_runs(runs, clamp=False)
+
+
+@pytest.fixture(scope="module")
+def clamped_pair_impacts():
+    """The same damped runs with the net normal force clamped at >= 0 (normal_clamp=True)."""
+    runs = [(1.63e-2, v) for v in PAPER_SPEEDS] + [(b, v) for b in BETAS for v in SWEEP_SPEEDS]
+    return _pair_runs(runs, clamp=True)
+
+
+def correlation_restitution(beta):
+    """The seed paper's beta = -ln e / sqrt(pi^2 + ln^2 e), solved for e."""
+    return math.exp(-math.pi * beta / math.sqrt(1.0 - beta ** 2))
 
 
 def test_hertz_elastic_impact_sphere_sphere(pair_impacts):
@@ -78,17 +105,20 @@ def test_restitution_paper_value(pair_impacts):
     """beta_c = 1.63e-2 gives e = 0.95 (seed paper, section 3), at every speed."""
     d = pair_impacts
     e = d["e"][3:6]
-    # the correlation beta = -ln e / sqrt(pi^2 + ln^2 e) is exact to first order in beta
-    # for this (Hertz) damping law; the O(beta^2) remainder at beta = 0.0163 is 5.8e-4
-    # (measured e = 0.95058); 1e-3
-    np.testing.assert_allclose(e, 0.95, atol=1e-3)
+    # eq 2.7 as written reproduces the correlation exactly (e = 0.9500746 at beta = 0.0163);
+    # the DEM differs from it by its discretisation at dt = t_c/2000 (measured 2.3e-6, e =
+    # 0.9500769); the paper's rounded 0.95 is 7.5e-5 away from the correlation
+    np.testing.assert_allclose(e, 0.95, atol=1e-4)
+    np.testing.assert_allclose(e, correlation_restitution(1.63e-2), atol=1e-5)
     # speed independence: dt scales with t_c, so the runs differ only by rounding (3e-8)
     assert np.ptp(e) < 1e-6
 
 
 def test_restitution_vs_beta_and_speed(pair_impacts):
-    """e(beta_c): independent of speed, equal to the ODE solution of eq 2.7, and equal
-    to the linear-oscillator correlation to first order in beta_c."""
+    """e(beta_c) of eq 2.7 as written: independent of speed, equal to an independent ODE
+    solution of the damped Hertz impact, and equal to the linear-oscillator correlation
+    for every beta_c (ds = delta^(1/4) dt, z = delta^(5/4) turn the impact into a linear
+    oscillator of damping ratio beta_c)."""
     d = pair_impacts
     e = d["e"][6:].reshape(len(BETAS), len(SWEEP_SPEEDS))
     # speed independence (v from 0.2 to 5 m/s): dimensionless analysis says e = e(beta);
@@ -96,28 +126,59 @@ def test_restitution_vs_beta_and_speed(pair_impacts):
     np.testing.assert_allclose(e[:, 0], e[:, 1], atol=1e-9)
     for k, beta in enumerate(BETAS):
         e_ode = damped_hertz_restitution(beta)
-        # the DEM run vs a DOP853 solution of the same equation: leapfrog/clamp
-        # discretisation at dt = t_c/2000 (measured 1e-6 at small beta, 6.6e-5 at
-        # beta = 0.3); tolerance 2e-4
-        np.testing.assert_allclose(e[k], e_ode, rtol=2e-4)
-        e_corr = math.exp(-math.pi * beta / math.sqrt(1.0 - beta ** 2))
-        # first-order agreement with the correlation: ln e / ln e_corr = 1 + O(beta)
-        # (measured 1 - 0.65 beta); a wrong prefactor (e.g. 2 for 2 sqrt(5/6)) would give
-        # a ratio off by 9% even at beta -> 0
-        assert abs(math.log(e[k, 0]) / math.log(e_corr) - 1.0) < beta
+        e_corr = correlation_restitution(beta)
+        # the ODE (diffrax, rtol 1e-13) is the correlation: the change of variables is exact
+        # (measured 3e-13)
+        assert e_ode == pytest.approx(e_corr, abs=1e-10)
+        # the DEM run vs both (see RTOL_ODE, ATOL_CORR)
+        np.testing.assert_allclose(e[k], e_ode, rtol=RTOL_ODE)
+        np.testing.assert_allclose(e[k], e_corr, atol=ATOL_CORR)
 
 
-def test_normal_force_never_attractive(pair_impacts):
-    """With damping, the total normal force on sphere i never pulls it toward j."""
-    d = pair_impacts
-    # sphere 0 sits at -x and its partner at +x: n = +x, a repulsive force has f_x <= 0
+def test_clamped_restitution_matches_the_clamped_ode(clamped_pair_impacts, pair_impacts):
+    """normal_clamp=True: the net normal force is never attractive, e(beta_c) equals the ODE
+    of the clamped impact, and lies above the correlation (0.9506 at beta_c = 1.63e-2,
+    where the paper asks 0.95)."""
+    d = clamped_pair_impacts
+    e_paper = d["e"][:3]
+    e_ode = damped_hertz_restitution(1.63e-2, clamp=True)        # 0.9505797
+    np.testing.assert_allclose(e_paper, e_ode, rtol=RTOL_ODE)
+    np.testing.assert_allclose(e_paper, 0.95, atol=1e-3)    # the clamp's excess is 5.8e-4
+    e = d["e"][3:].reshape(len(BETAS), len(SWEEP_SPEEDS))
+    np.testing.assert_allclose(e[:, 0], e[:, 1], atol=1e-9)     # speed independent
+    e_free = pair_impacts["e"][6:].reshape(len(BETAS), len(SWEEP_SPEEDS))
+    for k, beta in enumerate(BETAS):
+        e_ode = damped_hertz_restitution(beta, clamp=True)
+        # the DEM run vs the clamped ODE (see RTOL_ODE)
+        np.testing.assert_allclose(e[k], e_ode, rtol=RTOL_ODE)
+        # the clamp raises e, as much as it does in the ODEs (4.9e-5 at beta = 0.005 to
+        # 0.079 at 0.3; the DEM's discretisation errors partly cancel in the difference)
+        gap = e_ode - damped_hertz_restitution(beta)
+        np.testing.assert_allclose(e[k] - e_free[k], gap, rtol=0.1)
+    # clamped: the normal force on sphere 0 (partner at +x, n = +x) never pulls, f_x <= 0,
+    # and the clamp is really exercised: at beta = 0.3 some steps in contact carry 0
     fx = d["force"][..., 0]
     assert np.all(fx <= 0.0)
-    # and the clamp is really exercised: for beta = 0.3 the dashpot would pull at the end,
-    # so some steps in contact carry exactly zero force
-    k = 6 + 2 * BETAS.index(0.3)
+    k = 3 + 2 * BETAS.index(0.3)
     in_contact = d["delta"][k] > 0
     assert np.any(fx[k][in_contact] == 0.0)
+
+
+def test_eq_2_7_as_written_turns_attractive_before_separation(pair_impacts):
+    """Without the clamp the net normal force of a damped rebound pulls (f_x > 0 on sphere 0)
+    in its last part, while the overlap is still positive, and only then; elastic runs
+    never pull."""
+    d = pair_impacts
+    fx = d["force"][..., 0]
+    assert np.all(fx[:3] <= 0.0)
+    k = 6 + 2 * BETAS.index(0.3)
+    in_contact = d["delta"][k] > 0
+    pulling = in_contact & (fx[k] > 0.0)
+    assert np.any(pulling)
+    first, last = np.nonzero(in_contact)[0][[0, -1]]
+    # pulling only after the maximum overlap: the rebound's end, never the approach
+    assert np.nonzero(pulling)[0].min() > first + np.argmax(d["delta"][k][in_contact])
+    assert np.all(fx[k][~in_contact] == 0.0)         # and nothing once apart
 
 
 # ----------------------------------------------------------------------------
@@ -278,10 +339,24 @@ def test_decreasing_normal_force_reduces_cap_and_history_resets():
         np.testing.assert_array_equal(t[k_open + 1:], 0.0)
 
 
-def test_unknown_model_rejected():
-    with pytest.raises(ValueError, match="model"):
-        contact_force(jnp.array([0.0, 0.0, 1.0]), 1e-6, jnp.zeros(3), empty_history(()),
-                      R_EFF, 1e-6, E_STAR, G_STAR, MU, 0.0, DT, model="hooke")
+def test_model_registry_and_declared_histories():
+    """Each registered model declares the history it carries (mindlin-coulomb only its
+    spring force and contact flag); an unknown name is refused with the known ones."""
+    assert TANGENTIAL_MODELS.names() == ("thornton-yin", "mindlin-coulomb")
+    fields = {name: tuple(TANGENTIAL_MODELS.get(name).History.__dataclass_fields__)
+              for name in TANGENTIAL_MODELS}
+    assert fields["mindlin-coulomb"] == ("ft", "mode")
+    assert fields["thornton-yin"] == ("ft", "direction", "fn", "t_star", "t_2star", "t_env",
+                                      "mode")
+    for name in TANGENTIAL_MODELS:
+        h = empty_history(name, (4, 3))
+        assert h.mode.dtype == jnp.int32 and h.mode.shape == (4, 3) and h.ft.shape == (4, 3, 3)
+        assert all(np.all(np.asarray(leaf) == 0) for leaf in jax.tree.leaves(h))
+    with pytest.raises(UnknownName, match="unknown tangential contact model 'hooke'; "
+                                          "registered: thornton-yin, mindlin-coulomb"):
+        contact_force(jnp.array([0.0, 0.0, 1.0]), 1e-6, jnp.zeros(3),
+                      empty_history("thornton-yin", ()), R_EFF, 1e-6, E_STAR, G_STAR, MU, 0.0,
+                      DT, model="hooke")
 
 
 # ----------------------------------------------------------------------------
@@ -293,7 +368,7 @@ def test_rotating_contact_keeps_tangential_force(model):
     relative motion at the contact point): |F_t| is kept, F_t stays in the tangent plane
     and turns with the contact."""
     n0 = jnp.array([0.0, 0.0, 1.0])
-    hist = empty_history(())
+    hist = empty_history(model, ())
     for _ in range(20):      # build a tangential force with x and y parts, below the cap
         f, hist = contact_force(n0, DELTA_N, jnp.array([1e-4, 5e-5, 0.0]), hist, R_EFF, 1e-6,
                                 E_STAR, G_STAR, MU, 0.0, 1e-6, model)
@@ -342,7 +417,7 @@ def _force_of(E_c, beta_c, delta, hist, model):
 def test_force_gradient_matches_finite_differences(model):
     """d F / d E_c and d F / d beta_c at an overlap (with history, micro-slip, damping)
     equal central finite differences."""
-    hist = empty_history(())
+    hist = empty_history(model, ())
     for k in range(5):      # tangential loading while the overlap grows: dN != 0 below
         _, hist = contact_force(jnp.array([0.0, 0.0, 1.0]), DELTA_N * (0.95 + 0.01 * k),
                                 jnp.array([0.05, 0.0, 0.0]), hist, R_EFF, 2e-6, E_STAR,
@@ -369,10 +444,12 @@ def test_force_gradient_matches_finite_differences(model):
 @pytest.mark.parametrize("delta", [-1e-6, 0.0])
 def test_gradient_zero_without_contact(delta):
     """No contact: zero force, and finite (zero) gradients, also with a stale history."""
-    stale = empty_history(()).replace(ft=jnp.array([1e-3, 0.0, 0.0]), fn=jnp.array(0.1),
-                                      mode=jnp.array(1, jnp.int32))
-    for hist in (empty_history(()), stale):
-        for model in ("thornton-yin", "mindlin-coulomb"):
+    for model in ("thornton-yin", "mindlin-coulomb"):
+        empty = empty_history(model, ())
+        stale = empty.replace(ft=jnp.array([1e-3, 0.0, 0.0]), mode=jnp.array(1, jnp.int32))
+        if hasattr(stale, "fn"):
+            stale = stale.replace(fn=jnp.array(0.1))
+        for hist in (empty, stale):
             f = _force_of(4.4e9, 1.63e-2, delta, hist, model)
             np.testing.assert_array_equal(np.asarray(f), 0.0)
             g = jax.jacrev(_force_of, argnums=(0, 1, 2))(4.4e9, 1.63e-2, delta, hist, model)
@@ -380,19 +457,22 @@ def test_gradient_zero_without_contact(delta):
                 np.testing.assert_array_equal(np.asarray(gi), 0.0)
 
 
-def test_gradient_through_impact():
+@pytest.mark.parametrize("clamp,steps_per_contact,n_steps", [(True, 500, 800),
+                                                               (False, 1000, 1600)])
+def test_gradient_through_impact(clamp, steps_per_contact, n_steps):
     """Reverse-mode through a whole damped impact (one lax.scan): d e / d beta_c equals a
-    central difference, and d e / d E_c = 0 (e depends on beta_c only)."""
+    central difference and the derivative of the ODE solution; with the clamp, d e / d E_c
+    = 0 (e depends on beta_c only)."""
     v = 1.0
     t_c = hertz_impact_theory(M_S / 2.0, R_S / 2.0, E_STAR, v)[1]
-    dt = t_c / 500
+    dt = t_c / steps_per_contact
     x0, v0, w0 = normal_impact_states("pair", [v], [dt], R_S)
 
     def restitution(beta_c, E_c):
         prm = batch_params(1, per_run=dict(beta_c=[beta_c], E_c=[E_c]), radius=R_S, rho=RHO,
                            nu_c=NU, mu=MU, gravity=(0.0, 0.0, 0.0))
         out = simulate(prm, x0, v0, w0, jnp.array([dt]), kind="pair", model="thornton-yin",
-                       n_steps=800)
+                       n_steps=n_steps, normal_clamp=clamp)
         return (out["v"][0, 1, 0] - out["v"][0, 0, 0]) / v
 
     b0 = 1.63e-2
@@ -402,12 +482,20 @@ def test_gradient_through_impact():
     # the step at which the contact ends could move under the perturbation (its force is
     # tiny, delta ~ v dt); measured agreement 1e-7, tolerance 1e-5
     assert float(de_db) == pytest.approx(float(fd), rel=1e-5)
-    # and the physics: the derivative of the ODE solution of eq 2.7 (-2.9255); the DEM
-    # run at dt = t_c/500 gives -2.9246 (3e-4); tolerance 2e-3
+    # and the physics: the derivative of the ODE solution of the impact (clamped -2.9255,
+    # DEM at dt = t_c/500 -2.9246, 3e-4; as written -pi e / (1 - beta^2)^(3/2) = -2.9859,
+    # DEM at dt = t_c/1000 -2.9844, 5e-4: the attractive tail needs the finer step, at
+    # t_c/500 it is off by 2.6e-3); tolerance 2e-3
     h_ode = 1e-4
-    de_db_ode = (damped_hertz_restitution(b0 + h_ode)
-                 - damped_hertz_restitution(b0 - h_ode)) / (2 * h_ode)
+    de_db_ode = (damped_hertz_restitution(b0 + h_ode, clamp)
+                 - damped_hertz_restitution(b0 - h_ode, clamp)) / (2 * h_ode)
     assert float(de_db) == pytest.approx(de_db_ode, rel=2e-3)
-    # e depends on beta_c only; with dt fixed a discretisation dependence on E_c remains
-    # (measured |de/dE_c| E_c = 6e-5 |de/dbeta| beta); tolerance 1e-3
-    assert abs(float(de_de)) * E_C < 1e-3 * abs(float(de_db)) * b0
+    if clamp:
+        # e depends on beta_c only; with dt fixed a discretisation dependence on E_c remains
+        # (measured |de/dE_c| E_c = 6e-5 |de/dbeta| beta); tolerance 1e-3. Without the clamp
+        # the net force near separation goes like delta^(1/4) v, whose derivative in delta is
+        # unbounded, so at fixed dt the discrete e is a fine sawtooth in E_c (measured: e
+        # within 1.2e-5 over E_c +- 2 % at dt = t_c/1000; 5e-7 with the clamp) whose slope
+        # is not small: 0.03 to 0.17 of |de/dbeta| beta at dt = t_c/2000 .. t_c/500. No
+        # bound is asserted there.
+        assert abs(float(de_de)) * E_C < 1e-3 * abs(float(de_db)) * b0

@@ -4,7 +4,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _drivers import damped_hertz_restitution, hertz_impact_theory
 from fibrejax.dem import system as dem
+from fibrejax.dem.contact import effective_moduli
+from fibrejax.dem.tangential import TANGENTIAL_MODELS
 from fibrejax.params import DEMModel, DEMParams, Domain
 from fibrejax.scene.fibres import insert_fibres
 
@@ -44,14 +47,16 @@ def _sliding_scene():
     return x, v
 
 
-def test_sliding_contact_survives_rebuilds():
+@pytest.mark.parametrize("tangential", ["thornton-yin", "mindlin-coulomb"])
+def test_sliding_contact_survives_rebuilds(tangential):
     # Reference: the same run with a skin so large that the list is never rebuilt. With a
     # tiny skin the list is rebuilt every few steps and slots are reshuffled; the history
-    # carried by partner id must reproduce the force history to round-off (1e-12 relative).
+    # carried by partner id must reproduce the force history to round-off (1e-12 relative),
+    # whatever history record the tangential model declares.
     x, v = _sliding_scene()
     params = _params(mu=0.3)
     dom = Domain(lengths=(0.04, 0.04, 0.02), top_wall=False)
-    model = DEMModel(n_fibres=5, n_per_fibre=1, domain=dom, walls=False)
+    model = DEMModel(n_fibres=5, n_per_fibre=1, domain=dom, walls=False, tangential=tangential)
     dt = 2e-7
     # a constant load of 5e-4 N presses the pair together (about 2 um of Hertz overlap), so
     # the contact stays closed while the tangential motion slides, then sticks
@@ -60,11 +65,13 @@ def test_sliding_contact_survives_rebuilds():
     f_ext = jnp.asarray(f_ext)
     runs = {}
     for skin in (1e-7, 8e-3):
-        system = dem.make_system(model, R, skin=skin)
+        system = dem.make_system(model, params, skin=skin)
         s0 = dem.init_state(system, jnp.asarray(x), jnp.asarray(v))
         s, traj = _run_positions(system, s0, params, dt, 4000, 400, f_ext)
         runs[skin] = (s, traj)
     (s_small, t_small), (s_big, t_big) = runs[1e-7], runs[8e-3]
+    hist_fields = set(s_small.contacts.__dataclass_fields__)
+    assert hist_fields == set(TANGENTIAL_MODELS.get(tangential).History.__dataclass_fields__)
     assert int(s_big.n_rebuilds) == 0
     assert int(s_small.n_rebuilds) > 50
     # the contact really slid and stayed closed: tangential force at the Coulomb cap at the end
@@ -87,7 +94,7 @@ def test_overflow_is_regrown_and_matches_large_buffer():
     params = _params(gravity=(0.0, -9.81, 0.0))
     dom = Domain(lengths=(0.016, 0.02, 0.010), top_wall=True)
     model = DEMModel(n_fibres=n, n_per_fibre=1, domain=dom, walls=True)
-    system = dem.make_system(model, R, skin=0.2 * R)
+    system = dem.make_system(model, params, skin=0.2 * R)
     dt = 4e-6
     small = dem.init_state(system, jnp.asarray(x), min_slots=1)
     big = dem.init_state(system, jnp.asarray(x), extra_capacity=12)
@@ -130,7 +137,7 @@ def test_momentum_conserved_in_free_collisions():
     params = _params(mu=0.4)
     dom = Domain(lengths=(0.03, 0.03, 0.03), top_wall=False)
     model = DEMModel(n_fibres=n_f, n_per_fibre=n, domain=dom, walls=False)
-    system = dem.make_system(model, R, skin=0.4 * R)
+    system = dem.make_system(model, params, skin=0.4 * R)
     s0 = dem.init_state(system, jnp.asarray(x), jnp.asarray(v), jnp.asarray(w))
     dt = 1e-6
     closest = []
@@ -156,7 +163,7 @@ def _small_bed():
     x = insert_fibres(6, 3, 2 * R, (0.012, 0.012, 0.012), seed=2)
     dom = Domain(lengths=(0.012, 0.012, 0.012), top_wall=True)
     model = DEMModel(n_fibres=6, n_per_fibre=3, domain=dom, walls=True)
-    system = dem.make_system(model, R, skin=0.4 * R)
+    system = dem.make_system(model, _params(), skin=0.4 * R)
     v = np.zeros_like(x)
     v[..., 1] = -0.3
     return system, dem.init_state(system, jnp.asarray(x), jnp.asarray(v))
@@ -196,3 +203,70 @@ def test_grad_through_dem_steps_matches_finite_differences():
     fd = (height(b0 * (1 + 1e-4)) - height(b0 * (1 - 1e-4))) / (2e-4 * b0)
     assert abs(float(fd)) > 0                    # the spheres did hit the wall / each other
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-5)
+
+
+def test_step_with_aux_reports_the_wall_forces():
+    # Leapfrog's kick is exact bookkeeping: P_{n+1/2} - P_{n-1/2} = dt (sum of all forces),
+    # and contacts and bonds cancel in pairs, so every step the momentum of the spheres
+    # changes by dt (N m_s g - F_bottom - F_top) with F the forces the spheres exert on the
+    # walls (StepAux). Checked to round-off (1e-12 of the momentum scale) on a bed of bonded
+    # fibres thrown at both walls; step() is step_with_aux() without the aux, bit for bit.
+    system, s0 = _small_bed()
+    v = np.asarray(s0.spheres.v).copy()
+    v[:3, :, 1] = +0.8                                   # three fibres fly to the top wall
+    s0 = s0.replace(spheres=s0.spheres.replace(v=jnp.asarray(v)))
+    params = _params(gravity=(0.0, -9.81, 0.0), mu=0.4, mu_wall=0.3)
+    dt = 1e-6
+    n_steps = 12000
+    m = float(params.sphere_mass)
+
+    @jax.jit
+    def run(s):
+        def one(s, _):
+            s, aux = dem.step_with_aux(s, system, params, dt)
+            return s, (aux.bottom_wall_force, aux.top_wall_force, m * jnp.sum(s.spheres.v, (0, 1)))
+        return jax.lax.scan(one, s, None, length=n_steps)
+
+    s1, (bottom, top, P) = run(s0)
+    bottom, top, P = np.asarray(bottom), np.asarray(top), np.asarray(P)
+    P = np.concatenate([m * np.asarray(s0.spheres.v).sum((0, 1))[None], P])
+    weight = system.model.n_spheres * m * np.asarray(params.gravity)
+    scale = m * np.abs(v).sum()
+    np.testing.assert_allclose(np.diff(P, axis=0), dt * (weight - bottom - top), rtol=0,
+                               atol=1e-12 * scale)
+    # both walls were hit: the spheres push the bottom wall down and the top wall up (eq 2.7
+    # as written pulls a little at the end of each rebound, so only the impulses have a sign)
+    assert bottom[:, 1].min() < 0 and bottom[:, 1].sum() < 0
+    assert top[:, 1].max() > 0 and top[:, 1].sum() > 0
+    assert np.any(bottom[:, [0, 2]] != 0)                # and friction acts on it
+    s2 = jax.jit(lambda s: dem.step(s, system, params, dt))(s0)
+    s3 = jax.jit(lambda s: dem.step_with_aux(s, system, params, dt)[0])(s0)
+    for a, b in zip(jax.tree_util.tree_leaves(s2), jax.tree_util.tree_leaves(s3)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("clamp", [False, True])
+def test_normal_clamp_option_in_the_assembled_step(clamp):
+    # DEMModel.normal_clamp reaches both sphere-sphere and sphere-wall contacts: a head-on
+    # pair and a sphere dropped on the bottom wall rebound with the restitution of the ODE
+    # of their impact law (eq 2.7 as written, or clamped at F_n >= 0), beta_c = 0.2155
+    # (e = 0.5 by the correlation, 0.550 with the clamp). dt = t_c/2000 of the pair, so as
+    # for tests/test_contact.py the discretisation error is below 2e-4 relative.
+    beta, v0 = 0.2155, 0.5
+    params = _params(beta_c=beta, E_c=1e7)
+    e_star = float(effective_moduli(params)[0])
+    m = float(params.sphere_mass)
+    dt = hertz_impact_theory(m / 2, R / 2, e_star, v0)[1] / 2000
+    gap = 3 * v0 * dt
+    x = np.array([[0.010 - R - gap / 2, 0.010, 0.005], [0.010 + R + gap / 2, 0.010, 0.005],
+                  [0.005, R + gap, 0.015]])[:, None, :]
+    v = np.array([[v0 / 2, 0, 0], [-v0 / 2, 0, 0], [0, -v0, 0]])[:, None, :]
+    model = DEMModel(n_fibres=3, n_per_fibre=1, normal_clamp=clamp,
+                     domain=Domain(lengths=(0.02, 0.02, 0.02), top_wall=True))
+    system = dem.make_system(model, params)
+    s, _ = dem.run_steps(dem.init_state(system, jnp.asarray(x), jnp.asarray(v)), system, params,
+                         dt, 7000)
+    vf = np.asarray(s.spheres.v)[:, 0]
+    e_ode = damped_hertz_restitution(beta, clamp=clamp)
+    np.testing.assert_allclose((vf[1, 0] - vf[0, 0]) / v0, e_ode, rtol=2e-4)
+    np.testing.assert_allclose(vf[2, 1] / v0, e_ode, rtol=2e-4)

@@ -533,8 +533,9 @@ def dem_case():
     dom = Domain(lengths=(0.03, 0.04, 0.02), top_wall=False)
     model = DEMModel(n_fibres=6, n_per_fibre=3, domain=dom, walls=True)
     x = insert_fibres(6, 3, 2 * R, dom.lengths, 0.03, seed=1)
-    system = dem.make_system(model, R)
-    return system, x, dem.init_state(system, jnp.asarray(x)), _params()
+    params = _params()
+    system = dem.make_system(model, params)
+    return system, x, dem.init_state(system, jnp.asarray(x)), params
 
 
 def _scramble(tree, seed):

@@ -3,7 +3,7 @@
 A wall is a flat of the fibres' material: Hertz with R* = r and the sphere mass as
 m*, the same Mindlin-Deresiewicz / Thornton-Yin tangential law, friction mu_wall.
 Seed-paper sizes (r = 1.092 mm, rho 500, E_c = 4.4 GPa, nu_c = 0.3, mu = 0.485).
-References: Hertz's impact solution, ODEs solved by scipy, the rigid-body impulse
+References: Hertz's impact solution, ODEs solved by diffrax and scipy, the rigid-body impulse
 solution of a sliding impact (Chung & Ooi 2011, test 6 style).
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ from _drivers import (batch_params, crossing_times, damped_hertz_restitution,
                       hertz_impact_theory, normal_impact_states, peak, simulate)
 from fibrejax.dem.walls import empty_wall_history, wall_forces
 from fibrejax.params import DEMParams
+from fibrejax.registry import UnknownName
 
 R_S, RHO, E_C, NU, MU = 1.092e-3, 500.0, 4.4e9, 0.3, 0.485
 M_S = RHO * 4.0 / 3.0 * math.pi * R_S ** 3
@@ -66,15 +67,20 @@ def test_hertz_elastic_impact_on_wall(wall_impacts):
         assert peak(d["delta"][i]) == pytest.approx(d_max, rel=1e-5)
         assert t_out - t_in == pytest.approx(t_c, rel=1e-5)     # measured 1.3e-7
         assert d["e"][i] == pytest.approx(1.0, abs=1e-8)          # energy conserved
-    # the wall pushes up only
-    assert np.all(d["force"][:, :, 1] >= 0.0)
+    # the wall pushes up only (elastic runs; damped by eq 2.7 as written it pulls a little
+    # at the end of the rebound, tests/test_contact.py)
+    assert np.all(d["force"][:3, :, 1] >= 0.0)
 
 
 def test_restitution_on_wall(wall_impacts):
     """beta_c = 0.0163: e from the ODE of eq 2.7 and 0.95 from the paper's correlation."""
     e = wall_impacts["e"][3:6]
     np.testing.assert_allclose(e, damped_hertz_restitution(1.63e-2), rtol=2e-4)  # as for pairs
-    np.testing.assert_allclose(e, 0.95, atol=1e-3)     # O(beta^2) remainder 5.8e-4
+    # eq 2.7 as written gives the correlation's 0.9500746 exactly; the leapfrog run at
+    # dt = t_c/2000 is within 1e-5 of it (as for pairs, measured 2.3e-6)
+    np.testing.assert_allclose(e, math.exp(-math.pi * 1.63e-2 / math.sqrt(1 - 1.63e-2 ** 2)),
+                               atol=1e-5)
+    np.testing.assert_allclose(e, 0.95, atol=1e-4)     # the paper's rounded value
     assert np.ptp(e) < 1e-6                            # speed independent
 
 
@@ -118,8 +124,13 @@ def test_wall_forces_vectorised_and_validated():
     v = jnp.array([[0.1, -0.2, 0.0], [0.0, 0.2, 0.05], [1.0, 1.0, 1.0]])
     w = jnp.array([[0.0, 0.0, 3.0], [1.0, 0.0, 0.0], [5.0, 5.0, 5.0]])
     hist = empty_wall_history(3)
-    f, tq, h = wall_forces(x, v, w, R_S, M_S, hist, prm, ly, True, 1e-8, "thornton-yin")
-    f, tq = np.asarray(f), np.asarray(tq)
+    f_w, tq_w, h = wall_forces(x, v, w, R_S, M_S, hist, prm, ly, True, 1e-8, "thornton-yin")
+    f_w, tq_w = np.asarray(f_w), np.asarray(tq_w)
+    assert f_w.shape == tq_w.shape == (3, 2, 3)          # [sphere, wall (bottom, top), xyz]
+    # each sphere feels only its own wall: the other wall's column is exactly 0
+    np.testing.assert_array_equal(f_w[[0, 1], [1, 0]], 0.0)
+    np.testing.assert_array_equal(tq_w[[0, 1], [1, 0]], 0.0)
+    f, tq = f_w.sum(axis=1), tq_w.sum(axis=1)
     f_hertz = 4.0 / 3.0 * E_STAR * math.sqrt(R_S) * d ** 1.5
     assert f[0, 1] > f_hertz and f[1, 1] < -f_hertz      # + damping (approaching)
     np.testing.assert_array_equal(f[2], 0.0)
@@ -127,12 +138,14 @@ def test_wall_forces_vectorised_and_validated():
     levers = np.array([[0.0, -(R_S - d / 2), 0.0], [0.0, R_S - d / 2, 0.0]])
     np.testing.assert_allclose(tq[:2], np.cross(levers, f[:2]), rtol=1e-12)
     f2, tq2, h2 = wall_forces(x, v, w, R_S, M_S, hist, prm, ly, False, 1e-8, "thornton-yin")
-    np.testing.assert_array_equal(np.asarray(f2[1]), 0.0)
-    np.testing.assert_allclose(np.asarray(f2[0]), f[0], rtol=1e-14)
+    f2 = np.asarray(f2)
+    np.testing.assert_array_equal(f2[1], 0.0)
+    np.testing.assert_array_equal(f2[:, 1], 0.0)               # no top wall: its column is 0
+    np.testing.assert_allclose(f2[0].sum(axis=0), f[0], rtol=1e-14)
     assert np.all(np.asarray(h2.mode)[:, 1] == 0)
     with pytest.raises(ValueError, match="wall_hist"):
         wall_forces(x, v, w, R_S, M_S, empty_wall_history(2), prm, ly, True, 1e-8, "thornton-yin")
-    with pytest.raises(ValueError, match="model"):
+    with pytest.raises(UnknownName, match="tangential contact model 'linear'"):
         wall_forces(x, v, w, R_S, M_S, hist, prm, ly, True, 1e-8, "linear")
     with pytest.raises(ValueError, match="n_spheres"):
         empty_wall_history(-1)
@@ -179,9 +192,10 @@ def test_oblique_gross_sliding_matches_rigid_body_impulse(oblique_paper):
     q = RATIOS[SLIDING]
     dv_rigid = -MU * (1.0 + e) * V_N
     w_rigid = -5.0 * MU * (1.0 + e) * V_N / (2.0 * R_S)     # back-spin about -z
-    # the friction impulse is mu int F_n dt, the normal one int max(F_n + F_dn, 0) dt; they
-    # differ by the dashpot impulse int c(delta) d delta, zero over a closed loop up to
-    # the no-attraction clamp and discretisation (measured 2.9e-4); tolerance 1e-3
+    # the friction impulse is mu int F_n dt, the normal one int (F_n + F_dn) dt; they
+    # differ by the dashpot impulse int c(delta) d delta, zero over the closed loop of
+    # eq 2.7 as written (the overlap returns to 0), up to discretisation (measured
+    # 2.6e-5; 2.9e-4 with the no-attraction clamp); tolerance 1e-3
     np.testing.assert_allclose(o["vt"][SLIDING] - q * V_N, dv_rigid, rtol=1e-3)
     # spin: the lever is r - delta/2, not r, so w is low by a fraction between 0 and
     # delta_max / (2 r) = 1.9e-3 (measured 1.75e-3)

@@ -18,7 +18,7 @@ sphere i (tension positive: a stretched bond pulls i towards j). Sphere j gets
 the opposite force and moment, and both spheres get the couple of the shear
 force, which acts at the bond mid-point x_c.
 
-Numerical notes (see DESIGN.md "Incremental bonds rotate", "Bond contact point"):
+Numerical notes:
 
 * The velocities handed in are the leapfrog half-step ones (v_{n-1/2} dt is
   the displacement from t_{n-1} to t_n), so the deformation increments are
@@ -195,7 +195,7 @@ def bond_relative_motion(v, w, d_half, n_half):
     """Relative velocity at the bond mid-point and relative spin, split along the axis.
 
     v_rel = (v_j + w_j x (x_c - x_j)) - (v_i + w_i x (x_c - x_i)),
-    x_c - x_i = d/2, x_c - x_j = -d/2 (DESIGN "Bond contact point"), so
+    x_c - x_i = d/2, x_c - x_j = -d/2, so
     v_rel = (v_j - v_i) - ((w_i + w_j)/2) x d, evaluated on the half-step bond
     vector d_half; w_rel = w_j - w_i. Normal parts are along n_half, the rest is
     shear (v_t) or bending (w_t). Velocities in m/s, spins in rad/s.
@@ -222,7 +222,8 @@ def carry_to_bond_frame(vec, n_from, n_to, twist):
     u = n_from x n_to, c = n_from . n_to), which removes the vector's component
     along the new axis while keeping its magnitude; then a turn by the angle
     ``twist`` (rad) about ``n_to`` (Rodrigues). Any component along the new axis
-    left by rounding is removed. DESIGN "Incremental bonds rotate".
+    left by rounding is removed. Without this carry a rigidly rotating fibre would
+    build up spurious loads.
     """
     u = jnp.cross(n_from, n_to)
     c = _dot(n_from, n_to)[..., None]
@@ -289,7 +290,7 @@ def bond_forces(x, v, w, bonds: BondState, params, dt):
       x: positions at t_n, [F, n, 3] (m), each fibre unwrapped (contiguous).
       v, w: half-step velocities v_{n-1/2} (m/s), w_{n-1/2} (rad/s), [F, n, 3].
       bonds: stored loads at t_{n-1}, i.e. for the positions x - v dt.
-      params: :class:`fibrejax.params.DEMParams` (E_b, nu_b, beta_b, radius, rho used).
+      params: :class:`fibrejax.params.DEMParams` (E_b, zeta, beta_b, radius, rho used).
       dt: time step (s); v dt is the displacement increment of the last step.
 
     Returns:

@@ -9,6 +9,9 @@ Data flow of one step (all inside jit, nothing talks to the host):
 
 The step is composed at trace time from what the scene needs: no bonds for
 AR = 1, no walls for a wall-free box, no external force for a dry run.
+:func:`step_with_aux` also reports the forces of the spheres on the two walls
+(:class:`StepAux`); :func:`step` drops them. The contact history is the record
+the model's tangential contact model declares (:mod:`fibrejax.dem.tangential`).
 A long run is a host loop over jit-compiled chunks (:func:`advance`): between
 chunks it checks for neighbour-list overflow (then redoes the chunk with a
 larger list) and for non-finite values.
@@ -29,6 +32,7 @@ from . import bonds as bonds_mod
 from . import contact as contact_mod
 from . import neighbours as nb
 from . import walls as walls_mod
+from .tangential import MODE_NONE, empty_history
 from .integrate import Spheres, kinetic_energy, leapfrog_update, potential_energy
 
 MIN_SLOTS = 8  # minimum neighbour slots per sphere at allocation
@@ -42,7 +46,8 @@ class DEMState:
       spheres: positions (unwrapped: fibres stay contiguous across periodic
         boundaries), half-step velocities and angular velocities, [F, n, 3].
       bonds: accumulated bond forces and moments (bonds.py), [F, n-1, ...].
-      contacts: tangential history per neighbour slot, leading shape [N, K].
+      contacts: tangential history per neighbour slot, leading shape [N, K] (the
+        History record of the model's tangential contact model).
       walls: tangential history per sphere and wall (bottom, top), [N, 2].
       nbrs: the jax-md neighbour list (Dense, upper triangle, bonded pairs masked).
       x_ref: flat positions at the last neighbour build, [N, 3] (m).
@@ -68,12 +73,19 @@ class DEMSystem:
     spec: nb.NeighbourSpec = static()
 
 
-def make_system(model: DEMModel, radius: float, skin: float | None = None,
+def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
                 capacity_multiplier: float = 1.5) -> DEMSystem:
-    """Static system for ``model`` with spheres of ``radius`` (m).
+    """Static system for ``model`` with the spheres of ``params`` (on the host).
 
-    ``skin`` defaults to model.skin, or 0.2 sphere diameters if that is 0.
+    The neighbour spec is sized by the sphere radius ``float(params.radius)`` (m),
+    which must be concrete. ``skin`` (m) defaults to model.skin, or 0.2 sphere
+    diameters if that is 0.
     """
+    try:
+        radius = float(params.radius)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        raise ValueError("make_system needs a concrete params.radius (a host value, not a "
+                         "tracer or a batch)") from None
     if skin is None:
         skin = model.skin if model.skin > 0 else 0.4 * float(radius)
     spec = nb.make_spec(model.domain.lengths, float(radius), float(skin),
@@ -98,8 +110,8 @@ def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
     return DEMState(
         spheres=Spheres(x=x, v=v, w=w),
         bonds=bonds_mod.init_bonds(F, n, dtype=x.dtype),
-        contacts=contact_mod.empty_history(nbrs.idx.shape, dtype=x.dtype),
-        walls=walls_mod.empty_wall_history(N, dtype=x.dtype),
+        contacts=empty_history(system.model.tangential, nbrs.idx.shape, dtype=x.dtype),
+        walls=walls_mod.empty_wall_history(N, system.model.tangential, dtype=x.dtype),
         nbrs=nbrs, x_ref=x_flat, time=jnp.zeros((), x.dtype),
         n_rebuilds=jnp.zeros((), jnp.int32))
 
@@ -248,7 +260,7 @@ def pair_contact_forces(x_flat, v_flat, w_flat, idx, hist, params: DEMParams,
     if M == 0:
         z = jnp.zeros_like(x_flat)
         return z, z, hist
-    select = _near_partners(x_flat, idx, r, lengths) | (hist.mode != contact_mod.MODE_NONE)
+    select = _near_partners(x_flat, idx, r, lengths) | (hist.mode != MODE_NONE)
     running = _active_running(select)
     count = running[-1]
     size, n_chunks = _chunking(M)
@@ -273,7 +285,8 @@ def pair_contact_forces(x_flat, v_flat, w_flat, idx, hist, params: DEMParams,
         n, delta, arm, v_rel, ok = _pair_geometry(*gathered, ok, r, lengths)
         f, h_new = contact_mod.contact_force(
             n, delta, v_rel, h, R_eff=0.5 * r, m_eff=0.5 * m_f, E_eff=E_star,
-            G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential)
+            G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential,
+            normal_clamp=model.normal_clamp)
         f = jnp.where(ok[..., None], f, 0.0)
         t = jnp.cross(arm, f)  # torque on i; equals the torque on j (see module doc)
         both = jnp.concatenate([i, j])
@@ -306,7 +319,8 @@ def pair_contact_forces_all_slots(x_flat, v_flat, w_flat, idx, hist, params: DEM
     m_f = fibre_mass(params, model.n_per_fibre)
     f_ij, new_hist = contact_mod.contact_force(
         n, delta, v_rel, hist, R_eff=0.5 * r, m_eff=0.5 * m_f, E_eff=E_star,
-        G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential)
+        G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential,
+            normal_clamp=model.normal_clamp)
     f_ij = jnp.where(ok[..., None], f_ij, 0.0)
     t_ij = jnp.cross(arm, f_ij)
     force = jnp.sum(f_ij, axis=1).at[j.reshape(-1)].add(-f_ij.reshape(-1, 3))
@@ -321,7 +335,8 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params: DEMParams, mo
     Only spheres within r (1 + TOUCH_MARGIN) of a wall, or with a live wall history, are
     evaluated (compact chunks as for the pairs); the others get exactly the zero force
     and empty history of walls.wall_forces. Returns force [N, 3] (N), torque [N, 3]
-    (N m), new wall history [N, 2].
+    (N m), new wall history [N, 2], and the total force of the spheres on the bottom
+    and on the top wall [2, 3] (N), minus the sum of the walls' forces on the spheres.
     """
     N = x_flat.shape[0]
     r = params.radius
@@ -329,19 +344,19 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params: DEMParams, mo
     top = model.domain.top_wall
     m_f = fibre_mass(params, model.n_per_fibre)
     if N == 0:
-        return x_flat, x_flat, wall_hist
+        return x_flat, x_flat, wall_hist, jnp.zeros((2, 3), x_flat.dtype)
     y = x_flat[:, 1]
     reach = r * (1.0 + TOUCH_MARGIN)
     near = y < reach
     if top:
         near = near | (y > Ly - reach)
-    select = (near | jnp.any(wall_hist.mode != contact_mod.MODE_NONE, axis=1))[:, None]
+    select = (near | jnp.any(wall_hist.mode != MODE_NONE, axis=1))[:, None]
     running = _active_running(select)
     size, n_chunks = _chunking(N)
     parked = jnp.array([0.0, 0.5 * Ly, 0.0], x_flat.dtype)   # no wall reaches mid-height
 
     def compute(carry, k):
-        force, torque, h_flat = carry
+        force, torque, h_flat, load = carry
         s = _active_slots(running, running[-1], k * size, size)
         live = s < N
         sc = jnp.minimum(s, N - 1)
@@ -349,21 +364,41 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params: DEMParams, mo
         h = jax.tree_util.tree_map(lambda a: a[sc], h_flat)
         xs, vs, ws, h = jax.lax.optimization_barrier((xs, v_flat[sc], w_flat[sc], h))
         f, t, h_new = walls_mod.wall_forces(xs, vs, ws, r, m_f, h, params, Ly, top, dt,
-                                            model.tangential)
-        force = force.at[s].add(f, mode="drop")
-        torque = torque.at[s].add(t, mode="drop")
+                                            model.tangential, model.normal_clamp)
+        force = force.at[s].add(jnp.sum(f, axis=1), mode="drop")
+        torque = torque.at[s].add(jnp.sum(t, axis=1), mode="drop")
         h_flat = jax.tree_util.tree_map(lambda a, b: a.at[s].set(b, mode="drop"), h_flat, h_new)
-        return force, torque, h_flat
+        # parked (not live) entries are far from both walls: their force is exactly 0
+        return force, torque, h_flat, load - jnp.sum(f, axis=0)
 
     zero = jnp.zeros_like(x_flat)
-    return _chunked((zero, zero, wall_hist), running[-1], size, n_chunks, compute)
+    return _chunked((zero, zero, wall_hist, jnp.zeros((2, 3), x_flat.dtype)), running[-1], size,
+                    n_chunks, compute)
+
+
+@pytree_dataclass
+class StepAux:
+    """What a DEM step reports besides the new state (:func:`step_with_aux`).
+
+    Attributes:
+      bottom_wall_force: total force the spheres exert on the bottom wall y = 0, (3,) (N).
+      top_wall_force: total force the spheres exert on the top wall y = Ly, (3,) (N);
+        zero without a top wall.
+    Both are contact forces at the positions x_n of the step (leapfrog), zero when the
+    model has no walls.
+    """
+
+    bottom_wall_force: jnp.ndarray
+    top_wall_force: jnp.ndarray
 
 
 def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ext=None):
     """Force and torque on every sphere ([F, n, 3]) and the updated histories.
 
     Sum of contacts, walls, bonds, gravity m_s g and an optional external force
-    f_ext [F, n, 3] (N) such as the gas force of eq 2.13 (eqs 2.5-2.6).
+    f_ext [F, n, 3] (N) such as the gas force of eq 2.13 (eqs 2.5-2.6). Returns
+    (force, torque, contacts, walls, bonds, wall_load) with wall_load [2, 3] (N) the
+    force of the spheres on the bottom and on the top wall.
     """
     model = system.model
     sph = state.spheres
@@ -372,8 +407,9 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
     force, torque, contacts = pair_contact_forces(
         x, v, w, state.nbrs.idx, state.contacts, params, model, dt)
     walls = state.walls
+    wall_load = jnp.zeros((2, 3), x.dtype)
     if model.walls:
-        fw, tw, walls = wall_contact_forces(x, v, w, state.walls, params, model, dt)
+        fw, tw, walls, wall_load = wall_contact_forces(x, v, w, state.walls, params, model, dt)
         force, torque = force + fw, torque + tw
     force, torque = force.reshape(shape), torque.reshape(shape)
     bonds = state.bonds
@@ -383,7 +419,12 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
     force = force + params.sphere_mass * params.gravity
     if f_ext is not None:
         force = force + f_ext
-    return force, torque, contacts, walls, bonds
+    return force, torque, contacts, walls, bonds, wall_load
+
+
+def _empty_table(hist, shape):
+    """An all-zero record with the structure of ``hist`` (any History) and leading ``shape``."""
+    return jax.tree_util.tree_map(lambda a: jnp.zeros(tuple(shape) + a.shape[2:], a.dtype), hist)
 
 
 def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
@@ -392,7 +433,7 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
 
     def rebuild(s):
         nbrs = nb.rebuild(x_flat, s.nbrs, system.spec)
-        empty = contact_mod.empty_history(nbrs.idx.shape, dtype=x_flat.dtype)
+        empty = _empty_table(s.contacts, nbrs.idx.shape)
         hist = nb.carry_history(s.nbrs.idx, s.contacts, nbrs.idx, empty)
         return s.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat, n_rebuilds=s.n_rebuilds + 1)
 
@@ -400,14 +441,23 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
                         rebuild, lambda s: s, state)
 
 
-def step(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ext=None) -> DEMState:
-    """One DEM step of length dt (s) (eqs 2.5-2.6 with all forces)."""
+def step_with_aux(state: DEMState, system: DEMSystem, params: DEMParams, dt,
+                  f_ext=None) -> tuple[DEMState, StepAux]:
+    """One DEM step of length dt (s) (eqs 2.5-2.6 with all forces) and its :class:`StepAux`
+    (the forces of the spheres on the walls, for observers and momentum budgets)."""
     state = maybe_rebuild(state, system)
-    force, torque, contacts, walls, bonds = total_forces(state, system, params, dt, f_ext)
+    force, torque, contacts, walls, bonds, load = total_forces(state, system, params, dt, f_ext)
     spheres = leapfrog_update(state.spheres, force, torque, params.sphere_mass,
                               params.sphere_inertia, dt)
-    return state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
-                         time=state.time + dt)
+    new = state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
+                        time=state.time + dt)
+    return new, StepAux(bottom_wall_force=load[0], top_wall_force=load[1])
+
+
+def step(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ext=None) -> DEMState:
+    """One DEM step of length dt (s) (eqs 2.5-2.6 with all forces): :func:`step_with_aux`
+    without its aux (XLA removes the unused outputs)."""
+    return step_with_aux(state, system, params, dt, f_ext)[0]
 
 
 # --------------------------------------------------------------------------- energies
@@ -454,7 +504,7 @@ def regrow(state: DEMState, system: DEMSystem, factor: float = 1.5) -> DEMState:
     want = max(int(np.ceil(old_k * factor)), int(np.ceil(fresh.max_occupancy * factor)),
                old_k + 2)
     nbrs = nb.allocate(x_flat, system.spec, extra_capacity=want - fresh.max_occupancy)
-    empty = contact_mod.empty_history(nbrs.idx.shape, dtype=x_flat.dtype)
+    empty = _empty_table(state.contacts, nbrs.idx.shape)
     hist = nb.carry_history(state.nbrs.idx, state.contacts, nbrs.idx, empty)
     return state.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat)
 
@@ -473,7 +523,7 @@ def with_table_capacity(state: DEMState, slots: int, cell_capacity) -> DEMState:
     N = state.nbrs.idx.shape[0]
     nbrs = dataclasses.replace(state.nbrs, idx=jnp.full((N, slots), N, state.nbrs.idx.dtype),
                                max_occupancy=slots, cell_list_capacity=cell_capacity)
-    hist = contact_mod.empty_history((N, slots), dtype=state.spheres.x.dtype)
+    hist = _empty_table(state.contacts, (N, slots))
     return state.replace(nbrs=nbrs, contacts=hist)
 
 

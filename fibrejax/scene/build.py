@@ -39,7 +39,7 @@ def params_from_config(cfg: dict) -> DEMParams:
     d = sphere_diameter(cfg)
     return DEMParams.create(
         radius=d / 2.0, rho=m["rho"], E_c=m["E_c"], nu_c=m["nu"], mu=m["mu"],
-        mu_wall=m["mu_wall"], beta_c=m["beta_c"], E_b=m["E_b"], nu_b=m["zeta"],
+        mu_wall=m["mu_wall"], beta_c=m["beta_c"], E_b=m["E_b"], zeta=m["zeta"],
         beta_b=m["beta_b"], gravity=(0.0, -cfg["domain"]["gravity"], 0.0))
 
 
@@ -78,7 +78,7 @@ def build_scene(cfg: dict) -> Scene:
     params = params_from_config(cfg)
     model = model_from_config(cfg)
     d = sphere_diameter(cfg)
-    system = dem.make_system(model, d / 2.0, skin=model.skin)
+    system = dem.make_system(model, params, skin=model.skin)
     dt = choose_time_step(params, model.has_bonds, fraction=cfg["dem"]["dt_fraction"],
                           dt=cfg["dem"]["dt"] or None)
     dom = cfg["domain"]

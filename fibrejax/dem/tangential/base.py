@@ -1,0 +1,124 @@
+"""What every tangential contact model shares: its history record and its update.
+
+A model is a :class:`TangentialModel` subclass registered in
+``fibrejax.dem.tangential.TANGENTIAL_MODELS``. It DECLARES THE HISTORY IT
+CARRIES: ``History`` is a pytree dataclass of per-contact-slot arrays with
+leading shape [...] (one record per neighbour slot or wall slot), built from
+:func:`vector`, :func:`scalar` and :func:`code` fields, and it must have the
+integer field ``mode``: 0 (:data:`MODE_NONE`) means "no contact" (an empty
+record, all zeros), any other value a live contact. The DEM selects the slots to
+evaluate by ``hist.mode != MODE_NONE`` and carries every leaf of the record
+across neighbour-list rebuilds by partner id, whatever the model.
+
+The model's ``update`` advances the tangential spring by one step of a contact
+that is touching; :func:`fibrejax.dem.contact.contact_force` adds the damping of
+eq 2.8, caps the total at mu F_n and empties the record where the contact is open.
+
+Conventions as in :mod:`fibrejax.dem.contact` (SI): ``n`` the unit normal from
+sphere i toward its partner, the displacement increment of a step ``v_t dt``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+
+from ...precision import real_dtype
+from ..vectors import dot, safe_norm, unit
+
+MODE_NONE = 0  # the ``mode`` of an empty record: no contact
+
+
+# --------------------------------------------------------------------------
+# history fields
+# --------------------------------------------------------------------------
+def vector(doc: str = ""):
+    """A history field of 3-vectors, [..., 3], real."""
+    return dataclasses.field(metadata={"trailing": (3,), "integer": False, "doc": doc})
+
+
+def scalar(doc: str = ""):
+    """A history field of scalars, [...], real."""
+    return dataclasses.field(metadata={"trailing": (), "integer": False, "doc": doc})
+
+
+def code(doc: str = ""):
+    """A history field of integer codes, [...], int32 (the ``mode`` field)."""
+    return dataclasses.field(metadata={"trailing": (), "integer": True, "doc": doc})
+
+
+def empty_record(history_cls, shape, dtype=None):
+    """An all-zero ("no contact") record of ``history_cls`` with leading shape ``shape``."""
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    dtype = real_dtype() if dtype is None else dtype
+    leaves = {}
+    for f in dataclasses.fields(history_cls):
+        kind = jnp.int32 if f.metadata["integer"] else dtype
+        leaves[f.name] = jnp.zeros(shape + tuple(f.metadata["trailing"]), kind)
+    return history_cls(**leaves)
+
+
+# --------------------------------------------------------------------------
+# tangential-plane operations
+# --------------------------------------------------------------------------
+def carry_to_tangent_plane(vec, n):
+    """Turn a stored tangential vector into the current tangent plane.
+
+    Removes the component along the current normal ``n`` and restores the
+    original magnitude, so that a rigid rotation of the contact neither creates
+    nor destroys tangential force (a first-order rotation of the vector with the
+    contact normal). A vector that has become parallel to ``n`` is lost (zero).
+    The spin of the pair about ``n`` is not applied (its effect on the force is
+    of the order of the twist angle per step).
+    """
+    projected = vec - dot(vec, n)[..., None] * n
+    return unit(projected) * safe_norm(vec)[..., None]
+
+
+def coulomb_cap(vec, limit):
+    """Coulomb's law: scale tangential vectors longer than ``limit`` (N) back to ``limit``.
+
+    Returns (capped vector, sliding mask).
+    """
+    mag = safe_norm(vec)
+    sliding = mag > limit
+    scale = jnp.where(sliding, limit / jnp.where(sliding, mag, 1.0), 1.0)
+    return vec * scale[..., None], sliding
+
+
+# --------------------------------------------------------------------------
+# the model interface
+# --------------------------------------------------------------------------
+class TangentialModel:
+    """A tangential contact model: the ``History`` it carries and its ``update``."""
+
+    name: str = ""
+    History: type = None
+
+    @classmethod
+    def empty(cls, shape, dtype=None):
+        """An all-zero ("no contact") History with leading shape ``shape``."""
+        return empty_record(cls.History, shape, dtype)
+
+    @staticmethod
+    def update(hist, n, ddelta, a, F_n, mu, G_eff):
+        """One step of the tangential spring of a touching contact.
+
+        Args:
+          hist: the slot's History of the last step (empty for a new contact).
+          n: current unit normal from i toward the partner, [..., 3].
+          ddelta: tangential displacement increment v_t dt of i's contact point
+            relative to the partner's, [..., 3] (m).
+          a: contact radius sqrt(R* delta) (m); F_n: elastic (Hertz) normal force (N).
+          mu: friction coefficient; G_eff: G* (Pa).
+
+        Returns:
+          (spring force on i [..., 3] (N), within mu F_n; tangent stiffness K_t (N/m)
+          of the step for eq 2.8, 0 while sliding; the new History with a mode that
+          is not MODE_NONE).
+        """
+        raise NotImplementedError
+
+
+__all__ = ["MODE_NONE", "vector", "scalar", "code", "empty_record", "carry_to_tangent_plane",
+           "coulomb_cap", "TangentialModel"]
