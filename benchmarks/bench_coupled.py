@@ -42,9 +42,10 @@ def main():
 
     from fibrejax.cfd import GasParams, Grid, gas_step
     from fibrejax.coupling.drag import DiFeliceParams
-    from fibrejax.coupling.step import (bed_geometry, choose_gas_time_step, choose_substeps,
-                                        coupled_step, dem_substeps, gas_force_with_coefficient,
-                                        implicit_drag, init_coupled, make_coupled_system)
+    from fibrejax.coupling.exchange import bed_geometry, gas_force_with_coefficient, implicit_drag
+    from fibrejax.coupling.step import coupled_step, dem_substeps, init_coupled
+    from fibrejax.coupling.system import make_coupled_system
+    from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps
     from fibrejax.dem import system as dem
     from fibrejax.dem.timestep import choose_time_step
     from fibrejax.params import DEMModel, DEMParams, Domain
@@ -74,7 +75,7 @@ def main():
         x = insert_fibres(n_sph, 1, d, L, insert_height=0.45 * L[1], seed=1)
         model = DEMModel(n_fibres=n_sph, n_per_fibre=1, domain=Domain(lengths=L, top_wall=True))
         params = DEMParams.create(radius=d / 2, E_c=args.E_c)
-        system = dem.make_system(model, d / 2)
+        system = dem.make_system(model, params)
         dstate = dem.init_state(system, jnp.asarray(x))
         gp = GasParams.create(U_in=0.5)
         dfp = DiFeliceParams.create()
@@ -103,7 +104,7 @@ def main():
             gm = bed_geometry(xf, d / 2, grid)
             o = implicit_drag(g, gm, vf, d / 2, gp, grid, "di_felice", dfp)
             f, _ = gas_force_with_coefficient(g, gm.weights, o.eps, o.coefficient, vf, d / 2, gp,
-                                              grid)
+                                              grid, csys.gas_bc(gp))
             return f, o.beta_face, o.vs_face, gm.eps_f
 
         @jax.jit

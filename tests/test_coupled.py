@@ -1,4 +1,5 @@
-"""The two-clock coupled DEM-CFD step (fibrejax.coupling.step).
+"""The two-clock coupled DEM-CFD step (fibrejax.coupling: system, exchange, step, timestep,
+run) and the fixed-bed experiment (fibrejax.experiments.fixed_bed).
 
 Independent references: the single-sphere terminal velocity of the Di Felice /
 Dallavalle drag balance; Ergun's (1952) packed-bed law at the measured porosity
@@ -20,18 +21,19 @@ from fibrejax import analysis
 from fibrejax.cfd import GasParams, Grid, viscous_term
 from fibrejax.cfd.projection import gas_step, gas_time_step, initial_gas_state
 from fibrejax.config import validate
-from fibrejax.coupling.drag import (DiFeliceParams, GidaspowParams, drag_law, terminal_velocity,
+from fibrejax.coupling.drag import (DRAG_LAWS, DiFeliceParams, GidaspowParams, terminal_velocity,
                                     uniform_bed_pressure_gradient)
 from fibrejax.coupling.mapping import (coupling_weights, face_control_volumes,
                                        interpolate_cells_to_spheres,
                                        interpolate_faces_to_spheres)
-from fibrejax.coupling.step import (advance_coupled, bed_geometry, choose_gas_time_step,
-                                    choose_substeps, coupled_step, coupled_step_with_exchange,
-                                    drag_relaxation_time, fixed_bed_pressure_drop,
-                                    gas_pressure_gradient, implicit_drag,
-                                    init_coupled, make_coupled_system, run_coupled)
+from fibrejax.coupling.exchange import bed_geometry, gas_pressure_gradient, implicit_drag
+from fibrejax.coupling.run import advance_coupled, run_coupled
+from fibrejax.coupling.step import coupled_step, coupled_step_with_exchange, init_coupled
+from fibrejax.coupling.system import make_coupled_system
+from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps, drag_relaxation_time
 from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
+from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop
 from fibrejax.params import DEMModel, DEMParams, Domain
 from fibrejax.scene.build import build_scene
 from fibrejax.scene.protocols import deposit
@@ -68,8 +70,9 @@ def _bed_dt(grid, U_max, eps):
 
 
 def _di_felice_over_ergun(U, eps, d):
-    fn, p = drag_law("di_felice")
-    return float(uniform_bed_pressure_gradient(fn, p, U, eps, d, RHO_G, MU_AIR)
+    law = DRAG_LAWS.get("di_felice")
+    p = law.default_params()
+    return float(uniform_bed_pressure_gradient(law, p, U, eps, d, RHO_G, MU_AIR)
                  / analysis.ergun_pressure_gradient(U, eps, d, RHO_G, MU_AIR))
 
 
@@ -317,7 +320,7 @@ def settling():
     grid = Grid((8, 12, 8), L)
     model = DEMModel(n_fibres=1, n_per_fibre=1, domain=Domain(lengths=L, top_wall=True))
     params = DEMParams.create(radius=d / 2, rho=rho_s, E_c=4.4e3)   # soft: it never touches
-    system = dem.make_system(model, d / 2)
+    system = dem.make_system(model, params)
     x0 = jnp.array([[[0.53 * L[0], L[1] - 2.5 * h, 0.52 * L[2]]]])
     gp = GasParams.create(mu_g=mu, U_in=0.0)
     dt_gas = choose_gas_time_step(grid, gp, 1.5 * float(terminal_velocity(d, rho_s, RHO_G, mu, G)),
@@ -379,8 +382,9 @@ def test_momentum_exchange_is_exact_in_a_coupled_step(settling):
     s, ex, grid, gp = S["state"], S["exchange"], S["grid"], S["gp"]
     vols = face_control_volumes(grid)
     gas = s.gas
-    gp_f = gas_pressure_gradient(gas, grid, gp)     # incl. the inlet half cell's balance
-    tau_f = viscous_term(gas, grid, gp)
+    bc = S["csys"].gas_bc(gp)
+    gp_f = gas_pressure_gradient(gas, grid, bc)     # incl. the inlet half cell's balance
+    tau_f = viscous_term(gas, grid, gp, bc)
     assert min(float(e.min()) for e in ex.eps_f) > S["csys"].eps_min   # no clipping: split exact
     F = np.asarray(ex.force)
     np.testing.assert_array_equal(np.asarray(s.gas_force).reshape(-1, 3), F)
@@ -433,8 +437,8 @@ def _small_bed_scene(n=24, seed=5):
         if all(np.linalg.norm(p - q) > 1.05 * d for q in pts):
             pts.append(p)
     model = DEMModel(n_fibres=n, n_per_fibre=1, domain=Domain(lengths=L, top_wall=True))
-    system = dem.make_system(model, d / 2)
     params = DEMParams.create(radius=d / 2, E_c=4.4e6)
+    system = dem.make_system(model, params)
     state = dem.init_state(system, jnp.asarray(np.array(pts))[:, None, :])
     return system, params, state, Grid((3, 4, 3), L)
 
@@ -447,7 +451,7 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
     n_sub = choose_substeps(dt_gas, choose_time_step(params, False))
     # frozen: no DEM in the program; the DEM state is returned untouched (the very input
     # variables) and no DEM-only parameter is used at all
-    csys = make_coupled_system(system, grid, n_sub=n_sub, frozen=True)
+    csys = make_coupled_system(system, grid, n_sub=n_sub, frozen_bed=True)
     state = init_coupled(dstate, csys, params, gp)
     jaxpr = jax.make_jaxpr(lambda s, p: coupled_step(s, csys, p, gp, dfp, dt_gas))(
         state, params).jaxpr
@@ -458,7 +462,7 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
         assert vout is vin
     used = {v for e in jaxpr.eqns for v in e.invars if isinstance(v, jex.core.Var)}
     p_vars = dict(zip(params.__dataclass_fields__, jaxpr.invars[n_state:]))
-    for name in ("rho", "E_c", "nu_c", "mu", "mu_wall", "beta_c", "E_b", "nu_b", "beta_b",
+    for name in ("rho", "E_c", "nu_c", "mu", "mu_wall", "beta_c", "E_b", "zeta", "beta_b",
                  "gravity"):
         assert p_vars[name] not in used, name
     assert p_vars["radius"] in used                     # the porosity needs the sphere size
@@ -487,6 +491,33 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
     assert _primitives(jaxpr) >= {"custom_linear_solve", "fft"}    # (the frozen one has gas)
 
 
+def test_coupled_system_carries_its_gas_boundary_conditions():
+    # The CoupledSystem's inlet/outlet kinds reach every gas call of the coupling: a closed
+    # box (wall outlet, U_in = 0) starts with zero-mean pressure and keeps its lid shut and
+    # its mean pressure at 0 through a coupled step; the default pressure outlet holds
+    # p = p_out = 0 on the outlet plane instead (hydrostatic: the top cell is rho_g g dy/2
+    # above it).
+    system, params, dstate, grid = _small_bed_scene()
+    gp = GasParams.create(U_in=0.0)
+    dfp = DiFeliceParams.create()
+    closed = make_coupled_system(system, grid, frozen_bed=True, outlet="wall",
+                                 inlet_tangential="slip")
+    bc = closed.gas_bc(gp)
+    assert (bc.outlet, bc.inlet_tangential, bc.closed) == ("wall", "slip", True)
+    assert float(bc.U_in) == float(gp.U_in)          # U_in stays traced in GasParams
+    head = RHO_G * G * grid.lengths[1]
+    for csys in (closed, make_coupled_system(system, grid, frozen_bed=True)):
+        state = init_coupled(dstate, csys, params, gp)
+        state = coupled_step(state, csys, params, gp, dfp, 1e-3)
+        p = np.asarray(state.gas.p)
+        if csys.outlet == "wall":
+            assert abs(p.mean()) < 1e-10 * head
+            np.testing.assert_array_equal(np.asarray(state.gas.v)[:, -1, :], 0.0)
+        else:
+            dy = grid.lengths[1] / grid.shape[1]
+            np.testing.assert_allclose(p[:, -1, :], RHO_G * G * dy / 2, rtol=1e-3)
+
+
 # ----------------------------------------------------------------------------------------------
 # the two clocks: sub-steps, gas step choice, refusals
 # ----------------------------------------------------------------------------------------------
@@ -510,7 +541,8 @@ def test_two_clock_helpers_and_refusals():
     assert light == pytest.approx(min(gas_only, 0.2 * tau_l), rel=1e-12) and light < gas_only
     # refusals name the parameter
     model = DEMModel(n_fibres=1, n_per_fibre=1, domain=Domain(lengths=(0.02, 0.02, 0.02)))
-    system = dem.make_system(model, 1e-3)
+    params = DEMParams.create(radius=1e-3)
+    system = dem.make_system(model, params)
     with pytest.raises(ValueError, match="dt_dem"):
         choose_substeps(1e-3, 0.0)
     with pytest.raises(ValueError, match="drag"):
@@ -521,12 +553,15 @@ def test_two_clock_helpers_and_refusals():
         make_coupled_system(system, grid, n_sub=0)
     with pytest.raises(ValueError, match="grid.lengths"):
         make_coupled_system(system, Grid((4, 4, 4), (0.02, 0.03, 0.02)))
-    with pytest.raises(ValueError, match="frozen"):
-        make_coupled_system(system, None, frozen=True)
+    with pytest.raises(ValueError, match="frozen_bed"):
+        make_coupled_system(system, None, frozen_bed=True)
+    with pytest.raises(ValueError, match="outlet"):
+        make_coupled_system(system, grid, outlet="open")
+    with pytest.raises(ValueError, match="inlet_tangential"):
+        make_coupled_system(system, grid, inlet_tangential="free")
     with pytest.raises(ValueError, match="relaxation_fraction"):
         choose_gas_time_step(grid, gp, 1.0, 1e-3, 500.0, relaxation_fraction=3.0)
     csys = make_coupled_system(system, grid)
-    params = DEMParams.create(radius=1e-3)
     state = init_coupled(dem.init_state(system, jnp.full((1, 1, 3), 0.01)), csys, params, gp)
     with pytest.raises(ValueError, match="record_every"):
         run_coupled(state, csys, params, gp, DiFeliceParams.create(), 1e-4, 10, 3)
@@ -569,7 +604,8 @@ def test_coupled_packed_bed_below_u_mf_stays_packed(shallow_bed):
     vols = face_control_volumes(grid)
     F = np.asarray(ex.force)
     scale = np.abs(F).sum()
-    gp_f, tau_f = gas_pressure_gradient(out.gas, grid, gp), viscous_term(out.gas, grid, gp)
+    bc = csys.gas_bc(gp)
+    gp_f, tau_f = gas_pressure_gradient(out.gas, grid, bc), viscous_term(out.gas, grid, gp, bc)
     for a in range(3):
         gas_side = float(jnp.sum(vols[a] * (ex.beta_face[a] * (out.gas.velocity[a] - ex.vs_face[a])
                                             + (1 - ex.eps_f[a]) * (tau_f[a] - gp_f[a]))))

@@ -13,9 +13,11 @@ import pytest
 from scipy.optimize import brentq
 
 from fibrejax.coupling.drag import (
-    DRAG_LAWS, DiFeliceParams, GidaspowParams, di_felice_coefficient, drag_force, drag_law,
-    gidaspow_coefficient, terminal_velocity, uniform_bed_pressure_gradient,
+    DRAG_LAWS, DiFelice, DiFeliceParams, Gidaspow, GidaspowParams, constants,
+    di_felice_coefficient, drag_force, gidaspow_coefficient, terminal_velocity,
+    uniform_bed_pressure_gradient,
 )
+from fibrejax.registry import UnknownName
 
 RHO_G, MU_G = 1.205, 1.81e-5        # air at 20 C
 D_S = 2.184e-3                      # AR = 6 fibre element (Table 1)
@@ -50,15 +52,16 @@ def test_di_felice_single_sphere_is_dallavalle():
     speeds = np.logspace(-5, 2.3, 12)
     dirs = rng.normal(size=(12, 3))
     u = speeds[:, None] * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-    fn, p = drag_law("di_felice")
-    got = np.asarray(drag_force(fn, p, jnp.asarray(u), 1.0, D_S, RHO_G, MU_G))
+    law = DRAG_LAWS.get("di_felice")
+    p = law.default_params()
+    got = np.asarray(drag_force(law, p, jnp.asarray(u), 1.0, D_S, RHO_G, MU_G))
     ref = dallavalle_force(u, D_S, RHO_G, MU_G)
     # float64 algebra rearranged ((c0 sqrt|s| + c1 sqrt(nu/d))^2 vs C_D |s|): round-off ~1e-15
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
 
     # eps < 1: the literal eq 2.17 (the regular rewrite must not change the value)
     for eps in (0.4, 0.55, 0.7, 0.9):
-        got = np.asarray(drag_force(fn, p, jnp.asarray(u), eps, D_S, RHO_G, MU_G))
+        got = np.asarray(drag_force(law, p, jnp.asarray(u), eps, D_S, RHO_G, MU_G))
         np.testing.assert_allclose(got, di_felice_force_by_hand(u, eps, D_S, RHO_G, MU_G), rtol=1e-12)
 
 
@@ -97,14 +100,15 @@ def test_terminal_velocity_gradient_matches_fd():
     assert g < 0  # more viscous drag -> slower settling
 
 
-@pytest.mark.parametrize("law", ["di_felice", "gidaspow"])
+@pytest.mark.parametrize("name", ["di_felice", "gidaspow"])
 @pytest.mark.parametrize("eps", [0.45, 0.9, 1.0])
-def test_zero_slip_value_and_gradients_are_finite(law, eps):
-    fn, p = drag_law(law)
+def test_zero_slip_value_and_gradients_are_finite(name, eps):
+    law = DRAG_LAWS.get(name)
+    p = law.default_params()
     zero = jnp.zeros(3)
-    c0 = fn(p, zero, eps, D_S, RHO_G, MU_G)
+    c0 = law.coefficient(p, zero, eps, D_S, RHO_G, MU_G)
     # Stokes-like limits computed by hand
-    if law == "di_felice":
+    if name == "di_felice":
         ref = np.pi / 8 * 4.8 ** 2 * MU_G * D_S * eps ** -3.7
     elif eps < 0.8:   # Ergun viscous term, C_s = V_s/eps * 150 (1-eps) mu/(eps d^2)
         ref = np.pi * D_S ** 3 / 6 / eps * 150 * (1 - eps) * MU_G / (eps * D_S ** 2)
@@ -113,7 +117,7 @@ def test_zero_slip_value_and_gradients_are_finite(law, eps):
     assert float(c0) == pytest.approx(ref, rel=1e-12)
 
     # Jacobian of F = C_s s at s = 0 is C_s(0) I exactly, forward and reverse mode
-    force = lambda s: drag_force(fn, p, s, eps, D_S, RHO_G, MU_G)
+    force = lambda s: drag_force(law, p, s, eps, D_S, RHO_G, MU_G)
     for jac in (jax.jacfwd(force)(zero), jax.jacrev(force)(zero)):
         np.testing.assert_allclose(np.asarray(jac), ref * np.eye(3), rtol=1e-12, atol=0)
     # ... and is continuous: at |s| = 1e-10 m/s within 1e-3 (the C_s - C_s(0) ~ sqrt|s| term)
@@ -122,7 +126,7 @@ def test_zero_slip_value_and_gradients_are_finite(law, eps):
                                atol=1e-3 * ref)
 
     # gradients of C_s w.r.t. slip, porosity, gas properties, diameter and law leaves: finite
-    grads = jax.grad(lambda s, e, r, m, d, pp: fn(pp, s, e, d, r, m), argnums=(0, 1, 2, 3, 4, 5))(
+    grads = jax.grad(lambda s, e, r, m, d, pp: law.coefficient(pp, s, e, d, r, m), argnums=(0, 1, 2, 3, 4, 5))(
         zero, jnp.asarray(eps), jnp.asarray(RHO_G), jnp.asarray(MU_G), jnp.asarray(D_S), p)
     for leaf in jax.tree_util.tree_leaves(grads):
         assert np.all(np.isfinite(np.asarray(leaf)))
@@ -151,10 +155,11 @@ def test_di_felice_param_gradients_match_fd(speed, eps):
 
 
 def test_gidaspow_reproduces_ergun_and_wen_yu_pressure_gradient():
-    fn, p = drag_law("gidaspow")
+    law = DRAG_LAWS.get("gidaspow")
+    p = law.default_params()
     for eps in (0.36, 0.45, 0.6, 0.75):
         for U in (1e-3, 0.1, 1.0, 3.0):
-            got = float(uniform_bed_pressure_gradient(fn, p, U, eps, D_S, RHO_G, MU_G))
+            got = float(uniform_bed_pressure_gradient(law, p, U, eps, D_S, RHO_G, MU_G))
             # exact algebra: the coefficient must reproduce Ergun to round-off
             assert got == pytest.approx(ergun_by_hand(U, eps, D_S, RHO_G, MU_G), rel=1e-12)
     for eps in (0.8, 0.9, 0.99):
@@ -165,7 +170,7 @@ def test_gidaspow_reproduces_ergun_and_wen_yu_pressure_gradient():
             re = eps * RHO_G * D_S * u / MU_G
             cd = 24 / re * (1 + 0.15 * re ** 0.687) if re < 1000 else 0.44
             beta = 0.75 * cd * eps * (1 - eps) * RHO_G * u / D_S * eps ** -2.65
-            got = float(uniform_bed_pressure_gradient(fn, p, U, eps, D_S, RHO_G, MU_G))
+            got = float(uniform_bed_pressure_gradient(law, p, U, eps, D_S, RHO_G, MU_G))
             assert got == pytest.approx(beta * u / eps, rel=1e-12)
 
 
@@ -177,18 +182,19 @@ def test_di_felice_vs_ergun_in_uniform_bed():
     independent fits to bed data; a ratio outside [0.3, 1.5] over eps 0.4-0.7 and
     Re 0.1-1000 would mean a wrong voidage exponent or a lost factor of eps.
     """
-    fn, p = drag_law("di_felice")
+    law = DRAG_LAWS.get("di_felice")
+    p = law.default_params()
     eps_list = np.array([0.4, 0.5, 0.6, 0.7])
     re_list = np.array([0.1, 1.0, 10.0, 100.0, 1000.0])
     table = np.zeros((eps_list.size, re_list.size))
     for i, eps in enumerate(eps_list):
         for j, re in enumerate(re_list):
             U = re * MU_G / (RHO_G * D_S)   # Re of eq 2.19 = rho d eps |U/eps| / mu = rho d U / mu
-            table[i, j] = float(uniform_bed_pressure_gradient(fn, p, U, eps, D_S, RHO_G, MU_G)) / \
+            table[i, j] = float(uniform_bed_pressure_gradient(law, p, U, eps, D_S, RHO_G, MU_G)) / \
                 ergun_by_hand(U, eps, D_S, RHO_G, MU_G)
         # Re = 1e-14: leading correction 2 (c0/c1) sqrt(Re) = 2.6e-8; chi dip, Ergun inertia ~0
         U0 = 1e-14 * MU_G / (RHO_G * D_S)
-        low = float(uniform_bed_pressure_gradient(fn, p, U0, eps, D_S, RHO_G, MU_G)) / \
+        low = float(uniform_bed_pressure_gradient(law, p, U0, eps, D_S, RHO_G, MU_G)) / \
             ergun_by_hand(U0, eps, D_S, RHO_G, MU_G)
         assert low == pytest.approx(0.75 * 4.8 ** 2 / (150 * (1 - eps)) * eps ** (2 - 3.7), rel=1e-6)
     print("\nDi Felice / Ergun, rows eps =", eps_list, "cols Re =", re_list)
@@ -198,15 +204,29 @@ def test_di_felice_vs_ergun_in_uniform_bed():
 
 def test_registry_and_parameter_pytrees():
     assert set(DRAG_LAWS) >= {"di_felice", "gidaspow", "ergun_wen_yu"}
-    fn, p = drag_law("di_felice")
-    assert fn is di_felice_coefficient and isinstance(p, DiFeliceParams)
-    assert len(jax.tree_util.tree_leaves(p)) == 5
-    fn2, p2 = drag_law("ergun_wen_yu")
-    assert fn2 is gidaspow_coefficient and isinstance(p2, GidaspowParams)
-    with pytest.raises(ValueError, match="drag law must be one of"):
-        drag_law("stokes_typo")
+    law = DRAG_LAWS.get("di_felice")
+    p = law.default_params()
+    assert law is DiFelice and law.coefficient is di_felice_coefficient
+    assert isinstance(p, DiFeliceParams) and len(jax.tree_util.tree_leaves(p)) == 5
+    law2 = DRAG_LAWS.get("ergun_wen_yu")        # a second name of the same law
+    p2 = law2.default_params()
+    assert law2 is Gidaspow and law2.coefficient is gidaspow_coefficient
+    assert isinstance(p2, GidaspowParams)
+    with pytest.raises(UnknownName, match="unknown drag law 'stokes_typo'; registered: di_felice"):
+        DRAG_LAWS.get("stokes_typo")
+    # every constant documents its unit and allowed range, and the range is enforced
+    for name in DRAG_LAWS:
+        for key, info in constants(DRAG_LAWS.get(name).Params).items():
+            assert info["unit"] == "1" and info["doc"], (name, key)
+            lo, hi = info["range"]
+            assert lo <= info["default"] <= hi, (name, key)
+    assert constants(DiFeliceParams)["c0"]["default"] == 0.63
+    with pytest.raises(ValueError, match="eps_switch"):
+        GidaspowParams.create(eps_switch=1.5)
+    with pytest.raises(TypeError, match="c2"):
+        DiFeliceParams.create(c2=1.0)
     # a sweep over c1 with vmap: C_s at zero slip is proportional to c1^2 (Stokes-like limit)
     c1s = jnp.array([4.0, 4.8, 6.0])
-    sweep = jax.vmap(lambda c1: fn(p.replace(c1=c1), jnp.zeros(3), 0.5, D_S, RHO_G, MU_G))(c1s)
+    sweep = jax.vmap(lambda c1: law.coefficient(p.replace(c1=c1), jnp.zeros(3), 0.5, D_S, RHO_G, MU_G))(c1s)
     np.testing.assert_allclose(np.asarray(sweep) / np.asarray(c1s) ** 2,
                                np.pi / 8 * MU_G * D_S * 0.5 ** -3.7, rtol=1e-12)

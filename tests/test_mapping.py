@@ -11,9 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fibrejax.coupling.drag import drag_law
+from fibrejax.coupling.drag import DRAG_LAWS
+from fibrejax.coupling.kernels import KERNELS
+from fibrejax.registry import UnknownName
 from fibrejax.coupling.mapping import (
-    KERNELS, cell_volume, coupling_weights, face_control_volumes, interpolate_cells_to_spheres,
+    cell_volume, coupling_weights, face_control_volumes, interpolate_cells_to_spheres,
     interpolate_faces_to_spheres, porosity_cells, porosity_faces, solid_fraction_cells,
     solid_fraction_faces, sphere_gas_forces, sphere_volume, spread_spheres_to_faces,
 )
@@ -56,7 +58,7 @@ def _scattered_spheres(n=120, seed=0):
     return jnp.asarray(np.concatenate([x, special]))
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("kernel", KERNELS.names())
 def test_volume_conserved_cells_and_faces(kernel):
     x = _scattered_spheres()
     n = x.shape[0]
@@ -92,7 +94,7 @@ def test_periodic_stencil_by_hand():
     assert got[(0, 2, 1)] == pytest.approx(0.4, abs=1e-14)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("kernel", KERNELS.names())
 def test_uniform_lattice_bed_has_uniform_porosity_up_to_the_walls(kernel):
     # 8 spheres per cell on the sub-lattice (1/4, 3/4) h: the exact local solid fraction
     # is 8 V_s / V_cell everywhere; mirror folding and the half control volumes of the
@@ -107,7 +109,7 @@ def test_uniform_lattice_bed_has_uniform_porosity_up_to_the_walls(kernel):
         np.testing.assert_allclose(np.asarray(f), phi, rtol=1e-12)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("kernel", KERNELS.names())
 def test_interpolation_of_linear_fields_is_exact(kernel):
     dx, dy, dz = h = [l / n for l, n in zip(GRID.lengths, GRID.shape)]
     nx, ny, nz = GRID.shape
@@ -140,7 +142,7 @@ def test_interpolation_of_linear_fields_is_exact(kernel):
         np.testing.assert_allclose(got, a + np.asarray(xw) @ b, rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("kernel", KERNELS.names())
 def test_spreading_conserves_momentum_and_is_the_transpose(kernel):
     x = _scattered_spheres(seed=5)
     rng = np.random.default_rng(7)
@@ -210,7 +212,7 @@ def test_refusals():
     x = jnp.zeros((1, 3)) + 0.005
     with pytest.raises(ValueError, match=r"cell size dx=0.004 m must be >= sphere diameter d=0.005 m"):
         porosity_cells(x, 2.5e-3, GRID)
-    with pytest.raises(ValueError, match="kernel must be one of"):
+    with pytest.raises(UnknownName, match="unknown mapping kernel 'gaussian'; registered: cic, tsc"):
         coupling_weights(x, GRID, "gaussian")
     with pytest.raises(ValueError, match="eps_min must be in"):
         porosity_faces(x, R, GRID, eps_min=1.5)
@@ -297,7 +299,8 @@ def test_forces_jit_and_gradient_wrt_positions_match_fd():
     gp = tuple(jnp.asarray(100 * rng.normal(size=s)) for s in shapes)
     zeros = tuple(jnp.zeros(s) for s in shapes)
     vs = jnp.zeros_like(x0)
-    fn, p = drag_law("di_felice")
+    law = DRAG_LAWS.get("di_felice")
+    p = law.default_params()
 
     @jax.jit
     def total_fy(x, params):

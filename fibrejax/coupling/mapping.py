@@ -1,6 +1,6 @@
 """Sphere <-> gas-grid mapping: porosity, interpolation, spreading (eqs 2.13-2.16).
 
-Grid layout (GAS_CONTRACT.md): ``grid.shape = (nx, ny, nz)``, ``grid.lengths =
+Grid layout (docs/gas.md): ``grid.shape = (nx, ny, nz)``, ``grid.lengths =
 (Lx, Ly, Lz)``; periodic in x and z, bounded in y (inlet y = 0, outlet y = Ly).
 Cell (i, j, k) has centre ((i+1/2)dx, (j+1/2)dy, (k+1/2)dz). MAC faces: u[i] at
 x = i dx (shape (nx, ny, nz)), v[:, j] at y = j dy (shape (nx, ny+1, nz)), w[..., k]
@@ -8,21 +8,12 @@ at z = k dz (shape (nx, ny, nz)). Only ``.shape`` and ``.lengths`` of the grid
 are read, so ``fibrejax.cfd.grid.Grid`` or any object with those two attributes
 works.
 
-Kernel (static option ``kernel``):
-
-* ``"cic"`` (default): trilinear cloud-in-cell, the tensor product of the 1-D
-  hat ``max(0, 1 - |x - x_j|/h)``; 2 nodes per axis, 8 per sphere. It is the
-  lowest-order kernel that is continuous in the sphere position (no force jumps
-  when a sphere crosses a cell boundary), reproduces linear fields exactly and
-  keeps the support to one cell per side, i.e. as local as the paper's cell
-  averaging (the paper's cells are slightly larger than a sphere). For uniform
-  random sphere positions it cuts the standard deviation of the cell porosity to
-  sqrt(8/27) = 0.54 of the single-cell (nearest-grid-point) value.
-* ``"tsc"``: triangular-shaped cloud, the quadratic B-spline over 3 nodes per
-  axis, 27 per sphere (support 3 cells, i.e. >= 3 sphere diameters since cells
-  must be >= d). Continuous first derivative in the position, linear-exact,
-  porosity noise sqrt((11/20)^3) = 0.41 of nearest-grid-point. Use it when the
-  cell is close to the sphere diameter and the CIC porosity is too noisy.
+Kernel (static option ``kernel``, a name registered in
+:data:`fibrejax.coupling.kernels.KERNELS`): ``"cic"`` (default, trilinear
+cloud-in-cell, 8 nodes per sphere; continuous in the sphere position and as
+local as the paper's cell averaging, whose cells are slightly larger than a
+sphere) or ``"tsc"`` (quadratic B-spline, 27 nodes; smoother, for cells close
+to the sphere diameter where the CIC porosity is too noisy).
 
 Boundaries: x and z wrap periodically. In y, positions are clipped into
 [0, Ly], and a stencil node that falls outside the lattice is mirrored about
@@ -37,7 +28,7 @@ control volume is only the half cell inside the domain, V_cell / 2; the face
 volumes tile the domain exactly like the cells. Deposits on faces are divided
 by these volumes (:func:`face_control_volumes`): a uniform bed then has the same
 porosity on every face, boundary faces included. (Interior faces, where the gas
-momentum equation is solved, use V_cell exactly as in the contract.)
+momentum equation is solved, use V_cell exactly as the gas solver does.)
 
 The same weights W_sf serve interpolation (faces -> spheres) and spreading
 (spheres -> faces, divided by the control volume): the two are transposes, so
@@ -49,9 +40,9 @@ import jax
 import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass, static
-from . import drag as _drag
+from .drag import DRAG_LAWS
+from .kernels import KERNELS
 
-KERNELS = ("cic", "tsc")
 EPS_MIN = 0.2
 """Default porosity floor. Below every physical packing of spheres (FCC/HCP 0.26,
 random close packing 0.36; fibre beds are looser): it only acts where the kernel
@@ -119,19 +110,8 @@ def _axis_stencil(s, n_nodes, kernel, periodic, wall_at_node):
       (cell centres); ghosts are mirrored accordingly.
     Returns (index [N, k] int32, weight [N, k]).
     """
-    if kernel == "cic":
-        j0 = jnp.floor(s)
-        f = s - j0
-        nodes = j0[:, None] + jnp.arange(2)
-        w = jnp.stack([1.0 - f, f], axis=-1)
-    elif kernel == "tsc":
-        j0 = jnp.floor(s + 0.5)
-        t = s - j0  # in [-1/2, 1/2)
-        nodes = j0[:, None] + jnp.arange(-1, 2)
-        w = jnp.stack([0.5 * (0.5 - t) ** 2, 0.75 - t ** 2, 0.5 * (0.5 + t) ** 2], axis=-1)
-    else:
-        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-    nodes = nodes.astype(jnp.int32)
+    first, w = KERNELS.get(kernel).stencil(s)
+    nodes = first[:, None] + jnp.arange(w.shape[-1], dtype=jnp.int32)
     if periodic:
         nodes = jnp.mod(nodes, n_nodes)
     else:
@@ -179,12 +159,11 @@ def coupling_weights(x_flat, grid, kernel: str = "cic") -> CouplingWeights:
     Args:
       x_flat: sphere centres (m), [N, 3] (e.g. ``spheres.x.reshape(-1, 3)``).
       grid: object with ``.shape`` (nx, ny, nz) and ``.lengths`` (Lx, Ly, Lz).
-      kernel: "cic" (8 nodes) or "tsc" (27 nodes), static.
+      kernel: a registered kernel name (static), "cic" (8 nodes) or "tsc" (27 nodes).
     Lattice offsets (in spacings): centres (1/2, 1/2, 1/2), u (0, 1/2, 1/2),
     v (1/2, 0, 1/2), w (1/2, 1/2, 0).
     """
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    KERNELS.get(kernel)  # an unknown name raises UnknownName listing the registered ones
     x = wrap_positions(jnp.asarray(x_flat), grid)
     cells = _lattice_weights(x, grid, (0.5, 0.5, 0.5), False, kernel)
     fu = _lattice_weights(x, grid, (0.0, 0.5, 0.5), False, kernel)
@@ -307,7 +286,7 @@ def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=
 
 
 def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None):
-    """Face porosity tuple eps_f = max(1 - sum_s W_sf V_s / V_f, eps_min), contract shapes.
+    """Face porosity tuple eps_f = max(1 - sum_s W_sf V_s / V_f, eps_min), MAC face shapes.
 
     Same kernel as the spreading of forces, which makes the model-A split of the
     pressure and viscous terms conserve momentum (see docs/coupling.md).
@@ -368,7 +347,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
         F_gs = -V_s grad p + V_s div tau + eps_s C_s (u_s - v_s)            (eq 2.13)
 
     with u_s, grad p and div tau interpolated from faces (MAC face tuples: the gas
-    state's u, v, w and the contract's pressure_gradient / viscous_term), eps_s
+    state's u, v, w and cfd.projection's pressure_gradient / viscous_term), eps_s
     interpolated from the cell porosity, and C_s the drag coefficient of ``law``
     (F_drag = C_s (u - v), eq 2.17 for Di Felice).
 
@@ -378,18 +357,18 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
       eps_cells: cell porosity (nx, ny, nz), e.g. :func:`porosity_cells`.
       sphere_velocity: v_s [N, 3] (m/s). radius: r_s (m). rho_g, mu_g: gas density, viscosity.
       weights: :func:`coupling_weights` of the current positions.
-      law: drag-law name (static), see :func:`fibrejax.coupling.drag.drag_law`.
+      law: drag-law name (static), registered in :data:`fibrejax.coupling.drag.DRAG_LAWS`.
       law_params: that law's traced parameter pytree (default constants if None).
     """
-    fn, default = _drag.drag_law(law)
-    params = default if law_params is None else law_params
+    drag_law = DRAG_LAWS.get(law)
+    params = drag_law.default_params() if law_params is None else law_params
     vs = sphere_volume(radius)
     u_s = interpolate_faces_to_spheres(gas_velocity_faces, weights)
     gp_s = interpolate_faces_to_spheres(grad_p_faces, weights)
     dt_s = interpolate_faces_to_spheres(div_tau_faces, weights)
     eps_s = interpolate_cells_to_spheres(eps_cells, weights)
     slip = u_s - sphere_velocity
-    c = fn(params, slip, eps_s, 2.0 * radius, rho_g, mu_g)
+    c = drag_law.coefficient(params, slip, eps_s, 2.0 * radius, rho_g, mu_g)
     ec = eps_s * c
     drag = ec[:, None] * slip
     force = vs * (dt_s - gp_s) + drag
@@ -399,7 +378,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
 
 
 __all__ = [
-    "KERNELS", "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling",
+    "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling",
     "grid_spacing", "cell_volume", "face_control_volumes", "wrap_positions",
     "coupling_weights", "interpolate", "deposit", "interpolate_faces_to_spheres",
     "interpolate_cells_to_spheres", "spread_spheres_to_faces", "spread_scalar_to_faces",

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from ..cfd import GasParams, Grid, gas_time_step
-from ..coupling import drag as drag_mod
+from ..coupling.drag import DRAG_LAWS
 from ..errors import ConfigError
 
 
@@ -35,8 +35,7 @@ def gas_params_from_config(cfg: dict, U: float = 0.0) -> GasParams:
 
 
 def drag_params_from_config(cfg: dict):
-    _, params = drag_mod.drag_law(cfg["gas"]["drag"])
-    return params
+    return DRAG_LAWS.get(cfg["gas"]["drag"]).default_params()
 
 
 def gas_dt_and_substeps(cfg: dict, grid: Grid, gas_params: GasParams, dt_dem: float):

@@ -25,7 +25,9 @@ import numpy as np
 from .. import analysis
 from ..cfd import pressure_drop as gas_pressure_drop
 from ..config import to_toml
-from ..coupling import step as cstep
+from ..coupling.run import advance_coupled
+from ..coupling.step import init_coupled
+from ..coupling.system import make_coupled_system
 from ..dem import system as dem
 from ..errors import ConfigError, SimulationError
 from ..io import checkpoint as ckpt
@@ -93,9 +95,9 @@ class FluidizationRun:
         self.drag_params = drag_params_from_config(cfg)
         self.dt_gas, self.n_sub = gas_dt_and_substeps(cfg, self.grid, self.gas_params, self.scene.dt)
         g = cfg["gas"]
-        self.csys = cstep.make_coupled_system(self.scene.system, self.grid, drag=g["drag"],
-                                              kernel=g["kernel"], n_sub=self.n_sub,
-                                              frozen=g["frozen_bed"])
+        self.csys = make_coupled_system(self.scene.system, self.grid, drag=g["drag"],
+                                        kernel=g["kernel"], n_sub=self.n_sub,
+                                        frozen_bed=g["frozen_bed"])
         out = cfg["output"]
         self.steps_per_chunk = max(1, int(round(out["series_interval"] / self.dt_gas)))
         self.chunk_time = self.steps_per_chunk * self.dt_gas
@@ -114,13 +116,13 @@ class FluidizationRun:
         return self.gas_params.replace(U_in=jnp.asarray(U, self.gas_params.U_in.dtype))
 
     def start_state(self, dem_state, U):
-        return cstep.init_coupled(dem_state, self.csys, self.scene.params, self.gas_params_at(U),
-                                  self.drag_params)
+        return init_coupled(dem_state, self.csys, self.scene.params, self.gas_params_at(U),
+                            self.drag_params)
 
     def run_chunk(self, state, U):
         n = self.steps_per_chunk
-        state, _ = cstep.advance_coupled(state, self.csys, self.scene.params, self.gas_params_at(U),
-                                         self.drag_params, self.dt_gas, n, chunk=n, record_every=n)
+        state, _ = advance_coupled(state, self.csys, self.scene.params, self.gas_params_at(U),
+                                   self.drag_params, self.dt_gas, n, chunk=n, record_every=n)
         return state
 
     def sample(self, state, U) -> Sample:

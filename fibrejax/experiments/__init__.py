@@ -1,0 +1,1 @@
+"""The jobs a user runs, above the engine."""
