@@ -1,6 +1,6 @@
 """Plots and summary table of fibrejax.plots on a synthetic results.h5 written by hand.
 
-The file follows docs/output.md (OUTPUT_CONTRACT): a case-10-like bed (1728 AR = 6
+The file follows docs/output.md: a case-10-like bed (1728 AR = 6
 fibres of 2.184 mm spheres in 120 x 150 x 24 mm) whose packed-bed pressure drop is
 the Ergun (1952) equation computed here by hand, capped at the bed weight per
 area; U_mf is where the two meet (solved here with the quadratic formula). The

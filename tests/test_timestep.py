@@ -30,7 +30,7 @@ def test_bond_limit_follows_eq_3_1(E_b):
 
 
 def test_quoted_scales():
-    # DESIGN.md: 6.0e-7 s at E_b = 4.4e9, 1.9e-3 s at 4.4e2; Rayleigh ~2e-6 s at E_c = 4.4e9
+    # quoted scales: 6.0e-7 s at E_b = 4.4e9, 1.9e-3 s at 4.4e2; Rayleigh ~2e-6 s at E_c = 4.4e9
     assert bond_critical_time_step(2 * R, 500.0, 4.4e9) == pytest.approx(6.0e-7, rel=0.01)
     assert bond_critical_time_step(2 * R, 500.0, 4.4e2) == pytest.approx(1.9e-3, rel=0.01)
     assert rayleigh_time_step(R, 500.0, 4.4e9, 0.3) == pytest.approx(2.0e-6, rel=0.02)

@@ -24,7 +24,7 @@ def sphere_snapshot_arrays(state, params) -> dict:
 
 
 # --------------------------------------------------------------------------- units
-# The one units table of results.h5 (/work/notes/OUTPUT_CONTRACT.md, docs/output.md).
+# The one units table of results.h5 (docs/output.md).
 # DATASET_UNITS[group][dataset] is written as the dataset's ``units`` attribute;
 # ATTR_UNITS[group][attr] as a sibling attribute ``<attr>_units`` ("/" is the root).
 # SI throughout, "1" for dimensionless; snapshot groups /particles/NNNNN and

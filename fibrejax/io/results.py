@@ -1,4 +1,4 @@
-"""The results file of a run, results.h5 (layout: docs/output.md, OUTPUT_CONTRACT.md).
+"""The results file of a run, results.h5 (layout: docs/output.md).
 
 :class:`ResultsRecorder` accumulates everything a job produces in host memory
 (numpy arrays, as given: float32 stays float32) and writes the whole file at once,
@@ -71,7 +71,7 @@ def cell_centre_velocity(u, v, w):
     """Interstitial gas velocity at cell centres from MAC face values (m/s).
 
     Linear interpolation between the two faces of each cell along the velocity's
-    own axis (GAS_CONTRACT.md staggering): u_c[i] = (u[i] + u[i+1]) / 2 with u[i]
+    own axis (MAC staggering of fibrejax.cfd.grid): u_c[i] = (u[i] + u[i+1]) / 2 with u[i]
     at x = i dx and u[nx] = u[0] (periodic in x); v_c[:, j] = (v[:, j] + v[:, j+1]) / 2
     with v on the ny+1 y-faces (bounded in y); w_c[..., k] = (w[..., k] + w[..., k+1]) / 2,
     periodic in z. Second-order accurate at the centre.
