@@ -8,7 +8,7 @@ cfd.gas_step) and the cost of one coupled gas step split into its parts:
            the eq 2.13 force on every sphere (bed_geometry, implicit_drag,
            gas_force_with_coefficient)
   DEM      n_sub DEM sub-steps (contacts, walls, leapfrog) with the gas force
-  coupled  coupled_step as compiled in run_coupled's scan (all of the above)
+  coupled  coupled_step as compiled in the runner's scan (fibrejax.runner.run_chunk) (all of the above)
 
 Scenes: AR = 1 spheres of 3.969 mm (the paper's cases 1/4) in cells of 2 d,
 inserted at random in the lower part of the box (loose, not deposited), paper
@@ -109,7 +109,7 @@ def main():
 
         @jax.jit
         def dem_run(s, f):
-            return dem_substeps(s, system, params, dt_gas / n_sub, n_sub, f_ext=f)
+            return dem_substeps(s, system, params, dt_gas / n_sub, n_sub, f_ext=f)[0]
 
         @jax.jit
         def coupled_run(s):

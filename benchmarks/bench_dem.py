@@ -21,7 +21,7 @@ seamlessly). --scene falling times the inserted fibres falling at 1 m/s (the dep
 phase: frequent neighbour rebuilds). Beds are cached (--cache) as positions and velocities.
 
 Reported per run:
-  sphere-steps/s and ms/step of the real run (dem.advance: lax.scan chunks of 1,000
+  sphere-steps/s and ms/step of the real run (fibrejax.runner.advance: lax.scan chunks of 1,000
   steps, rebuilds included) and the neighbour-list rebuilds per step it did;
   the parts of a step, each its own jitted function on the final state, repeated inside
   a lax.fori_loop that feeds its outputs back (in-place history updates as in the real
@@ -56,6 +56,7 @@ from fibrejax.dem.integrate import leapfrog_update
 from fibrejax.dem.tangential import empty_history
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.precision import set_precision
+from fibrejax.runner import DEMProgram, advance
 from fibrejax.scene.build import build_scene, model_from_config, params_from_config
 from fibrejax.scene.fibres import insert_fibres
 from fibrejax.scene.protocols import deposit
@@ -153,8 +154,8 @@ def deposit_bed(n_fibres, cache_dir):
         for _ in range(2 if k < 4 else 6):
             state = state.replace(spheres=state.spheres.replace(
                 v=jnp.zeros_like(state.spheres.v), w=jnp.zeros_like(state.spheres.w)))
-            state, _ = dem.advance(state, scene.system, params_k, dt_k, QUENCH_STEPS,
-                                   chunk=QUENCH_STEPS)
+            state = advance(DEMProgram.create(scene.system, params_k, dt_k), state,
+                            QUENCH_STEPS, chunk=QUENCH_STEPS).state
         print(f"    stiffened to E = {E:.3g} Pa (dt {dt_k:.2g} s): rms speed "
               f"{dem_rms(state):.3g} m/s, {int(jnp.sum(state.contacts.mode != 0))} contacts, "
               f"{time.perf_counter() - t0:.0f} s wall", flush=True)
@@ -252,16 +253,19 @@ def bench_one(x, v, w, lengths, precision, steps, skin, resettle, scene="settled
                                              precision=precision))
     t0 = time.perf_counter()
     if scene == "settled" and resettle > 0:
-        state, _ = dem.advance(state, system, damped, dt, resettle, chunk=chunk)
+        state = advance(DEMProgram.create(system, damped, dt), state, resettle,
+                        chunk=chunk).state
         jax.block_until_ready(state)
     t_resettle = time.perf_counter() - t0
     # warm-up (compiles the nominal run), then the timed run
-    state, _ = dem.advance(state, system, params, dt, chunk, chunk=chunk)
+    state = advance(DEMProgram.create(system, params, dt), state, chunk,
+                    chunk=chunk).state
     jax.block_until_ready(state)
     k0 = int(state.nbrs.idx.shape[1])
     r0 = int(state.n_rebuilds)
     t0 = time.perf_counter()
-    state, _ = dem.advance(state, system, params, dt, steps, chunk=chunk)
+    state = advance(DEMProgram.create(system, params, dt), state, steps,
+                    chunk=chunk).state
     jax.block_until_ready(state)
     wall = time.perf_counter() - t0
     if int(state.nbrs.idx.shape[1]) != k0:

@@ -27,8 +27,8 @@ from fibrejax.coupling.mapping import (coupling_weights, face_control_volumes,
                                        interpolate_cells_to_spheres,
                                        interpolate_faces_to_spheres)
 from fibrejax.coupling.exchange import bed_geometry, gas_pressure_gradient, implicit_drag
-from fibrejax.coupling.run import advance_coupled, run_coupled
-from fibrejax.coupling.step import coupled_step, coupled_step_with_exchange, init_coupled
+from fibrejax.coupling.step import coupled_step, coupled_step_with_aux, init_coupled
+from fibrejax.runner import CoupledProgram, SaveAt, advance, observers, run_chunk
 from fibrejax.coupling.system import make_coupled_system
 from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps, drag_relaxation_time
 from fibrejax.dem import system as dem
@@ -328,14 +328,15 @@ def settling():
     n_sub = choose_substeps(dt_gas, choose_time_step(params, False))
     csys = make_coupled_system(system, grid, n_sub=n_sub)
     state = init_coupled(dem.init_state(system, x0), csys, params, gp)
-    step = jax.jit(coupled_step_with_exchange, static_argnames=("csys",))
+    step = jax.jit(coupled_step_with_aux, static_argnames=("csys",))
     n = int(np.ceil(0.22 / dt_gas))
     dfp = DiFeliceParams.create()
     speeds, ex = [], None
     prev = state
     for _ in range(n):
         prev = state
-        state, ex = step(state, csys, params, gp, dfp, dt_gas)
+        state, aux = step(state, csys, params, gp, dfp, dt_gas)
+        ex = aux.exchange
         speeds.append(float(jnp.linalg.norm(state.dem.spheres.v)))
     return dict(d=d, rho_s=rho_s, mu=mu, h=h, grid=grid, params=params, gp=gp, csys=csys,
                 dt_gas=dt_gas, n=n, state=state, prev=prev, exchange=ex, speeds=np.array(speeds))
@@ -466,9 +467,12 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
                  "gravity"):
         assert p_vars[name] not in used, name
     assert p_vars["radius"] in used                     # the porosity needs the sphere size
-    # and a frozen run (run_coupled, 4 gas steps) leaves the DEM state bit-for-bit unchanged,
-    # advances the clock and records the pressure drop of the bed
-    out, rec = run_coupled(state, csys, params, gp, dfp, dt_gas, 4, 2)
+    # and a frozen run (one compiled chunk of 4 gas steps) leaves the DEM state bit-for-bit
+    # unchanged, advances the clock and records the pressure drop of the bed
+    program = CoupledProgram.create(csys, params, gp, dfp, dt_gas)
+    save = SaveAt.of(2, time=observers.time, pressure_drop=observers.pressure_drop,
+                     kinetic=observers.kinetic_energy)
+    out, rec = run_chunk(program, state, 4, save)
     for a, b in zip(jax.tree_util.tree_leaves(out.dem), jax.tree_util.tree_leaves(state.dem)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_allclose(np.asarray(rec["time"]), [2 * dt_gas, 4 * dt_gas], rtol=1e-12)
@@ -476,7 +480,8 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
     assert np.all(np.asarray(rec["pressure_drop"]) > head)   # the bed adds drag to the gas head
     assert np.all(np.asarray(rec["kinetic"]) == 0.0)
     # the host loop over compiled chunks (same compiled program) gives the same run
-    out2, rec2 = advance_coupled(state, csys, params, gp, dfp, dt_gas, 4, chunk=4, record_every=2)
+    res2 = advance(program, state, 4, chunk=4, save=save)
+    out2, rec2 = res2.state, res2.records
     np.testing.assert_array_equal(np.asarray(out2.gas.p), np.asarray(out.gas.p))
     np.testing.assert_array_equal(np.asarray(rec2["pressure_drop"]),
                                   np.asarray(rec["pressure_drop"]))
@@ -563,8 +568,8 @@ def test_two_clock_helpers_and_refusals():
         choose_gas_time_step(grid, gp, 1.0, 1e-3, 500.0, relaxation_fraction=3.0)
     csys = make_coupled_system(system, grid)
     state = init_coupled(dem.init_state(system, jnp.full((1, 1, 3), 0.01)), csys, params, gp)
-    with pytest.raises(ValueError, match="record_every"):
-        run_coupled(state, csys, params, gp, DiFeliceParams.create(), 1e-4, 10, 3)
+    with pytest.raises(ValueError, match="SaveAt.every"):
+        SaveAt.of(0, time=observers.time)
     with pytest.raises(ValueError, match="gravity"):
         init_coupled(state.dem, csys, params, GasParams.create(gravity=(0.0, 0.0, 0.0)))
     with pytest.raises(ValueError, match="cell size"):
@@ -591,7 +596,9 @@ def test_coupled_packed_bed_below_u_mf_stays_packed(shallow_bed):
     csys = make_coupled_system(scene.system, grid, n_sub=n_sub)
     dfp = DiFeliceParams.create()
     state = init_coupled(res.state, csys, scene.params, gp)
-    out, rec = run_coupled(state, csys, scene.params, gp, dfp, dt_gas, 40, 10)
+    save = SaveAt.of(10, bed_height=observers.bed_height, pressure_drop=observers.pressure_drop)
+    out, rec = run_chunk(CoupledProgram.create(csys, scene.params, gp, dfp, dt_gas), state, 40,
+                         save, remat=True)
     # U = 0.3 m/s is ~half of U_mf: the bed stays where it is (eq 4.1 height within 1 %)
     assert float(rec["bed_height"][-1]) == pytest.approx(H0, rel=0.01)
     # and the pressure drop is that of the same bed held fixed (0.5 %: the spheres settle by
@@ -599,8 +606,9 @@ def test_coupled_packed_bed_below_u_mf_stays_packed(shallow_bed):
     (dp_fixed, _), _ = _di_felice_dp_and_grad(x0, r, U, 0.63, 4.8, r, dt_gas, grid, N_BED_STEPS)
     assert float(rec["pressure_drop"][-1]) == pytest.approx(float(dp_fixed), rel=5e-3)
     # momentum exchange with 154 spheres in contact: round-off
-    out, ex = jax.jit(coupled_step_with_exchange, static_argnames=("csys",))(
+    out, aux = jax.jit(coupled_step_with_aux, static_argnames=("csys",))(
         out, csys, scene.params, gp, dfp, dt_gas)
+    ex = aux.exchange
     vols = face_control_volumes(grid)
     F = np.asarray(ex.force)
     scale = np.abs(F).sum()

@@ -9,6 +9,7 @@ from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
 from fibrejax.dem.tangential import TANGENTIAL_MODELS
 from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.runner import DEMProgram, advance, run_chunk
 from fibrejax.scene.fibres import insert_fibres
 
 R = 1.0e-3
@@ -24,7 +25,7 @@ def _run_positions(system, state, params, dt, n_steps, every, f_ext=None):
     """Positions after each block of `every` steps (one compiled scan per block)."""
     out = []
     for _ in range(n_steps // every):
-        state, _ = dem.run_steps(state, system, params, dt, every, f_ext)
+        state, _ = run_chunk(DEMProgram.create(system, params, dt, f_ext), state, every)
         out.append(np.asarray(state.spheres.x))
     return state, np.stack(out)
 
@@ -99,8 +100,9 @@ def test_overflow_is_regrown_and_matches_large_buffer():
     small = dem.init_state(system, jnp.asarray(x), min_slots=1)
     big = dem.init_state(system, jnp.asarray(x), extra_capacity=12)
     assert small.nbrs.idx.shape[1] < big.nbrs.idx.shape[1]
-    s1, _ = dem.advance(small, system, params, dt, 12000, chunk=3000)
-    s2, _ = dem.advance(big, system, params, dt, 12000, chunk=3000)
+    program = DEMProgram.create(system, params, dt)
+    s1 = advance(program, small, 12000, chunk=3000).state
+    s2 = advance(program, big, 12000, chunk=3000).state
     assert s1.nbrs.idx.shape[1] > small.nbrs.idx.shape[1]        # it was regrown
     assert not dem.overflowed(s1) and not dem.overflowed(s2)
     # the bed is packed: spheres rest on the wall and on each other
@@ -142,13 +144,13 @@ def test_momentum_conserved_in_free_collisions():
     dt = 1e-6
     closest = []
 
-    def min_gap(state, _):
-        X = np.asarray(state.spheres.x)
+    def min_gap(report):
+        X = np.asarray(report.state.spheres.x)
         d = np.linalg.norm(X[:, None, :, None] - X[None, :, None, :], axis=-1)  # [F,F,n,n]
         other = ~np.eye(n_f, dtype=bool)[:, :, None, None]
         closest.append(d[np.broadcast_to(other, d.shape)].min())
 
-    s1, _ = dem.advance(s0, system, params, dt, 6000, chunk=500, callback=min_gap)
+    s1 = advance(DEMProgram.create(system, params, dt), s0, 6000, chunk=500, hooks=[min_gap]).state
     assert min(closest) < 2 * R                      # fibres did collide
     P0, L0 = _momenta(s0, params)
     P1, L1 = _momenta(s1, params)
@@ -177,7 +179,7 @@ def test_vmap_over_bond_modulus_matches_single_runs():
 
     def final_y(E_b):
         p = _params(E_b=E_b, gravity=(0.0, -9.81, 0.0))
-        s, _ = dem.run_steps(s0, system, p, dt, 2000)
+        s, _ = run_chunk(DEMProgram.create(system, p, dt), s0, 2000)
         return s.spheres.x[..., 1]
 
     batched = jax.vmap(final_y)(E_bs)
@@ -195,7 +197,7 @@ def test_grad_through_dem_steps_matches_finite_differences():
 
     def height(beta_c):
         p = _params(beta_c=beta_c, E_c=1e7, gravity=(0.0, -9.81, 0.0))
-        s, _ = dem.run_steps(s0, system, p, dt, 300)
+        s, _ = run_chunk(DEMProgram.create(system, p, dt), s0, 300)
         return jnp.mean(s.spheres.x[..., 1] * s.spheres.v[..., 1])
 
     b0 = 0.05
@@ -264,8 +266,8 @@ def test_normal_clamp_option_in_the_assembled_step(clamp):
     model = DEMModel(n_fibres=3, n_per_fibre=1, normal_clamp=clamp,
                      domain=Domain(lengths=(0.02, 0.02, 0.02), top_wall=True))
     system = dem.make_system(model, params)
-    s, _ = dem.run_steps(dem.init_state(system, jnp.asarray(x), jnp.asarray(v)), system, params,
-                         dt, 7000)
+    s, _ = run_chunk(DEMProgram.create(system, params, dt),
+                     dem.init_state(system, jnp.asarray(x), jnp.asarray(v)), 7000)
     vf = np.asarray(s.spheres.v)[:, 0]
     e_ode = damped_hertz_restitution(beta, clamp=clamp)
     np.testing.assert_allclose((vf[1, 0] - vf[0, 0]) / v0, e_ode, rtol=2e-4)

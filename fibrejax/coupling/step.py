@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._pytree import pytree_dataclass
 from ..cfd.projection import GasParams, GasState, initial_gas_state
 from ..dem import system as dem
 from .drag import DRAG_LAWS
@@ -46,14 +47,35 @@ from .mapping import check_cell_size
 from .system import CoupledState, CoupledSystem
 
 
-def dem_substeps(dem_state: dem.DEMState, dem_system: dem.DEMSystem, dem_params, dt_dem,
-                 n_sub: int, f_ext=None) -> dem.DEMState:
-    """n_sub DEM steps of dt_dem (s) with the external (gas) force f_ext (N) held constant."""
-    def one(s, _):
-        return dem.step(s, dem_system, dem_params, dt_dem, f_ext), None
+@pytree_dataclass
+class CoupledAux:
+    """What a coupled step reports besides the new state.
 
-    out, _ = jax.lax.scan(one, dem_state, None, length=n_sub)
-    return out
+    Attributes:
+      exchange: the gas exchange (:class:`fibrejax.coupling.exchange.Exchange`); None
+        for a dry scene.
+      dem: the DEM's :class:`fibrejax.dem.system.StepAux` averaged over the step's
+        n_sub sub-steps (the time-mean wall forces over dt_gas, N); zero for a frozen bed.
+    """
+
+    exchange: Exchange | None
+    dem: dem.StepAux
+
+
+def dem_substeps(dem_state: dem.DEMState, dem_system: dem.DEMSystem, dem_params, dt_dem,
+                 n_sub: int, f_ext=None) -> tuple[dem.DEMState, dem.StepAux]:
+    """n_sub DEM steps of dt_dem (s) with the external (gas) force f_ext (N) held constant.
+
+    Returns the state and the sub-steps' mean :class:`fibrejax.dem.system.StepAux`.
+    """
+    def one(carry, _):
+        s, acc = carry
+        s, aux = dem.step_with_aux(s, dem_system, dem_params, dt_dem, f_ext)
+        return (s, jax.tree_util.tree_map(jnp.add, acc, aux)), None
+
+    zero = dem.StepAux.zeros(dem_state.spheres.x.dtype)
+    (out, total), _ = jax.lax.scan(one, (dem_state, zero), None, length=n_sub)
+    return out, jax.tree_util.tree_map(lambda a: a / n_sub, total)
 
 
 def init_coupled(dem_state: dem.DEMState, csys: CoupledSystem, dem_params, gas_params: GasParams,
@@ -104,10 +126,10 @@ def _init_fields(dem_state, csys, dem_params, gas_params, drag_params, gas):
                         time=jnp.zeros((), x.dtype))
 
 
-def coupled_step_with_exchange(state: CoupledState, csys: CoupledSystem, dem_params,
-                               gas_params: GasParams, drag_params, dt_gas,
-                               geometry=None) -> tuple[CoupledState, Exchange | None]:
-    """One gas step with its DEM sub-steps (module docstring); returns (state, Exchange).
+def coupled_step_with_aux(state: CoupledState, csys: CoupledSystem, dem_params,
+                          gas_params: GasParams, drag_params, dt_gas,
+                          geometry=None) -> tuple[CoupledState, CoupledAux]:
+    """One gas step with its DEM sub-steps (module docstring); returns (state, CoupledAux).
 
     Args:
       state: :class:`CoupledState` at t_n.
@@ -117,22 +139,24 @@ def coupled_step_with_exchange(state: CoupledState, csys: CoupledSystem, dem_par
       dt_gas: gas time step (s), traced; dt_dem = dt_gas / csys.n_sub.
       geometry: precomputed :class:`BedGeometry` of the (frozen) spheres; only
         used when csys.frozen_bed (so a fixed bed can be mapped once per run).
-    For a dry scene the Exchange is None.
+    For a dry scene the exchange is None.
     """
     x_shape = state.dem.spheres.x.shape
     radius = dem_params.radius
     if csys.dry:
-        new_dem = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub, csys.n_sub)
-        return state.replace(dem=new_dem, time=state.time + dt_gas), None
+        new_dem, dem_aux = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub,
+                                        csys.n_sub)
+        return state.replace(dem=new_dem, time=state.time + dt_gas), CoupledAux(None, dem_aux)
     if csys.frozen_bed:
         new_dem = state.dem
+        dem_aux = dem.StepAux.zeros(state.dem.spheres.x.dtype)
         x_flat = new_dem.spheres.x.reshape(-1, 3)
         v_flat = jnp.zeros_like(x_flat)
         geom = geometry if geometry is not None else bed_geometry(
             x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
     else:
-        new_dem = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub, csys.n_sub,
-                               f_ext=state.gas_force)
+        new_dem, dem_aux = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub,
+                                        csys.n_sub, f_ext=state.gas_force)
         x_flat = new_dem.spheres.x.reshape(-1, 3)
         v_flat = new_dem.spheres.v.reshape(-1, 3)
         geom = bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
@@ -140,13 +164,13 @@ def coupled_step_with_exchange(state: CoupledState, csys: CoupledSystem, dem_par
                            dt_gas, csys)
     new = CoupledState(dem=new_dem, gas=gas, eps_c=geom.eps_c,
                        gas_force=ex.force.reshape(x_shape), time=state.time + dt_gas)
-    return new, ex
+    return new, CoupledAux(ex, dem_aux)
 
 
 def coupled_step(state: CoupledState, csys: CoupledSystem, dem_params, gas_params: GasParams,
                  drag_params, dt_gas) -> CoupledState:
-    """One coupled step of dt_gas (see :func:`coupled_step_with_exchange`)."""
-    return coupled_step_with_exchange(state, csys, dem_params, gas_params, drag_params, dt_gas)[0]
+    """One coupled step of dt_gas (see :func:`coupled_step_with_aux`)."""
+    return coupled_step_with_aux(state, csys, dem_params, gas_params, drag_params, dt_gas)[0]
 
 
-__all__ = ["dem_substeps", "init_coupled", "coupled_step", "coupled_step_with_exchange"]
+__all__ = ["CoupledAux", "dem_substeps", "init_coupled", "coupled_step", "coupled_step_with_aux"]

@@ -1,4 +1,4 @@
-"""The DEM system: state pytree, force assembly, one step, chunked runs.
+"""The DEM system: state pytree, force assembly, one step, host helpers for long runs.
 
 Data flow of one step (all inside jit, nothing talks to the host):
 
@@ -12,14 +12,13 @@ AR = 1, no walls for a wall-free box, no external force for a dry run.
 :func:`step_with_aux` also reports the forces of the spheres on the two walls
 (:class:`StepAux`); :func:`step` drops them. The contact history is the record
 the model's tangential contact model declares (:mod:`fibrejax.dem.tangential`).
-A long run is a host loop over jit-compiled chunks (:func:`advance`): between
-chunks it checks for neighbour-list overflow (then redoes the chunk with a
-larger list) and for non-finite values.
+Long runs are the runner's (:mod:`fibrejax.runner`: compiled chunks of steps,
+a host loop that regrows an overflowed neighbour table with :func:`regrow` and
+checks states with :func:`check_finite`).
 """
 from __future__ import annotations
 
-import functools
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -391,6 +390,10 @@ class StepAux:
     bottom_wall_force: jnp.ndarray
     top_wall_force: jnp.ndarray
 
+    @staticmethod
+    def zeros(dtype) -> "StepAux":
+        return StepAux(bottom_wall_force=jnp.zeros(3, dtype), top_wall_force=jnp.zeros(3, dtype))
+
 
 def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ext=None):
     """Force and torque on every sphere ([F, n, 3]) and the updated histories.
@@ -472,30 +475,7 @@ def energies(state: DEMState, system: DEMSystem, params: DEMParams) -> dict:
     return out
 
 
-# --------------------------------------------------------------------------- runs
-@functools.partial(jax.jit, static_argnames=("system", "n_steps", "record_every"))
-def run_steps(state: DEMState, system: DEMSystem, params: DEMParams, dt, n_steps: int,
-              f_ext=None, record_every: int = 0):
-    """``n_steps`` DEM steps in one compiled ``lax.scan``.
-
-    With record_every > 0, also returns the energies every ``record_every`` steps
-    (a dict of arrays of length n_steps // record_every).
-    """
-    def one(s, _):
-        return step(s, system, params, dt, f_ext), None
-
-    if record_every <= 0:
-        state, _ = jax.lax.scan(one, state, None, length=n_steps)
-        return state, {}
-
-    def block(s, _):
-        s, _ = jax.lax.scan(one, s, None, length=record_every)
-        return s, energies(s, system, params)
-
-    state, rec = jax.lax.scan(block, state, None, length=n_steps // record_every)
-    return state, rec
-
-
+# --------------------------------------------------------------------------- host helpers
 def regrow(state: DEMState, system: DEMSystem, factor: float = 1.5) -> DEMState:
     """A copy of ``state`` with a larger neighbour table (history carried), on the host."""
     x_flat = state.spheres.x.reshape(-1, 3)
@@ -529,43 +509,6 @@ def with_table_capacity(state: DEMState, slots: int, cell_capacity) -> DEMState:
 
 def overflowed(state: DEMState) -> bool:
     return bool(state.nbrs.did_buffer_overflow)
-
-
-def advance(state: DEMState, system: DEMSystem, params: DEMParams, dt, n_steps: int,
-            chunk: int = 1000, f_ext=None, record_every: int = 0,
-            callback: Callable | None = None, max_regrow: int = 8):
-    """Run ``n_steps`` steps as a host loop over compiled chunks.
-
-    After each chunk: if the neighbour list overflowed, the chunk is redone from its
-    start with a larger list (never silently dropped); if any position or velocity
-    is non-finite, SimulationError says where. ``callback(state, records)`` is called
-    after each good chunk. Returns (state, records concatenated over chunks).
-    """
-    records = []
-    done = 0
-    while done < n_steps:
-        todo = min(chunk, n_steps - done)
-        start = state
-        for _attempt in range(max_regrow + 1):
-            new, rec = run_steps(start, system, params, dt, todo, f_ext,
-                                 record_every if todo >= record_every else 0)
-            if not overflowed(new):
-                break
-            start = regrow(start.replace(nbrs=start.nbrs), system)
-        else:
-            raise SimulationError("neighbour list kept overflowing after regrowth")
-        check_finite(new, done + todo)
-        state = new
-        done += todo
-        if rec:
-            records.append(rec)
-        if callback is not None:
-            callback(state, rec)
-    if records:
-        records = {k: jnp.concatenate([r[k] for r in records]) for k in records[0]}
-    else:
-        records = {}
-    return state, records
 
 
 def check_finite(state: DEMState, step_index: int) -> None:

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dem import system as dem
+from ..runner import DEMProgram, SaveAt, advance, observers
 
 
 @dataclasses.dataclass
@@ -48,8 +49,9 @@ def deposit(state: dem.DEMState, system: dem.DEMSystem, params, dt: float, max_t
     while steps < n_total:
         todo = min(chunk_steps, n_total - steps)
         todo = max(record_every, (todo // record_every) * record_every)
-        state, rec = dem.advance(state, system, params, dt, todo, chunk=todo,
-                                 record_every=record_every)
+        res = advance(DEMProgram.create(system, params, dt), state, todo, chunk=todo,
+                      save=SaveAt.of(record_every, energies=observers.energies))
+        state, rec = res.state, res.records.get("energies", {})
         steps += todo
         if rec:
             k = np.asarray(rec["kinetic_translational"]) + np.asarray(rec["kinetic_rotational"])

@@ -25,7 +25,7 @@ import numpy as np
 from .. import analysis
 from ..cfd import pressure_drop as gas_pressure_drop
 from ..config import to_toml
-from ..coupling.run import advance_coupled
+from ..runner import CoupledProgram, advance
 from ..coupling.step import init_coupled
 from ..coupling.system import make_coupled_system
 from ..dem import system as dem
@@ -121,9 +121,9 @@ class FluidizationRun:
 
     def run_chunk(self, state, U):
         n = self.steps_per_chunk
-        state, _ = advance_coupled(state, self.csys, self.scene.params, self.gas_params_at(U),
-                                   self.drag_params, self.dt_gas, n, chunk=n, record_every=n)
-        return state
+        program = CoupledProgram.create(self.csys, self.scene.params, self.gas_params_at(U),
+                                        self.drag_params, self.dt_gas)
+        return advance(program, state, n, chunk=n).state
 
     def sample(self, state, U) -> Sample:
         sph = state.dem.spheres

@@ -1,0 +1,149 @@
+"""What the runner drives: the DEM alone, or the coupled DEM-CFD step.
+
+A program is a pytree: static fields fix the compiled code (the system), leaves
+are traced (parameters, time step), so one compilation serves every value a
+sweep or a gradient gives them. Besides ``prepare``/``step`` (used inside jit,
+:mod:`.scan`) a program answers the host loop's questions between chunks:
+did the neighbour table overflow (``overflowed``), give me a state with a
+larger one (``regrow``), is this state sane (``check``, raising
+:class:`fibrejax.errors.SimulationError` with what and where).
+"""
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._pytree import pytree_dataclass, static
+from ..coupling.exchange import bed_geometry
+from ..coupling.step import coupled_step_with_aux
+from ..coupling.system import CoupledState, CoupledSystem
+from ..dem import system as dem
+from ..errors import SimulationError
+
+
+def _check_kinetic_energy(ke: float, limit: float, time: float) -> None:
+    if not ke < limit:
+        raise SimulationError(f"runaway kinetic energy {ke:.3g} J at t = {time:.4g} s (limit "
+                              f"{limit:.3g} J): the step is unstable; reduce dem.dt_fraction "
+                              "(or gas.cfl) or check the moduli")
+
+
+@pytree_dataclass
+class DEMProgram:
+    """DEM steps of ``dt`` (s) with an optional constant external force ``f_ext`` [F, n, 3] (N).
+
+    ``max_kinetic_energy`` (J, static): a state above it stops the run (inf = no limit).
+    The aux of a step is :class:`fibrejax.dem.system.StepAux` (wall forces).
+    """
+
+    system: dem.DEMSystem = static()
+    params: object
+    dt: jnp.ndarray
+    f_ext: jnp.ndarray | None = None
+    max_kinetic_energy: float = static(default=math.inf)
+
+    @staticmethod
+    def create(system, params, dt, f_ext=None, max_kinetic_energy=math.inf) -> "DEMProgram":
+        return DEMProgram(system=system, params=params, dt=jnp.asarray(dt, params.radius.dtype),
+                          f_ext=f_ext, max_kinetic_energy=float(max_kinetic_energy))
+
+    @property
+    def dem_system(self) -> dem.DEMSystem:
+        return self.system
+
+    @property
+    def dem_params(self):
+        return self.params
+
+    def dem_state(self, state) -> dem.DEMState:
+        return state
+
+    def prepare(self, state):
+        return None
+
+    def step(self, state, ctx=None):
+        return dem.step_with_aux(state, self.system, self.params, self.dt, self.f_ext)
+
+    # -- host side --------------------------------------------------------------------------
+    def overflowed(self, state) -> bool:
+        return dem.overflowed(state)
+
+    def regrow(self, state):
+        return dem.regrow(state, self.system)
+
+    def check(self, state, step_index: int) -> None:
+        dem.check_finite(state, step_index)
+        if math.isfinite(self.max_kinetic_energy):
+            e = dem.energies(state, self.system, self.params)
+            ke = float(e["kinetic_translational"] + e["kinetic_rotational"])
+            _check_kinetic_energy(ke, self.max_kinetic_energy, float(state.time))
+
+
+@pytree_dataclass
+class CoupledProgram:
+    """Coupled gas steps of ``dt_gas`` (s), each with csys.n_sub DEM sub-steps.
+
+    The aux of a step is :class:`fibrejax.coupling.step.CoupledAux` (the gas exchange
+    and the DEM's mean wall forces). A frozen bed is mapped once per chunk (``prepare``).
+    """
+
+    csys: CoupledSystem = static()
+    dem_params: object
+    gas_params: object
+    drag_params: object
+    dt_gas: jnp.ndarray
+    max_kinetic_energy: float = static(default=math.inf)
+
+    @staticmethod
+    def create(csys, dem_params, gas_params, drag_params, dt_gas,
+               max_kinetic_energy=math.inf) -> "CoupledProgram":
+        return CoupledProgram(csys=csys, dem_params=dem_params, gas_params=gas_params,
+                              drag_params=drag_params,
+                              dt_gas=jnp.asarray(dt_gas, dem_params.radius.dtype),
+                              max_kinetic_energy=float(max_kinetic_energy))
+
+    @property
+    def dt(self):
+        return self.dt_gas
+
+    @property
+    def dem_system(self) -> dem.DEMSystem:
+        return self.csys.dem
+
+    def dem_state(self, state: CoupledState) -> dem.DEMState:
+        return state.dem
+
+    def prepare(self, state: CoupledState):
+        if not self.csys.frozen_bed:
+            return None
+        x_flat = state.dem.spheres.x.reshape(-1, 3)
+        return bed_geometry(x_flat, self.dem_params.radius, self.csys.grid, self.csys.kernel,
+                            self.csys.eps_min)
+
+    def step(self, state: CoupledState, ctx=None):
+        return coupled_step_with_aux(state, self.csys, self.dem_params, self.gas_params,
+                                          self.drag_params, self.dt_gas, geometry=ctx)
+
+    # -- host side --------------------------------------------------------------------------
+    def overflowed(self, state: CoupledState) -> bool:
+        return (not self.csys.frozen_bed) and dem.overflowed(state.dem)
+
+    def regrow(self, state: CoupledState) -> CoupledState:
+        return state.replace(dem=dem.regrow(state.dem, self.csys.dem))
+
+    def check(self, state: CoupledState, step_index: int) -> None:
+        if not self.csys.frozen_bed:
+            dem.check_finite(state.dem, step_index)
+        if state.gas is not None:
+            bad = [n for n in ("u", "v", "w", "p")
+                   if not np.isfinite(np.asarray(getattr(state.gas, n))).all()]
+            if bad:
+                raise SimulationError(
+                    f"non-finite gas field {'/'.join(bad)} by gas step {step_index} "
+                    f"(t = {float(state.time):.4g} s): reduce gas.cfl (or gas.dt)")
+        if math.isfinite(self.max_kinetic_energy) and not self.csys.frozen_bed:
+            e = dem.energies(state.dem, self.csys.dem, self.dem_params)
+            ke = float(e["kinetic_translational"] + e["kinetic_rotational"])
+            _check_kinetic_energy(ke, self.max_kinetic_energy, float(state.time))
