@@ -48,7 +48,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from fibrejax.config import validate
+from fibrejax.config import from_dict
 from fibrejax.dem import bonds as bonds_mod
 from fibrejax.dem import neighbours as nb
 from fibrejax.dem import system as dem
@@ -87,7 +87,7 @@ def scene_config(n_fibres, size, E, dt, skin, beta_c=None, precision="float32"):
     material = {"E_c": E, "E_b": E}
     if beta_c is not None:
         material["beta_c"] = beta_c
-    return validate({
+    return from_dict({
         "scene": {"name": "bench_dem", "seed": 12345},
         "fibres": {"n_fibres": n_fibres, "spheres_per_fibre": N_PER_FIBRE,
                    "sphere_diameter": D_SPHERE},

@@ -1,7 +1,8 @@
 """Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...]``.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
-a time step above the limit) prints one line naming the key and the allowed range
+a time step above the limit) prints one line,
+``fibrejax: config error: <key>: <message>``, naming the key and the allowed range,
 and exits with status 2, before any output directory is made.
 """
 from __future__ import annotations
@@ -35,11 +36,10 @@ def cmd_run(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
     from .precision import set_precision
-    set_precision(cfg["fidelity"]["precision"])
+    set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
     check_scene(cfg)  # every static check before anything is written
-    out = args.out or cfg["output"]["dir"] or os.path.join(
-        "runs", cfg["scene"]["name"])
+    out = args.out or cfg.output.dir or os.path.join("runs", cfg.scene.name)
     from .jobs import run_job
     created = not os.path.exists(out)
     try:

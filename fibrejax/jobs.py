@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from . import analysis
-from .config import to_toml
+from .config import Config, to_toml
 from .io.hdf5 import write_deposition
 from .scene.build import build_scene
 from .scene.protocols import deposit
@@ -60,9 +60,9 @@ def print_table(rows: dict, title: str) -> None:
 
 def _deposit_scene(cfg, progress, snapshots=None):
     scene = build_scene(cfg)
-    dep = cfg["deposition"]
-    n_snap = cfg["output"]["snapshots"]
-    every = dep["time"] / n_snap if n_snap else math.inf
+    dep = cfg.deposition
+    n_snap = cfg.output.snapshots
+    every = dep.time / n_snap if n_snap else math.inf
     next_snap = [every]
     if snapshots is not None:
         snapshots.append((0.0, scene.state))
@@ -75,8 +75,8 @@ def _deposit_scene(cfg, progress, snapshots=None):
             snapshots.append((float(state.time), state))
             next_snap[0] += every
 
-    res = deposit(scene.state, scene.system, scene.params, scene.dt, dep["time"],
-                  dep["settle_velocity"], chunk_steps=cfg["dem"]["chunk_steps"], progress=on_chunk)
+    res = deposit(scene.state, scene.system, scene.params, scene.dt, dep.time,
+                  dep.settle_velocity, chunk_steps=cfg.dem.chunk_steps, progress=on_chunk)
     if bar:
         bar(1.0, 1.0)
     if snapshots is not None and snapshots[-1][1] is not res.state:
@@ -84,7 +84,7 @@ def _deposit_scene(cfg, progress, snapshots=None):
     return scene, res
 
 
-def run_deposition_job(cfg: dict, out_dir: str, progress=None) -> dict:
+def run_deposition_job(cfg: Config, out_dir: str, progress=None) -> dict:
     """Dry run: deposit the bed, write ``results.h5`` (config, series, snapshots), print a summary."""
     t0 = time.perf_counter()
     snapshots = []
@@ -96,14 +96,14 @@ def run_deposition_job(cfg: dict, out_dir: str, progress=None) -> dict:
               "bond_elastic_energy": (res.bond_elastic, "J")}
     write_deposition(path, to_toml(cfg), scene.model.domain.lengths, np.asarray(scene.params.gravity),
                      snapshots, res.times, series, summary, scene.params)
-    print_table(summary, f"fibrejax deposition of '{cfg['scene']['name']}' "
+    print_table(summary, f"fibrejax deposition of {cfg.scene.name!r} "
                          f"({time.perf_counter() - t0:.1f} s wall) -> {path}")
     return summary
 
 
-def run_job(cfg: dict, out_dir: str, progress=None, resume: bool = False) -> dict:
+def run_job(cfg: Config, out_dir: str, progress=None, resume: bool = False) -> dict:
     """The main job of a config: dry deposition, or deposition + fluidization sweep."""
-    if not cfg["gas"]["enabled"]:
+    if not cfg.gas.enabled:
         return run_deposition_job(cfg, out_dir, progress)
     from .scene.sweep import run_fluidization_job
     return run_fluidization_job(cfg, out_dir, progress=progress, resume=resume)

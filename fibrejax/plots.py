@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from . import config
+from .errors import ConfigError
 
 SUMMARY_KEYS = ("U", "pressure_drop", "dP_star", "bed_height", "H_over_Hmf", "U_over_Umf",
                 "vertical_fraction", "mixing_rate", "S_mean")
@@ -114,8 +116,8 @@ def scene_name(res: dict) -> str:
     """``scene.name`` of the stored config TOML, or "" if it cannot be read."""
     text = _attr(res, "config", "")
     try:
-        return str(tomllib.loads(text).get("scene", {}).get("name", ""))
-    except (tomllib.TOMLDecodeError, TypeError):
+        return config.loads(text).scene.name
+    except (ConfigError, TypeError):
         return ""
 
 

@@ -4,8 +4,9 @@ import os
 import h5py
 import pytest
 
-from fibrejax import set_precision
+from fibrejax import config, set_precision
 from fibrejax.cli import main
+from fibrejax.config.tomlfile import toml_string
 
 TINY = """
 [scene]
@@ -56,6 +57,10 @@ def _write(tmp_path, text):
     ("material.colour=3", "material.colour"),
     ("fibres.n_fibres=2.5", "fibres.n_fibres"),
     ("gas.enabled=true", "grid.cells"),   # with gas on, the default 2-diameter cells ...
+    ("dem.tangential=\"coulomb\"", "dem.tangential"),
+    ("drag.law=\"stokes\"", "drag.law"),
+    ("drag.constants.c9=1.0", "drag.constants.c9"),
+    ("material.nu=0.3", "material.nu"),
 ])
 def test_bad_input_exit_2_one_line_no_output(tmp_path, capsys, override, key):
     cfg = _write(tmp_path, TINY)
@@ -85,3 +90,41 @@ def test_dry_deposition_writes_results(tmp_path, capsys):
         assert f["particles/00000/position"].shape == (24, 3)
         assert f["particles/00000/position"].attrs["units"] == "m"
     assert not [p for p in os.listdir(out) if p.startswith(".tmp-")]
+
+
+def _one_error_line(capsys, *needles):
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fibrejax: "), captured.err
+    assert "Traceback" not in captured.err + captured.out
+    for n in needles:
+        assert n in err[0], err[0]
+    return err[0]
+
+
+def test_scalar_where_a_section_is_expected_exit_2(tmp_path, capsys):
+    path = _write(tmp_path, "fibres = 3\n")
+    assert main(["run", path, "--set", "fibres.n_fibres=5"]) == 2
+    _one_error_line(capsys, "config error: fibres:")
+    assert main(["run", path]) == 2
+    _one_error_line(capsys, "config error: fibres:")
+
+
+def test_undecodable_file_exit_2_names_the_file(tmp_path, capsys):
+    p = tmp_path / "binary.toml"
+    p.write_bytes(bytes(range(256)) * 4)
+    assert main(["run", str(p)]) == 2
+    _one_error_line(capsys, "config error: config:", str(p))
+
+
+def test_stored_config_reads_back_for_any_scene_name(tmp_path, capsys):
+    name = 'it\'s "quoted" \\ back\\slash\nnew line, ünïcødé'
+    out = tmp_path / "dep"
+    text = TINY.replace('name = "tiny"', f"name = {toml_string(name)}")
+    assert main(["run", _write(tmp_path, text), "--out", str(out)]) == 0
+    with h5py.File(out / "results.h5") as f:
+        stored = f.attrs["config"]
+    stored = stored.decode() if isinstance(stored, bytes) else stored
+    cfg = config.loads(stored)
+    assert cfg.scene.name == name
+    assert cfg == config.load(_write(tmp_path, text))

@@ -2,6 +2,7 @@
 checks; the paper's sixteen cases match Table 1 of the seed paper, typed in below from
 the paper (not from the files); docs/configs.md and docs/model.md stay true to the code.
 """
+import dataclasses
 import glob
 import importlib
 import math
@@ -11,6 +12,7 @@ import re
 import pytest
 
 from fibrejax import config
+from fibrejax.config import docs as config_docs
 from fibrejax.scene.build import check_scene, sphere_diameter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -56,20 +58,19 @@ def _paper(case):
 def test_every_config_validates_and_passes_static_checks(path):
     cfg = config.load(path)
     check_scene(cfg)  # raises ConfigError on a bed that does not fit or a step above the limit
-    if cfg["gas"]["enabled"]:
+    if cfg.gas.enabled:
         from fibrejax.scene.gasbuild import grid_from_config
 
         d = sphere_diameter(cfg)
         grid = grid_from_config(cfg, d)  # raises ConfigError on cells smaller than a sphere
         # section 2.2: cells larger than a sphere, and (the point of the paper's scheme)
         # smaller than a fibre where the fibre is longer than two spheres
-        h = [L / n for L, n in zip(cfg["domain"]["size"], grid.shape)]
+        h = [L / n for L, n in zip(cfg.domain.size, grid.shape)]
         assert min(h) >= d
-        if cfg["fibres"]["spheres_per_fibre"] >= 3:
-            assert max(h) < cfg["fibres"]["spheres_per_fibre"] * d
+        if cfg.fibres.spheres_per_fibre >= 3:
+            assert max(h) < cfg.fibres.spheres_per_fibre * d
     # the stored TOML round-trips to the same validated config
-    import tomllib
-    assert config.validate(tomllib.loads(config.to_toml(cfg))) == cfg
+    assert config.loads(config.to_toml(cfg)) == cfg
 
 
 def test_all_sixteen_paper_cases_exist():
@@ -81,28 +82,29 @@ def test_all_sixteen_paper_cases_exist():
 def test_paper_case_matches_table_1(case):
     ar, diam, length, n_f, E_b, (l, b, h) = TABLE_1[case]
     cfg = _paper(case)
-    f = cfg["fibres"]
-    assert f["spheres_per_fibre"] == ar
-    assert f["n_fibres"] == n_f
-    assert cfg["scene"]["name"] == f"case{case:02d}"
+    f = cfg.fibres
+    assert f.spheres_per_fibre == ar
+    assert f.n_fibres == n_f
+    assert cfg.scene.name == f"case{case:02d}"
     # same volume for every AR: d_eq = 3.969 mm (the AR = 1 diameter); d_s = d_eq / n^(1/3)
     # must reproduce Table 1's printed diameter and length to their last printed digit
     d_s = sphere_diameter(cfg) * 1e3
     assert abs(d_s - float(diam)) <= _half_ulp(diam), (d_s, diam)
     assert abs(ar * d_s - float(length)) <= _half_ulp(length), (ar * d_s, length)
-    assert f["d_eq"] == pytest.approx(3.969e-3, rel=1e-12)
+    assert f.d_eq == pytest.approx(3.969e-3, rel=1e-12)
     if E_b is not None:
-        assert cfg["material"]["E_b"] == pytest.approx(E_b, rel=1e-12)
+        assert cfg.material.E_b == pytest.approx(E_b, rel=1e-12)
     # paper l x b x h with h vertical -> our (x, y, z) = (l, h, b), y vertical
-    assert cfg["domain"]["size"] == pytest.approx([l * 1e-3, h * 1e-3, b * 1e-3], rel=1e-12)
-    assert cfg["domain"]["insert_height"] == 0.0  # "throughout the computational domain"
-    assert cfg["domain"]["gravity"] == pytest.approx(9.81, rel=1e-12)
+    assert cfg.domain.size == pytest.approx((l * 1e-3, h * 1e-3, b * 1e-3), rel=1e-12)
+    assert cfg.domain.insert_height == 0.0  # "throughout the computational domain"
+    assert cfg.domain.gravity == pytest.approx(9.81, rel=1e-12)
     for key, value in PAPER_MATERIAL.items():
-        assert cfg["material"][key] == pytest.approx(value, rel=1e-12), key
-    assert cfg["gas"]["enabled"] is True
-    assert cfg["gas"]["rho_g"] == pytest.approx(PAPER_RHO_G, rel=1e-12)
-    assert cfg["gas"]["drag"] == "di_felice"  # eqs 2.17-2.20
-    assert cfg["fidelity"]["precision"] == "float32"
+        assert getattr(cfg.material, key) == pytest.approx(value, rel=1e-12), key
+    assert cfg.gas.enabled is True
+    assert cfg.gas.rho_g == pytest.approx(PAPER_RHO_G, rel=1e-12)
+    assert cfg.drag.law == "di_felice"  # eqs 2.17-2.20
+    assert cfg.drag.constants == ()     # with the paper's (Di Felice's) constants
+    assert cfg.fidelity.precision == "float32"
 
 
 def test_paper_damping_coefficients_follow_restitution():
@@ -111,7 +113,7 @@ def test_paper_damping_coefficients_follow_restitution():
     for e, key in ((0.95, "beta_c"), (0.9, "beta_b")):
         beta = -math.log(e) / math.sqrt(math.pi ** 2 + math.log(e) ** 2)
         for case in TABLE_1:
-            assert abs(_paper(case)["material"][key] - beta) <= 0.5e-4, (case, key, beta)
+            assert abs(getattr(_paper(case).material, key) - beta) <= 0.5e-4, (case, key, beta)
 
 
 def test_gas_properties_are_air_at_20_C():
@@ -122,9 +124,9 @@ def test_gas_properties_are_air_at_20_C():
     rho = 1.01325e5 / (287.05 * T)
     mu = 1.716e-5 * (T / 273.15) ** 1.5 * (273.15 + 110.4) / (T + 110.4)
     for case in TABLE_1:
-        g = _paper(case)["gas"]
-        assert g["rho_g"] == pytest.approx(rho, rel=1e-2)
-        assert g["mu_g"] == pytest.approx(mu, rel=1e-2)
+        g = _paper(case).gas
+        assert g.rho_g == pytest.approx(rho, rel=1e-2)
+        assert g.mu_g == pytest.approx(mu, rel=1e-2)
 
 
 # U_mf bounds (m/s) read from the paper for each case, see the comments of the configs:
@@ -149,9 +151,9 @@ def _umf_bounds(ar, E_b):
 @pytest.mark.parametrize("case", sorted(TABLE_1))
 def test_velocity_protocol_brackets_umf_and_averages_five_periods(case):
     ar, _, _, _, E_b, _ = TABLE_1[case]
-    p = _paper(case)["protocol"]
-    U = p["velocities"]
-    assert U == sorted(U) and len(set(U)) == len(U)
+    p = _paper(case).protocol
+    U = p.velocities
+    assert list(U) == sorted(U) and len(set(U)) == len(U)
     lo, hi = _umf_bounds(ar, E_b or 4.4e9)
     # a packed branch to fit (>= 3 points below U_mf) and a plateau (>= 5 points above)
     assert sum(u < lo for u in U) >= 3, (case, lo)
@@ -159,9 +161,9 @@ def test_velocity_protocol_brackets_umf_and_averages_five_periods(case):
     # the paper averages over at least five bed-height periods (section 4.4);
     # T = 0.13 s for spheres, 0.4 s for AR = 6 (fig 11): 0.4 s bounds the fibres
     period = 0.13 if ar == 1 else 0.4
-    assert p["average_time"] >= 5 * period - 1e-12
-    assert p["average_time"] < p["hold_time"]  # a transient is discarded at each U
-    assert p["mode"] == "ascending"
+    assert p.average_time >= 5 * period - 1e-12
+    assert p.average_time < p.hold_time  # a transient is discarded at each U
+    assert p.mode == "ascending"
 
 
 # --------------------------------------------------------------------------- docs
@@ -171,16 +173,26 @@ def _doc(name):
         return f.read()
 
 
-def test_configs_doc_lists_every_schema_key():
+def test_configs_doc_key_tables_are_generated_from_the_schema():
+    # the tables between the markers are what python -m fibrejax.config.docs writes
     text = _doc("configs.md")
-    missing = [f"{section}.{name}" for section, keys in config.SCHEMA.items()
-               for name in keys if f"`{section}.{name}`" not in text]
-    assert not missing, f"docs/configs.md does not document: {missing}"
-    # and documents no key that does not exist
-    known = {f"{s}.{k}" for s, keys in config.SCHEMA.items() for k in keys}
+    assert config_docs.BEGIN in text and config_docs.END in text
+    assert config_docs.rewrite(text) == text, \
+        "docs/configs.md is out of date: run python -m fibrejax.config.docs"
+
+
+def _schema_keys():
+    return {f"{s}.{f.name}": f for s, cls in config.SECTIONS.items()
+            for f in dataclasses.fields(cls)}
+
+
+def test_configs_doc_names_only_keys_that_exist():
+    # the hand-written prose names no key that does not exist
+    text = _doc("configs.md")
+    known = _schema_keys()
     named = set(re.findall(r"`([a-z_]+\.[A-Za-z0-9_]+)`", text))
-    stale = sorted(n for n in named if n.split(".")[0] in config.SCHEMA and n not in known)
-    assert not stale, f"docs/configs.md names keys that are not in SCHEMA: {stale}"
+    stale = sorted(n for n in named if n.split(".")[0] in config.SECTIONS and n not in known)
+    assert not stale, f"docs/configs.md names keys that are not in the schema: {stale}"
 
 
 def test_configs_doc_defaults_match_schema():
@@ -188,15 +200,18 @@ def test_configs_doc_defaults_match_schema():
     text = _doc("configs.md")
     text = text.split("\n## Keys", 1)[1].split("\n## ", 1)[0]
     rows = re.findall(r"^\| `([a-z_]+)\.([A-Za-z0-9_]+)` \| [^|]+ \| ([^|]+) \|", text, flags=re.M)
-    assert len(rows) == sum(len(k) for k in config.SCHEMA.values())
+    keys = _schema_keys()
+    assert len(rows) == len(keys)
     for section, name, shown in rows:
-        default = config.SCHEMA[section][name].default
+        default = keys[f"{section}.{name}"].default
         shown = shown.strip().strip("`")
         if isinstance(default, bool):
             assert shown == str(default).lower(), (section, name)
         elif isinstance(default, str):
             assert shown.strip('"') == default, (section, name)
-        elif isinstance(default, list):
+        elif isinstance(default, tuple) and name == "constants":
+            assert shown == "{}" and default == (), (section, name)
+        elif isinstance(default, tuple):
             assert [float(v) for v in shown.strip("[]").split(",")] == [float(v) for v in default]
         else:
             assert float(shown) == pytest.approx(float(default), rel=1e-12), (section, name)
@@ -214,7 +229,8 @@ def test_configs_doc_quickstart_table_matches_the_files():
     for section, name, q, p in rows:
         for cfg, shown, label in ((quick, q, "quickstart"), (case9, p, "case09")):
             value = tomllib.loads(f"v = {shown.strip()}")["v"]
-            assert config.validate({section: {name: value}})[section][name] == cfg[section][name], \
+            parsed = getattr(config.from_dict({section: {name: value}}), section)
+            assert getattr(parsed, name) == getattr(getattr(cfg, section), name), \
                 (label, section, name, shown)
 
 

@@ -19,7 +19,6 @@ from _beds import deposited_bed
 from fibrejax import analysis
 from fibrejax.cfd import GasParams, Grid, viscous_term
 from fibrejax.cfd.projection import gas_step, gas_time_step, initial_gas_state
-from fibrejax.config import validate
 from fibrejax.coupling.drag import (DiFeliceParams, GidaspowParams, drag_law, terminal_velocity,
                                     uniform_bed_pressure_gradient)
 from fibrejax.coupling.mapping import (coupling_weights, face_control_volumes,

@@ -1,23 +1,29 @@
-"""The gas half of a scene: grid, gas parameters, drag law, gas step size."""
+"""The gas half of a scene: grid, gas parameters, drag law and its constants, gas step size."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import jax.numpy as jnp
+
 from ..cfd import GasParams, Grid, gas_time_step
+from ..config import Config
 from ..coupling import drag as drag_mod
 from ..errors import ConfigError
+from .sizes import grid_shape
+
+# The largest interstitial gas speed of a sweep is taken as max(U) / PACKED_POROSITY (a
+# packed bed's porosity is above ~0.35), and at least SETTLING_GAS_SPEED for the gas
+# that the settling bed stirs.
+PACKED_POROSITY = 0.35
+SETTLING_GAS_SPEED = 0.5   # m/s
 
 
-def grid_from_config(cfg: dict, sphere_diameter: float) -> Grid:
+def grid_from_config(cfg: Config, sphere_diameter: float) -> Grid:
     """Gas grid: [grid] cells, or cells of about cell_size sphere diameters."""
-    L = cfg["domain"]["size"]
-    cells = list(cfg["grid"]["cells"])
-    if any(c == 0 for c in cells):
-        if any(c != 0 for c in cells):
-            raise ConfigError("grid.cells", "give all three counts (nx, ny, nz) or none (0, 0, 0)")
-        h = cfg["grid"]["cell_size"] * sphere_diameter
-        cells = [max(1, int(math.floor(Li / h * (1 + 1e-9)))) for Li in L]  # 0.03/0.005 -> 6, not 5
-    grid = Grid(shape=tuple(int(c) for c in cells), lengths=tuple(float(v) for v in L))
+    L = cfg.domain.size
+    cells = grid_shape(cfg, sphere_diameter)
+    grid = Grid(shape=cells, lengths=tuple(float(v) for v in L))
     for axis, (Li, n) in enumerate(zip(L, cells)):
         if Li / n < sphere_diameter:
             raise ConfigError(
@@ -28,27 +34,34 @@ def grid_from_config(cfg: dict, sphere_diameter: float) -> Grid:
     return grid
 
 
-def gas_params_from_config(cfg: dict, U: float = 0.0) -> GasParams:
-    g = cfg["gas"]
-    return GasParams.create(rho_g=g["rho_g"], mu_g=g["mu_g"], U_in=U,
-                            gravity=(0.0, -cfg["domain"]["gravity"], 0.0))
+def gas_params_from_config(cfg: Config, U: float = 0.0) -> GasParams:
+    g = cfg.gas
+    return GasParams.create(rho_g=g.rho_g, mu_g=g.mu_g, U_in=U,
+                            gravity=(0.0, -cfg.domain.gravity, 0.0))
 
 
-def drag_params_from_config(cfg: dict):
-    _, params = drag_mod.drag_law(cfg["gas"]["drag"])
-    return params
+def drag_params_from_config(cfg: Config):
+    """The drag law's parameter pytree: its defaults with ``drag.constants`` put in."""
+    _, params = drag_mod.drag_law(cfg.drag.law)
+    given = {name: jnp.asarray(value, getattr(params, name).dtype)
+             for name, value in cfg.drag.constants}
+    return dataclasses.replace(params, **given)
 
 
-def gas_dt_and_substeps(cfg: dict, grid: Grid, gas_params: GasParams, dt_dem: float):
-    """(dt_gas, n_sub): dt_gas = n_sub dt_dem below the gas CFL/viscous limit.
+def sweep_gas_speed(cfg: Config) -> float:
+    """Largest interstitial gas speed (m/s) expected in the sweep (see PACKED_POROSITY)."""
+    return max(max(cfg.protocol.velocities) / PACKED_POROSITY, SETTLING_GAS_SPEED)
 
-    The largest interstitial speed is taken as max(U) / 0.35 (a packed bed's
-    porosity is above ~0.35), with a floor of 0.5 m/s for the settling gas.
+
+def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: float):
+    """(dt_gas, n_sub): dt_gas = n_sub dt_dem below the gas CFL/viscous limit (s, 1).
+
+    ``gas.dt`` if given, else the limit at ``gas.cfl`` and the sweep's largest gas speed
+    (:func:`sweep_gas_speed`).
     """
-    if cfg["gas"]["dt"] > 0:
-        dt_max = cfg["gas"]["dt"]
+    if cfg.gas.dt > 0:
+        dt_max = cfg.gas.dt
     else:
-        u_max = max(max(cfg["protocol"]["velocities"]) / 0.35, 0.5)
-        dt_max = float(gas_time_step(grid, gas_params, u_max, cfl=cfg["gas"]["cfl"]))
+        dt_max = float(gas_time_step(grid, gas_params, sweep_gas_speed(cfg), cfl=cfg.gas.cfl))
     n_sub = max(1, int(math.floor(dt_max / dt_dem)))
     return n_sub * dt_dem, n_sub

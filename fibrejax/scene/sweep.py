@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import analysis
 from ..cfd import pressure_drop as gas_pressure_drop
-from ..config import to_toml
+from ..config import Config, to_toml
 from ..coupling import step as cstep
 from ..dem import system as dem
 from ..errors import ConfigError, SimulationError
@@ -84,7 +84,7 @@ def _append_series(recorder, s: Sample):
 class FluidizationRun:
     """Everything a sweep needs, built once from the config."""
 
-    def __init__(self, cfg: dict, out_dir: str, progress=None):
+    def __init__(self, cfg: Config, out_dir: str, progress=None):
         self.cfg, self.out_dir, self.progress = cfg, out_dir, progress
         self.scene = build_scene(cfg)
         d = sphere_diameter(cfg)
@@ -92,21 +92,18 @@ class FluidizationRun:
         self.gas_params = gas_params_from_config(cfg)
         self.drag_params = drag_params_from_config(cfg)
         self.dt_gas, self.n_sub = gas_dt_and_substeps(cfg, self.grid, self.gas_params, self.scene.dt)
-        g = cfg["gas"]
-        self.csys = cstep.make_coupled_system(self.scene.system, self.grid, drag=g["drag"],
-                                              kernel=g["kernel"], n_sub=self.n_sub,
-                                              frozen=g["frozen_bed"])
-        out = cfg["output"]
-        self.steps_per_chunk = max(1, int(round(out["series_interval"] / self.dt_gas)))
+        self.csys = cstep.make_coupled_system(self.scene.system, self.grid, drag=cfg.drag.law,
+                                              kernel=cfg.gas.kernel, n_sub=self.n_sub,
+                                              frozen=cfg.gas.frozen_bed)
+        self.steps_per_chunk = max(1, int(round(cfg.output.series_interval / self.dt_gas)))
         self.chunk_time = self.steps_per_chunk * self.dt_gas
-        proto = cfg["protocol"]
-        self.chunks_per_hold = max(2, int(math.ceil(proto["hold_time"] / self.chunk_time)))
-        self.velocities = list(proto["velocities"])
+        self.chunks_per_hold = max(2, int(math.ceil(cfg.protocol.hold_time / self.chunk_time)))
+        self.velocities = list(cfg.protocol.velocities)
         p = self.scene.params
         self.m_s, self.J_s = float(p.sphere_mass), float(p.sphere_inertia)
-        self.g = cfg["domain"]["gravity"]
+        self.g = cfg.domain.gravity
         Lx, Ly, Lz = self.scene.model.domain.lengths
-        self.gas_head = float(analysis.gas_hydrostatic_head(cfg["gas"]["rho_g"], self.g, Ly))
+        self.gas_head = float(analysis.gas_hydrostatic_head(cfg.gas.rho_g, self.g, Ly))
         self.runaway = RUNAWAY_FACTOR * self.m_s * self.g * Ly * self.scene.model.n_spheres
 
     # -- states ------------------------------------------------------------------------------
@@ -180,15 +177,15 @@ def finish(run: FluidizationRun, prog: Progress, recorder: ResultsRecorder, dep_
     U, dp = summ["U"], summ["pressure_drop"]
     Lx, Ly, Lz = run.scene.model.domain.lengths
     W = float(analysis.bed_weight_per_area(run.scene.model.n_spheres, run.m_s, run.g, Lx * Lz,
-                                           rho_g=cfg["gas"]["rho_g"], rho_f=cfg["material"]["rho"]))
+                                           rho_g=cfg.gas.rho_g, rho_f=cfg.material.rho))
     U_mf, plateau, method = find_umf(U, dp, W)
     H_mf = float(np.interp(U_mf, U, summ["bed_height"])) if math.isfinite(U_mf) else math.nan
     d = sphere_diameter(cfg)
     n = run.scene.model.n_per_fibre
     eps0, H0 = dep_info["porosity"], dep_info["bed_height"]
     d_v = d * n ** (1.0 / 3.0)
-    ergun = np.asarray(analysis.ergun_pressure_gradient(U, eps0, d_v, cfg["gas"]["rho_g"],
-                                                        cfg["gas"]["mu_g"],
+    ergun = np.asarray(analysis.ergun_pressure_gradient(U, eps0, d_v, cfg.gas.rho_g,
+                                                        cfg.gas.mu_g,
                                                         analysis.chain_sphericity(n))) * H0
     n_s = run.scene.model.n_spheres
     V_s = 4.0 / 3.0 * math.pi * (d / 2.0) ** 3
@@ -228,7 +225,7 @@ def deferred_interrupt():
         signal.signal(signal.SIGINT, old)
 
 
-def run_fluidization_job(cfg: dict, out_dir: str, progress=None, resume: bool = False) -> dict:
+def run_fluidization_job(cfg: Config, out_dir: str, progress=None, resume: bool = False) -> dict:
     with deferred_interrupt() as interrupted:
         return _run_fluidization_job(cfg, out_dir, progress, resume, interrupted)
 
@@ -249,8 +246,8 @@ def _run_fluidization_job(cfg, out_dir, progress, resume, interrupted) -> dict:
     else:
         bar = progress("deposition") if progress else None
         sc = run.scene
-        res = deposit(sc.state, sc.system, sc.params, sc.dt, cfg["deposition"]["time"],
-                      cfg["deposition"]["settle_velocity"], chunk_steps=cfg["dem"]["chunk_steps"],
+        res = deposit(sc.state, sc.system, sc.params, sc.dt, cfg.deposition.time,
+                      cfg.deposition.settle_velocity, chunk_steps=cfg.dem.chunk_steps,
                       progress=(lambda a, b, s: bar(a, b)) if bar else None)
         if bar:
             bar(1.0, 1.0)
@@ -283,22 +280,22 @@ def _run_fluidization_job(cfg, out_dir, progress, resume, interrupted) -> dict:
                 prog.chunks_done += 1
                 if s.time >= prog.next_snapshot - 1e-12:
                     _snapshot(run, recorder, state, U)
-                    prog.next_snapshot += cfg["output"]["snapshot_interval"]
+                    prog.next_snapshot += cfg.output.snapshot_interval
                 if bar:
                     bar(prog.k * run.chunks_per_hold + prog.chunks_done, total_chunks)
                 if interrupted["set"]:
                     raise KeyboardInterrupt
-                if time.perf_counter() - last_ck > cfg["output"]["checkpoint_interval"]:
+                if time.perf_counter() - last_ck > cfg.output.checkpoint_interval:
                     _save(run, ck_path, deposited, state, prog, dep_info, recorder)
                     last_ck = time.perf_counter()
             t_end = prog.samples[-1].time
-            row = summarize_window(prog.samples, t_end - cfg["protocol"]["average_time"], t_end)
+            row = summarize_window(prog.samples, t_end - cfg.protocol.average_time, t_end)
             row["U"] = U
             prog.rows.append(row)
             prog.samples = []
             prog.chunks_done = 0
             prog.k += 1
-            if prog.k < len(run.velocities) and cfg["protocol"]["mode"] == "independent":
+            if prog.k < len(run.velocities) and cfg.protocol.mode == "independent":
                 state = run.start_state(deposited, run.velocities[prog.k])
             _write_partial(run, recorder, prog, dep_info, res_path)
             _save(run, ck_path, deposited, state, prog, dep_info, recorder)
@@ -329,7 +326,7 @@ def _static_attrs(run):
     return dict(config=to_toml(cfg), box=np.asarray(run.scene.model.domain.lengths),
                 gravity=np.asarray(run.scene.params.gravity), sphere_diameter=sphere_diameter(cfg),
                 n_fibres=run.scene.model.n_fibres, spheres_per_fibre=run.scene.model.n_per_fibre,
-                rho_g=cfg["gas"]["rho_g"], mu_g=cfg["gas"]["mu_g"], rho_f=cfg["material"]["rho"],
+                rho_g=cfg.gas.rho_g, mu_g=cfg.gas.mu_g, rho_f=cfg.material.rho,
                 dt_dem=run.scene.dt, dt_gas=run.dt_gas, n_sub=run.n_sub,
                 grid_cells=np.asarray(run.grid.shape))
 

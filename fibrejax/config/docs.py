@@ -1,0 +1,128 @@
+"""The key tables of ``docs/configs.md``, generated from the schema's field metadata.
+
+    python -m fibrejax.config.docs           # rewrite the tables in docs/configs.md
+    python -m fibrejax.config.docs --check   # exit status 1 if they are out of date
+
+Only the text between the two marker comments (:data:`BEGIN`, :data:`END`) is
+generated; the prose around it is written by hand.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+
+from . import choices
+from .fields import Meta, interval, kind_of, meta_of
+from .schema import SECTIONS, DragSection
+
+BEGIN = "<!-- BEGIN GENERATED: key tables (python -m fibrejax.config.docs) -->"
+END = "<!-- END GENERATED: key tables -->"
+DOC = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                   "docs", "configs.md")
+HEADER = "| key | type | default | unit | allowed | meaning |\n|---|---|---|---|---|---|"
+
+
+def fmt_number(v) -> str:
+    """A number as the tables show it: ``500``, ``0.0163``, ``4.4e9``, ``1.81e-5``."""
+    if isinstance(v, int):
+        return str(v)
+    text = f"{v:.6g}"
+    if "e" in text:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}e{int(exponent)}"
+    return text
+
+
+def fmt_value(v) -> str:
+    """A default value in TOML-like syntax."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, tuple):
+        return "[" + ", ".join(fmt_number(x) for x in v) + "]"
+    return fmt_number(v)
+
+
+def allowed(kind: str, meta: Meta) -> str:
+    """The "allowed" column: range, count of list entries, or choices."""
+    if kind == "bool":
+        return "true / false"
+    if kind == "string":
+        c = meta.allowed_choices()
+        return " / ".join(f'`"{x}"`' for x in c) if c else "any text"
+    if kind == "list":
+        count = str(meta.length) if meta.length else "one or more"
+        return f"{count} entries in {interval(meta)}"
+    if kind == "table":
+        return "numbers named by the law's constants"
+    return interval(meta)
+
+
+def _row(section: str, field: dataclasses.Field) -> str:
+    meta, kind = meta_of(field), kind_of(field).name
+    if kind == "table":
+        default = "{ " + ", ".join(f"{k} = {fmt_number(x)}" for k, x in field.default) + " }" \
+            if field.default else "{}"
+    else:
+        default = fmt_value(field.default)
+    cells = [f"`{section}.{field.name}`", kind, default, meta.unit or "-", allowed(kind, meta),
+             meta.doc]
+    return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+
+def drag_constants_table() -> str:
+    """One row per drag law: its constants (``drag.constants``) and their defaults."""
+    rows = ["| `drag.law` | constants (defaults) |", "|---|---|"]
+    for law in choices.drag_laws():
+        consts = choices.drag_law_constants(law)
+        rows.append(f'| `"{law}"` | ' + ", ".join(f"`{k}` = {fmt_number(v)}"
+                                                 for k, v in consts.items()) + " |")
+    return "\n".join(rows)
+
+
+def key_tables() -> str:
+    """Markdown of every section's key table (and the drag-law constants)."""
+    parts = []
+    for name, cls in SECTIONS.items():
+        rows = "\n".join(_row(name, f) for f in dataclasses.fields(cls))
+        parts.append(f"### [{name}]\n\n{HEADER}\n{rows}")
+        if cls is DragSection:
+            parts.append("Constants of each drag law, the names `drag.constants` accepts "
+                         "(those of the law's parameter pytree):\n\n" + drag_constants_table())
+    return "\n\n".join(parts)
+
+
+def rewrite(text: str) -> str:
+    """``text`` with the part between the markers replaced by :func:`key_tables`."""
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"docs/configs.md lacks the markers {BEGIN!r} ... {END!r}")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return f"{head}{BEGIN}\n\n{key_tables()}\n\n{END}{tail}"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
+    p.add_argument("--path", default=DOC, help="the Markdown file (default docs/configs.md)")
+    args = p.parse_args(argv)
+    with open(args.path, encoding="utf-8") as f:
+        text = f.read()
+    new = rewrite(text)
+    if args.check:
+        if new != text:
+            print(f"{args.path} is out of date: run python -m fibrejax.config.docs")
+            return 1
+        return 0
+    if new != text:
+        with open(args.path, "w", encoding="utf-8") as f:
+            f.write(new)
+        print(f"rewrote the key tables of {args.path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

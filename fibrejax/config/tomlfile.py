@@ -1,0 +1,94 @@
+"""Reading a scene file and writing a config back as TOML (stored with every output)."""
+from __future__ import annotations
+
+import re
+import tomllib
+
+from ..errors import ConfigError
+from .build import from_dict, parse_override, set_key, to_dict
+from .schema import Config
+
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+            "\r": "\\r"}
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _read(path: str) -> dict:
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise ConfigError("config", f"file not found: {path}") from None
+    except OSError as e:
+        raise ConfigError("config", f"cannot read {path}: {e.strerror or e}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError("config", f"{path} is not UTF-8 text (byte {e.start} is "
+                                    f"0x{data[e.start]:02x}); a scene file is TOML") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("config", f"{path} is not valid TOML: {e}") from None
+
+
+def load(path: str, overrides=()) -> Config:
+    """Read a TOML scene file, apply ``section.key=value`` overrides, validate.
+
+    Raises ConfigError (one line, naming the file or the key) on any bad input.
+    """
+    raw = _read(path)
+    for text in overrides:
+        set_key(raw, *parse_override(text))
+    return from_dict(raw)
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key(name: str) -> str:
+    return name if _BARE_KEY.match(name) else toml_string(name)
+
+
+def toml_value(value) -> str:
+    """A plain value (bool, number, string, list, dict of numbers) in TOML syntax."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return toml_string(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        return "{ " + ", ".join(f"{_key(k)} = {toml_value(v)}" for k, v in value.items()) + " }"
+    return repr(value)
+
+
+def to_toml(cfg: Config) -> str:
+    """Every key of ``cfg`` as TOML text; ``load`` of it gives ``cfg`` back."""
+    lines = []
+    for section, table in to_dict(cfg).items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{name} = {toml_value(value)}" for name, value in table.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def loads(text: str) -> Config:
+    """Validate TOML text (e.g. the ``config`` stored in a results file)."""
+    try:
+        return from_dict(tomllib.loads(text))
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError("config", f"not valid TOML: {e}") from None
+

@@ -1,0 +1,166 @@
+"""The typed config: frozen sections, one-line errors naming the key, TOML in and out,
+drag constants from the config reaching the engine."""
+import dataclasses
+import math
+import os
+
+import numpy as np
+import pytest
+
+from fibrejax import config
+from fibrejax.config import choices
+from fibrejax.coupling import drag as drag_mod
+from fibrejax.errors import ConfigError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
+
+
+def _raises(key, fn, *args, match=None):
+    with pytest.raises(ConfigError) as e:
+        fn(*args)
+    assert e.value.key == key, str(e.value)
+    assert "\n" not in str(e.value)
+    if match:
+        assert match in str(e.value), str(e.value)
+    return str(e.value)
+
+
+# --------------------------------------------------------------------------- the typed API
+def test_config_is_frozen_hashable_and_typed():
+    cfg = config.load(QUICK)
+    assert hash(cfg) == hash(config.load(QUICK))
+    assert cfg.material.E_c == 4.4e5 and isinstance(cfg.material.E_c, float)
+    assert cfg.protocol.velocities == (0.3, 0.6, 0.9, 1.2, 1.5, 1.8, 2.1)
+    assert cfg.grid.cells == (0, 0, 0) and cfg.drag.law == "di_felice"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.material.E_c = 1.0
+    assert config.from_dict({}) == config.Config()
+
+
+def test_every_setting_has_a_doc():
+    for section, cls in config.SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            assert f.metadata["setting"].doc, f"{section}.{f.name}"
+
+
+def test_replace_gives_a_validated_copy():
+    cfg = config.load(QUICK)
+    new = config.replace(cfg, "material.E_b", 4.4e6)
+    assert new.material.E_b == 4.4e6 and cfg.material.E_b == 4.4e5
+    assert config.replace(new, "material.E_b", 4.4e5) == cfg
+    assert config.replace(cfg, "drag.constants.c0", 0.7).drag.constants == (("c0", 0.7),)
+    _raises("material.E_c", config.replace, cfg, "material.E_c", -1.0, match="> 0 Pa")
+    _raises("protocol.velocities", config.replace, cfg, "protocol.velocities", [0.1, -1])
+    _raises("dem.tangential", config.replace, cfg, "dem.tangential", "coulomb",
+            match="thornton-yin, mindlin-coulomb")
+    _raises("material.colour", config.replace, cfg, "material.colour", 1)
+
+
+def test_parse_override():
+    assert config.parse_override("material.E_c=4.4e5") == ("material.E_c", 4.4e5)
+    assert config.parse_override("domain.size = [0.1, 0.2, 0.1]") == ("domain.size", [0.1, 0.2, 0.1])
+    assert config.parse_override("scene.name=bare words") == ("scene.name", "bare words")
+    assert config.parse_override("drag.constants.c0=0.6") == ("drag.constants.c0", 0.6)
+    _raises("--set", config.parse_override, "E_c=1")
+
+
+NAMES = ['quo"te', "back\\slash", "two\nlines", "tab\tcr\r", "ünïcødé ✓ 流体", "'single'",
+         '"""', "del\x7f", "nul\x00", "\\u0041 not an escape", "#[not] = a table"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_to_toml_round_trips_any_name(tmp_path, name):
+    cfg = config.replace(config.load(QUICK), "scene.name", name)
+    text = config.to_toml(cfg)
+    assert config.loads(text) == cfg
+    path = tmp_path / "stored.toml"
+    path.write_text(text, encoding="utf-8")
+    assert config.load(str(path)) == cfg
+
+
+def test_to_toml_round_trips_drag_constants():
+    cfg = config.load(QUICK, ["drag.constants={ c1 = 5.0, c0 = 0.6 }"])
+    assert cfg.drag.constants == (("c0", 0.6), ("c1", 5.0))
+    assert config.loads(config.to_toml(cfg)) == cfg
+
+
+# --------------------------------------------------------------------------- one-line errors
+def test_unknown_drag_constant_is_refused_with_the_allowed_names(tmp_path):
+    msg = _raises("drag.constants.cc", config.load, QUICK, ["drag.constants.cc=1.0"])
+    assert "c0, c1, chi0, chi1, chi_center" in msg
+    p = tmp_path / "g.toml"
+    p.write_text('[drag]\nlaw = "gidaspow"\nconstants = { c0 = 0.6 }\n')
+    msg = _raises("drag.constants.c0", config.load, str(p))
+    assert "ergun_viscous" in msg and "cd_newton" in msg
+    _raises("drag.constants.c0", config.load, QUICK, ['drag.constants.c0="big"'])
+    _raises("drag.constants", config.load, QUICK, ["drag.constants=3"])
+
+
+def test_renamed_keys_name_the_new_key(tmp_path):
+    p = tmp_path / "old.toml"
+    p.write_text("[material]\nnu = 0.3\n")
+    _raises("material.nu", config.load, str(p), match="material.nu_c")
+    p.write_text('[gas]\ndrag = "di_felice"\n')
+    _raises("gas.drag", config.load, str(p), match="drag.law")
+
+
+def test_scalar_where_a_section_is_expected(tmp_path):
+    p = tmp_path / "scalar.toml"
+    p.write_text("fibres = 3\n")
+    _raises("fibres", config.load, str(p), match="must be a table [fibres]")
+    _raises("fibres", config.load, str(p), ["fibres.n_fibres=5"], match="cannot set fibres.n_fibres")
+    p.write_text("[drag]\nconstants = 2\n")
+    _raises("drag.constants", config.load, str(p), ["drag.constants.c0=0.6"])
+
+
+@pytest.mark.parametrize("data", [b"\xff\xfe\x00\x81binary", b"[scene]\nname = \"\xe9\"\n"])
+def test_undecodable_file_names_the_file(tmp_path, data):
+    p = tmp_path / "garbage.toml"
+    p.write_bytes(data)
+    msg = _raises("config", config.load, str(p), match=str(p))
+    assert "UTF-8" in msg
+
+
+def test_unreadable_path_names_the_file(tmp_path):
+    _raises("config", config.load, str(tmp_path), match=str(tmp_path))
+    _raises("config", config.load, str(tmp_path / "none.toml"), match="file not found")
+
+
+def test_choices_are_read_from_the_engine_table_at_validation_time(monkeypatch):
+    _raises("drag.law", config.from_dict, {"drag": {"law": "my_law"}}, match="di_felice, gidaspow")
+    monkeypatch.setattr(drag_mod, "DRAG_LAWS", drag_mod.DRAG_LAWS + ("my_law",))
+    assert config.from_dict({"drag": {"law": "my_law"}}).drag.law == "my_law"
+    assert choices.drag_laws()[-1] == "my_law"
+
+
+# --------------------------------------------------------------------------- drag constants
+def test_drag_constants_reach_the_built_scene():
+    # a changed constant changes the drag the built scene computes, and it is exactly the law
+    # evaluated directly with that constant
+    from fibrejax.coupling.mapping import interpolate_faces_to_spheres
+    from fibrejax.coupling.step import bed_geometry, implicit_drag
+    from fibrejax.scene import sweep
+
+    tiny = ["fibres.n_fibres=20", "domain.size=[0.03, 0.05, 0.015]", "protocol.velocities=[1.0]",
+            'fidelity.precision="float64"']
+
+    def built_coefficient(extra):
+        cfg = config.load(QUICK, tiny + extra)
+        run = sweep.FluidizationRun(cfg, "unused")
+        state = run.start_state(run.scene.state, 1.0)
+        x = state.dem.spheres.x.reshape(-1, 3)
+        v = state.dem.spheres.v.reshape(-1, 3)
+        r = run.scene.params.radius
+        geom = bed_geometry(x, r, run.grid, cfg.gas.kernel)
+        gp = run.gas_params_at(1.0)
+        out = implicit_drag(state.gas, geom, v, r, gp, run.grid, cfg.drag.law, run.drag_params)
+        slip = interpolate_faces_to_spheres(state.gas.velocity, geom.weights) - v
+        return np.asarray(out.coefficient), (slip, out.eps, 2 * r, gp.rho_g, gp.mu_g)
+
+    default, _ = built_coefficient([])
+    changed, args = built_coefficient(["drag.constants.c1=9.6", "drag.constants.chi0=3.2"])
+    direct = drag_mod.di_felice_coefficient(drag_mod.DiFeliceParams.create(c1=9.6, chi0=3.2), *args)
+    np.testing.assert_allclose(changed, np.asarray(direct), rtol=1e-12)
+    assert np.all(changed > 1.5 * default)                # c1 doubled: the Stokes part x4
+    assert math.isfinite(float(changed.sum()))
