@@ -102,6 +102,15 @@ def _one_error_line(capsys, *needles):
     return err[0]
 
 
+def test_gas_dt_above_the_stability_limit_exit_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["run", _write(tmp_path, TINY), "--out", str(out), "--set", "gas.enabled=true",
+               "--set", "gas.dt=1.0"])
+    assert rc == 2
+    _one_error_line(capsys, "config error: gas.dt:", "stability limit")
+    assert not out.exists()
+
+
 def test_scalar_where_a_section_is_expected_exit_2(tmp_path, capsys):
     path = _write(tmp_path, "fibres = 3\n")
     assert main(["run", path, "--set", "fibres.n_fibres=5"]) == 2

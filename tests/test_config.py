@@ -1,5 +1,5 @@
 """The typed config: frozen sections, one-line errors naming the key, TOML in and out,
-drag constants from the config reaching the engine."""
+drag constants from the config reaching the engine, the gas-step check."""
 import dataclasses
 import math
 import os
@@ -11,6 +11,7 @@ from fibrejax import config
 from fibrejax.config import choices
 from fibrejax.coupling import drag as drag_mod
 from fibrejax.errors import ConfigError
+from fibrejax.scene.build import check_scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
@@ -132,6 +133,27 @@ def test_choices_are_read_from_the_engine_table_at_validation_time(monkeypatch):
     monkeypatch.setattr(drag_mod, "DRAG_LAWS", drag_mod.DRAG_LAWS + ("my_law",))
     assert config.from_dict({"drag": {"law": "my_law"}}).drag.law == "my_law"
     assert choices.drag_laws()[-1] == "my_law"
+
+
+# --------------------------------------------------------------------------- scene checks
+def test_gas_dt_above_the_stability_limit_is_refused():
+    cfg = config.load(QUICK, ["gas.dt=1.0"])
+    msg = _raises("gas.dt", check_scene, cfg, match="stability limit")
+    limit = float(msg.split("stability limit ")[1].split(" s")[0])
+    assert 1e-4 < limit < 1e-2
+    check_scene(config.replace(cfg, "gas.dt", 0.9 * limit))            # below it: accepted
+    _raises("gas.dt", check_scene, config.replace(cfg, "gas.dt", 1.1 * limit))
+
+
+def test_gas_dt_that_defeats_the_sampling_is_refused():
+    slow = ["protocol.velocities=[0.3]"]     # a stability limit of 5.8e-3 s on this grid
+    cfg = config.load(QUICK, slow + ["gas.dt=0.002"])
+    check_scene(cfg)
+    _raises("gas.dt", check_scene, config.replace(cfg, "output.series_interval", 0.001),
+            match="output.series_interval")
+    short = config.load(QUICK, slow + ["gas.dt=0.002", "protocol.hold_time=0.003",
+                                "protocol.average_time=0.001"])
+    _raises("gas.dt", check_scene, short, match="protocol.hold_time")
 
 
 # --------------------------------------------------------------------------- drag constants

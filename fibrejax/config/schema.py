@@ -128,7 +128,10 @@ class GasSection(Section):
                          doc="CFL number of the gas step (advective and viscous limits)")
     dt: float = setting(0.0, unit="s", lo=0.0,
                         doc="explicit gas step instead; rounded down to a whole number of DEM "
-                        "steps; 0 = from `gas.cfl`")
+                        "steps; refused above the grid's stability limit (CFL 1 and the largest "
+                        "stable viscous number at the sweep's largest gas speed), above half "
+                        "`protocol.hold_time` and above `output.series_interval`; 0 = from "
+                        "`gas.cfl`")
     frozen_bed: bool = setting(False, doc="true = the deposited bed is held fixed and only the "
                                "gas is solved (no DEM cost): gas through a packed bed")
 

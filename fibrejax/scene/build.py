@@ -55,7 +55,7 @@ def _time_step(cfg: Config, params: DEMParams) -> float:
 
 
 def check_scene(cfg: Config) -> None:
-    """All static checks that need no arrays (sizes, fits, time step)."""
+    """All static checks that need no arrays (sizes, fits, time steps)."""
     d = sphere_diameter(cfg)
     f, dom = cfg.fibres, cfg.domain
     H = dom.insert_height or dom.size[1]
@@ -63,10 +63,10 @@ def check_scene(cfg: Config) -> None:
     if dom.size[1] < 4 * d:
         raise ConfigError("domain.size", f"height {dom.size[1]:.4g} m must be >= 4 sphere "
                                          f"diameters ({4*d:.4g} m)")
-    _time_step(cfg, params_from_config(cfg))
+    dt_dem = _time_step(cfg, params_from_config(cfg))
     if cfg.gas.enabled:
-        from .gasbuild import grid_from_config
-        grid_from_config(cfg, d)
+        from .gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
+        grid = grid_from_config(cfg, d)
         proto = cfg.protocol
         U = proto.velocities
         if any(b <= a for a, b in zip(U, U[1:])):
@@ -75,6 +75,7 @@ def check_scene(cfg: Config) -> None:
         if proto.average_time > proto.hold_time:
             raise ConfigError("protocol.average_time", f"must be <= protocol.hold_time = "
                               f"{proto.hold_time} s, got {proto.average_time}")
+        gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt_dem)
 
 
 def build_scene(cfg: Config) -> Scene:

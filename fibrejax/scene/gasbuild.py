@@ -7,6 +7,7 @@ import math
 import jax.numpy as jnp
 
 from ..cfd import GasParams, Grid, gas_time_step
+from ..cfd.projection import MAX_CFL, MAX_VISCOUS_NUMBER
 from ..config import Config
 from ..coupling import drag as drag_mod
 from ..errors import ConfigError
@@ -53,12 +54,37 @@ def sweep_gas_speed(cfg: Config) -> float:
     return max(max(cfg.protocol.velocities) / PACKED_POROSITY, SETTLING_GAS_SPEED)
 
 
+def check_gas_dt(cfg: Config, grid: Grid, gas_params: GasParams) -> None:
+    """Refuse a ``gas.dt`` that the grid cannot carry or that the sampling cannot resolve.
+
+    The stability limit is :func:`fibrejax.cfd.gas_time_step` at CFL = MAX_CFL and the
+    largest stable viscous number, at the sweep's largest gas speed.
+    """
+    dt = cfg.gas.dt
+    if dt <= 0:
+        return
+    limit = float(gas_time_step(grid, gas_params, sweep_gas_speed(cfg), cfl=MAX_CFL,
+                                viscous_number=MAX_VISCOUS_NUMBER))
+    if dt > limit:
+        raise ConfigError("gas.dt", f"{dt:g} s is above the gas stability limit {limit:.4g} s of "
+                          f"this grid (CFL {MAX_CFL:g}, viscous number {MAX_VISCOUS_NUMBER:g}, "
+                          f"{sweep_gas_speed(cfg):.3g} m/s); use a smaller gas.dt or 0")
+    if dt > cfg.protocol.hold_time / 2:
+        raise ConfigError("gas.dt", f"{dt:g} s is above half of protocol.hold_time "
+                          f"({cfg.protocol.hold_time:g} s): a hold would be one or two gas steps")
+    if dt > cfg.output.series_interval:
+        raise ConfigError("gas.dt", f"{dt:g} s is above output.series_interval "
+                          f"({cfg.output.series_interval:g} s): records would be further apart "
+                          "than asked")
+
+
 def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: float):
     """(dt_gas, n_sub): dt_gas = n_sub dt_dem below the gas CFL/viscous limit (s, 1).
 
-    ``gas.dt`` if given, else the limit at ``gas.cfl`` and the sweep's largest gas speed
-    (:func:`sweep_gas_speed`).
+    ``gas.dt`` if given (checked by :func:`check_gas_dt`), else the limit at ``gas.cfl``
+    and the sweep's largest gas speed (:func:`sweep_gas_speed`).
     """
+    check_gas_dt(cfg, grid, gas_params)
     if cfg.gas.dt > 0:
         dt_max = cfg.gas.dt
     else:
