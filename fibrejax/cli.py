@@ -1,7 +1,7 @@
 """Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...]``.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
-a time step above the limit) prints one line,
+a time step above the limit, a scene larger than the memory) prints one line,
 ``fibrejax: config error: <key>: <message>``, naming the key and the allowed range,
 and exits with status 2, before any output directory is made.
 """
@@ -35,6 +35,8 @@ def _progress_printer(label: str):
 def cmd_run(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
+    from .scene.budget import check_memory
+    check_memory(cfg)  # before the engine is imported: a scene too big is refused at once
     from .precision import set_precision
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene

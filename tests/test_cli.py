@@ -1,5 +1,6 @@
 """Command line: bad input gets one line naming the key, exit status 2, and no output left."""
 import os
+import time
 
 import h5py
 import pytest
@@ -7,6 +8,7 @@ import pytest
 from fibrejax import config, set_precision
 from fibrejax.cli import main
 from fibrejax.config.tomlfile import toml_string
+from fibrejax.scene import budget
 
 TINY = """
 [scene]
@@ -137,3 +139,21 @@ def test_stored_config_reads_back_for_any_scene_name(tmp_path, capsys):
     cfg = config.loads(stored)
     assert cfg.scene.name == name
     assert cfg == config.load(_write(tmp_path, text))
+
+
+def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
+    # the quickstart in a 1 m box: 8e6 gas cells and a 4e7-cell neighbour hash, refused by the
+    # memory estimate before anything is allocated (it used to build for minutes); the limit
+    # of a 16 GiB laptop (this project's 23 GiB machine refuses it by its own MemAvailable)
+    monkeypatch.setenv(budget.ENV, "16")
+    quick = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                         "configs", "quickstart.toml")
+    out = tmp_path / "big"
+    t0 = time.perf_counter()
+    rc = main(["run", quick, "--out", str(out), "--set", "domain.size=[1.0, 1.0, 1.0]"])
+    elapsed = time.perf_counter() - t0
+    assert rc == 2
+    line = _one_error_line(capsys, "config error: domain.size", "GiB", "available")
+    print(line, f"({elapsed:.3f} s)")
+    assert elapsed < 1.0
+    assert not out.exists()

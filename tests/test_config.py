@@ -1,5 +1,5 @@
 """The typed config: frozen sections, one-line errors naming the key, TOML in and out,
-drag constants from the config reaching the engine, the gas-step check."""
+drag constants from the config reaching the engine, the up-front memory and gas-step checks."""
 import dataclasses
 import math
 import os
@@ -11,6 +11,7 @@ from fibrejax import config
 from fibrejax.config import choices
 from fibrejax.coupling import drag as drag_mod
 from fibrejax.errors import ConfigError
+from fibrejax.scene import budget
 from fibrejax.scene.build import check_scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -154,6 +155,34 @@ def test_gas_dt_that_defeats_the_sampling_is_refused():
     short = config.load(QUICK, slow + ["gas.dt=0.002", "protocol.hold_time=0.003",
                                 "protocol.average_time=0.001"])
     _raises("gas.dt", check_scene, short, match="protocol.hold_time")
+
+
+def test_memory_estimate_refuses_a_huge_box_at_once(monkeypatch):
+    cfg = config.load(QUICK, ["domain.size=[1.0, 1.0, 1.0]"])
+    assert budget.scene_sizes(cfg).gas_cells == 199 ** 3
+    need, _ = budget.estimate_bytes(cfg)
+    assert need > 16 * 2**30                        # more than a laptop has
+    monkeypatch.setenv(budget.ENV, "16")
+    import time
+    t0 = time.perf_counter()
+    msg = _raises("domain.size", check_scene, cfg, match="GiB")
+    assert time.perf_counter() - t0 < 1.0
+    assert "domain.size / grid.cell_size" in msg and "fibres.n_fibres" in msg and budget.ENV in msg
+    # the limit can be raised: then the memory check passes (and the other checks run)
+    monkeypatch.setenv(budget.ENV, "1e6")
+    budget.check_memory(cfg)
+
+
+def test_memory_estimate_of_the_quickstart_is_modest(monkeypatch):
+    monkeypatch.setenv(budget.ENV, "16")
+    cfg = config.load(QUICK)
+    need, terms = budget.estimate_bytes(cfg)
+    assert 0.8 * 2**30 < need < 1.5 * 2**30
+    assert 0 < budget.available_bytes()
+    many = config.replace(cfg, "fibres.n_fibres", 10**9)
+    _raises("fibres.n_fibres", budget.check_memory, many)
+    cells = config.replace(cfg, "grid.cells", [4000, 4000, 4000])
+    _raises("grid.cells", budget.check_memory, cells)
 
 
 # --------------------------------------------------------------------------- drag constants

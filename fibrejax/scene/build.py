@@ -10,6 +10,7 @@ from ..dem import system as dem
 from ..dem.timestep import choose_time_step
 from ..errors import ConfigError
 from ..params import DEMModel, DEMParams, Domain
+from .budget import check_memory
 from .fibres import check_fits, insert_fibres
 from .sizes import sphere_diameter
 
@@ -55,7 +56,8 @@ def _time_step(cfg: Config, params: DEMParams) -> float:
 
 
 def check_scene(cfg: Config) -> None:
-    """All static checks that need no arrays (sizes, fits, time steps)."""
+    """All static checks that need no arrays (memory, sizes, fits, time steps)."""
+    check_memory(cfg)
     d = sphere_diameter(cfg)
     f, dom = cfg.fibres, cfg.domain
     H = dom.insert_height or dom.size[1]
