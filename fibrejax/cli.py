@@ -35,13 +35,13 @@ def _progress_printer(label: str):
 def cmd_run(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
+    out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
     check_memory(cfg)  # before the engine is imported: a scene too big is refused at once
     from .precision import set_precision
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
     check_scene(cfg)  # every static check before anything is written
-    out = args.out or cfg.output.dir or os.path.join("runs", cfg.scene.name)
     from .jobs import run_job
     created = not os.path.exists(out)
     try:
@@ -55,6 +55,10 @@ def cmd_run(args) -> int:
             shutil.rmtree(out, ignore_errors=True)
         raise
     return 0
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).splitlines())
 
 
 def _results_path(path: str) -> str:
@@ -103,7 +107,7 @@ def main(argv=None) -> int:
         if args.command == "plot":
             return cmd_plot(args)
     except ConfigError as e:
-        print(f"fibrejax: config error: {e}", file=sys.stderr)
+        print(f"fibrejax: config error: {_one_line(e)}", file=sys.stderr)
         return 2
     except SimulationError as e:
         print(f"fibrejax: simulation stopped: {e}", file=sys.stderr)
@@ -111,8 +115,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("fibrejax: interrupted", file=sys.stderr)
         return 130
+    except MemoryError as e:
+        print(f"fibrejax: error: out of memory ({_one_line(e) or 'MemoryError'}); make the scene "
+              "smaller (domain.size, grid.cells, fibres.n_fibres)", file=sys.stderr)
+        return 2
     except (OSError, ValueError) as e:
-        print(f"fibrejax: error: {e}", file=sys.stderr)
+        print(f"fibrejax: error: {_one_line(e)}", file=sys.stderr)
         return 2
     return 1
 

@@ -128,6 +128,17 @@ def test_undecodable_file_exit_2_names_the_file(tmp_path, capsys):
     _one_error_line(capsys, "config error: config:", str(p))
 
 
+@pytest.mark.parametrize("name", ["../escape", "sub/dir", "", "..", "two\nlines"])
+def test_scene_name_must_be_a_plain_folder_name(tmp_path, monkeypatch, capsys, name):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    rc = main(["run", _write(tmp_path, TINY), "--set", f"scene.name={toml_string(name)}"])
+    assert rc == 2
+    _one_error_line(capsys, "config error: scene.name:")
+    assert not (tmp_path / "escape").exists() and not (work / "runs").exists()
+
+
 def test_stored_config_reads_back_for_any_scene_name(tmp_path, capsys):
     name = 'it\'s "quoted" \\ back\\slash\nnew line, ünïcødé'
     out = tmp_path / "dep"
@@ -157,3 +168,14 @@ def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
     print(line, f"({elapsed:.3f} s)")
     assert elapsed < 1.0
     assert not out.exists()
+
+
+def test_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
+    import fibrejax.jobs
+
+    def oom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 7.7 GiB for an array")
+
+    monkeypatch.setattr(fibrejax.jobs, "run_job", oom)
+    assert main(["run", _write(tmp_path, TINY), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys, "out of memory", "7.7 GiB")

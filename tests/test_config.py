@@ -136,6 +136,17 @@ def test_choices_are_read_from_the_engine_table_at_validation_time(monkeypatch):
     assert choices.drag_laws()[-1] == "my_law"
 
 
+def test_output_dir_needs_a_plain_scene_name():
+    cfg = config.load(QUICK)
+    assert config.output_dir(cfg) == os.path.join("runs", "quickstart")
+    assert config.output_dir(cfg, "elsewhere") == "elsewhere"
+    for name in ("../escape", "a/b", "", ".", "..", "line\nbreak", "bell\x07"):
+        bad = config.replace(cfg, "scene.name", name)
+        _raises("scene.name", config.output_dir, bad)
+        assert config.output_dir(bad, "given") == "given"       # --out: the name is a label
+        assert config.output_dir(config.replace(bad, "output.dir", "d")) == "d"
+
+
 # --------------------------------------------------------------------------- scene checks
 def test_gas_dt_above_the_stability_limit_is_refused():
     cfg = config.load(QUICK, ["gas.dt=1.0"])

@@ -16,6 +16,7 @@ the command line prints it and exits with status 2. The key tables of
 from ..errors import ConfigError
 from .build import from_dict, parse_override, replace, to_dict
 from .fields import Meta, Section, setting
+from .paths import output_dir
 from .schema import (SECTIONS, Config, DemSection, DepositionSection, DomainSection,
                      DragSection, FibresSection, FidelitySection, GasSection, GridSection,
                      MaterialSection, OutputSection, ProtocolSection, SceneSection)
@@ -23,7 +24,7 @@ from .tomlfile import load, loads, to_toml
 
 __all__ = [
     "ConfigError", "Config", "SECTIONS", "Meta", "Section", "setting", "load", "loads",
-    "from_dict", "to_dict", "to_toml", "replace", "parse_override",
+    "from_dict", "to_dict", "to_toml", "replace", "parse_override", "output_dir",
     "SceneSection", "FibresSection", "MaterialSection", "DomainSection", "DemSection",
     "DepositionSection", "GasSection", "DragSection", "GridSection", "ProtocolSection",
     "FidelitySection", "OutputSection",

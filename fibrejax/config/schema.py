@@ -28,8 +28,9 @@ def _fraction(default, doc, **kw):
 @dataclasses.dataclass(frozen=True)
 class SceneSection(Section):
     NAME: ClassVar[str] = "scene"
-    name: str = setting("scene", doc="label of the run in output files; default output "
-                        "directory `runs/<name>`")
+    name: str = setting("scene", doc="label of the run in output files; the default output "
+                        "directory is `runs/<name>`, and then it must be a plain file name "
+                        "(not empty, `.` or `..`, no `/`, no control characters)")
     seed: int = setting(0, lo=0, doc="random seed of the fibre insertion (positions and "
                         "orientations)")
 
