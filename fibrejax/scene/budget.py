@@ -23,9 +23,11 @@ The constants were measured once, on the 2-core x86-64 machine this project is
 developed on (23 GiB, jax 0.12.1 CPU, float32), by ``benchmarks/memory_figures.py``:
 high-water marks (VmHWM, reset between phases) of the build and of a second sweep
 chunk of eight quickstart-like scenes (up to 16,000 spheres, 32 slots, 1.5e6 gas
-cells, 8.8e7 hash entries), least-squares fitted; within ~30 MiB on those scenes.
-INSERT_CELL_BYTES is counted, not fitted. They are meant to refuse scenes many
-times too large, not to pack memory to the last byte.
+cells, 8.8e7 hash entries), least-squares fitted (the fit is within ~60 MiB of each
+peak; a second run gave SPHERE 909, SLOT 408, GAS_CELL 237, HASH_ENTRY 24.8).
+INSERT_CELL_BYTES is counted, not fitted. On those scenes the estimate is 0-35 % above
+the measured peak. It is meant to refuse scenes many times too large, not to pack
+memory to the last byte.
 
 The limit is the memory available now (``MemAvailable`` of /proc/meminfo, else
 the physical memory); the environment variable ``FIBREJAX_MEMORY_GB`` replaces
