@@ -1,11 +1,14 @@
 """Command line: bad input gets one line naming the key, exit status 2, and no output left."""
 import os
+import time
 
 import h5py
 import pytest
 
-from fibrejax import set_precision
+from fibrejax import config, set_precision
 from fibrejax.cli import main
+from fibrejax.config.tomlfile import toml_string
+from fibrejax.scene import budget
 
 TINY = """
 [scene]
@@ -56,6 +59,10 @@ def _write(tmp_path, text):
     ("material.colour=3", "material.colour"),
     ("fibres.n_fibres=2.5", "fibres.n_fibres"),
     ("gas.enabled=true", "grid.cells"),   # with gas on, the default 2-diameter cells ...
+    ("dem.tangential=\"coulomb\"", "dem.tangential"),
+    ("drag.law=\"stokes\"", "drag.law"),
+    ("drag.constants.c9=1.0", "drag.constants.c9"),
+    ("material.nu=0.3", "material.nu"),
 ])
 def test_bad_input_exit_2_one_line_no_output(tmp_path, capsys, override, key):
     cfg = _write(tmp_path, TINY)
@@ -85,3 +92,90 @@ def test_dry_deposition_writes_results(tmp_path, capsys):
         assert f["particles/00000/position"].shape == (24, 3)
         assert f["particles/00000/position"].attrs["units"] == "m"
     assert not [p for p in os.listdir(out) if p.startswith(".tmp-")]
+
+
+def _one_error_line(capsys, *needles):
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fibrejax: "), captured.err
+    assert "Traceback" not in captured.err + captured.out
+    for n in needles:
+        assert n in err[0], err[0]
+    return err[0]
+
+
+def test_gas_dt_above_the_stability_limit_exit_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["run", _write(tmp_path, TINY), "--out", str(out), "--set", "gas.enabled=true",
+               "--set", "gas.dt=1.0"])
+    assert rc == 2
+    _one_error_line(capsys, "config error: gas.dt:", "stability limit")
+    assert not out.exists()
+
+
+def test_scalar_where_a_section_is_expected_exit_2(tmp_path, capsys):
+    path = _write(tmp_path, "fibres = 3\n")
+    assert main(["run", path, "--set", "fibres.n_fibres=5"]) == 2
+    _one_error_line(capsys, "config error: fibres:")
+    assert main(["run", path]) == 2
+    _one_error_line(capsys, "config error: fibres:")
+
+
+def test_undecodable_file_exit_2_names_the_file(tmp_path, capsys):
+    p = tmp_path / "binary.toml"
+    p.write_bytes(bytes(range(256)) * 4)
+    assert main(["run", str(p)]) == 2
+    _one_error_line(capsys, "config error: config:", str(p))
+
+
+@pytest.mark.parametrize("name", ["../escape", "sub/dir", "", "..", "two\nlines"])
+def test_scene_name_must_be_a_plain_folder_name(tmp_path, monkeypatch, capsys, name):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    rc = main(["run", _write(tmp_path, TINY), "--set", f"scene.name={toml_string(name)}"])
+    assert rc == 2
+    _one_error_line(capsys, "config error: scene.name:")
+    assert not (tmp_path / "escape").exists() and not (work / "runs").exists()
+
+
+def test_stored_config_reads_back_for_any_scene_name(tmp_path, capsys):
+    name = 'it\'s "quoted" \\ back\\slash\nnew line, ünïcødé'
+    out = tmp_path / "dep"
+    text = TINY.replace('name = "tiny"', f"name = {toml_string(name)}")
+    assert main(["run", _write(tmp_path, text), "--out", str(out)]) == 0
+    with h5py.File(out / "results.h5") as f:
+        stored = f.attrs["config"]
+    stored = stored.decode() if isinstance(stored, bytes) else stored
+    cfg = config.loads(stored)
+    assert cfg.scene.name == name
+    assert cfg == config.load(_write(tmp_path, text))
+
+
+def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
+    # the quickstart in a 1 m box: 8e6 gas cells and a 4e7-cell neighbour hash, refused by the
+    # memory estimate before anything is allocated (it used to build for minutes); the limit
+    # of a 16 GiB laptop (this project's 23 GiB machine refuses it by its own MemAvailable)
+    monkeypatch.setenv(budget.ENV, "16")
+    quick = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                         "configs", "quickstart.toml")
+    out = tmp_path / "big"
+    t0 = time.perf_counter()
+    rc = main(["run", quick, "--out", str(out), "--set", "domain.size=[1.0, 1.0, 1.0]"])
+    elapsed = time.perf_counter() - t0
+    assert rc == 2
+    line = _one_error_line(capsys, "config error: domain.size", "GiB", "available")
+    print(line, f"({elapsed:.3f} s)")
+    assert elapsed < 1.0
+    assert not out.exists()
+
+
+def test_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
+    import fibrejax.jobs
+
+    def oom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 7.7 GiB for an array")
+
+    monkeypatch.setattr(fibrejax.jobs, "run_job", oom)
+    assert main(["run", _write(tmp_path, TINY), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys, "out of memory", "7.7 GiB")

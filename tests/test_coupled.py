@@ -20,7 +20,6 @@ from _beds import deposited_bed
 from fibrejax import analysis
 from fibrejax.cfd import GasParams, Grid, viscous_term
 from fibrejax.cfd.projection import gas_step, gas_time_step, initial_gas_state
-from fibrejax.config import validate
 from fibrejax.coupling.drag import (DRAG_LAWS, DiFeliceParams, GidaspowParams, terminal_velocity,
                                     uniform_bed_pressure_gradient)
 from fibrejax.coupling.mapping import (coupling_weights, face_control_volumes,

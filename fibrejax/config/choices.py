@@ -1,0 +1,34 @@
+"""Allowed values of the keys that name a part of the engine: one function per key.
+
+Each function is evaluated when a value is checked (not at import), so the
+engine's registries (:mod:`fibrejax.registry`) are imported only then, and an
+entry registered by a user's module is allowed as soon as it is registered.
+"""
+from __future__ import annotations
+
+
+def drag_laws() -> tuple[str, ...]:
+    """Names of the drag laws (``drag.law``)."""
+    from ..coupling.drag import DRAG_LAWS
+    return DRAG_LAWS.names()
+
+
+def mapping_kernels() -> tuple[str, ...]:
+    """Names of the sphere-grid mapping kernels (``gas.kernel``)."""
+    from ..coupling.kernels import KERNELS
+    return KERNELS.names()
+
+
+def tangential_models() -> tuple[str, ...]:
+    """Names of the tangential contact models (``dem.tangential``)."""
+    from ..dem.tangential import TANGENTIAL_MODELS
+    return TANGENTIAL_MODELS.names()
+
+
+def drag_law_constants(law: str) -> dict[str, dict]:
+    """The constants of drag law ``law`` (``drag.constants``): name -> {"default", "unit",
+    "doc", "range"}, read from the metadata of the law's ``Params`` fields
+    (:func:`fibrejax.coupling.drag.base.constants`)."""
+    from ..coupling.drag import DRAG_LAWS
+    from ..coupling.drag.base import constants
+    return constants(DRAG_LAWS.get(law).Params)
