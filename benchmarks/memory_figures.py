@@ -63,17 +63,20 @@ def reset_peak():
         f.write("5")
 from fibrejax import config, set_precision
 from fibrejax.dem import neighbours
-from fibrejax.scene import budget, sweep
+from fibrejax.scene import budget
+from fibrejax.experiments.fluidization import FluidizationSetup
+from fibrejax.runner import advance
 cfg = config.load(sys.argv[1], sys.argv[2:])
 set_precision(cfg.fidelity.precision)
 reset_peak()
-run = sweep.FluidizationRun(cfg, "unused")
+run = FluidizationSetup(cfg)
 build = status("VmHWM")
 U = cfg.protocol.velocities[0]
-state = run.run_chunk(run.start_state(run.scene.state, U), U)
+chunk = lambda s: advance(run.program(U), s, run.steps_per_chunk, chunk=run.steps_per_chunk).state
+state = chunk(run.start_state(run.scene.state, U))
 state.dem.spheres.x.block_until_ready()
 reset_peak()
-state = run.run_chunk(state, U)
+state = chunk(state)
 state.dem.spheres.x.block_until_ready()
 nb = state.dem.nbrs
 cells, _ = neighbours.cell_grid(run.scene.system.spec)

@@ -1,35 +1,21 @@
-"""Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...]``.
+"""Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...] [--resume | --overwrite]``.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
-a time step above the limit, a scene larger than the memory) prints one line,
-``fibrejax: config error: <key>: <message>``, naming the key and the allowed range,
-and exits with status 2, before any output directory is made.
+a time step above the limit, a scene larger than the memory, a folder that holds a
+run) prints one line, ``fibrejax: config error: <key>: <message>``, naming the key and
+the allowed range, and exits with status 2, before any output directory is made.
+A stopped simulation (NaN, runaway energy) exits with 3; Ctrl-C with 130 and SIGTERM
+with 143, each after a checkpoint was written.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import shutil
+import signal
 import sys
-import time
 
 from .errors import ConfigError, SimulationError
-
-
-def _progress_printer(label: str):
-    t0 = time.perf_counter()
-
-    def show(done: float, total: float, state=None):
-        frac = min(1.0, done / total) if total > 0 else 1.0
-        el = time.perf_counter() - t0
-        eta = el / frac * (1 - frac) if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        sys.stderr.write(f"\r{label} [{bar}] {100*frac:5.1f}%  elapsed {el:6.1f} s  ETA {eta:6.1f} s")
-        if frac >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return show
 
 
 def cmd_run(args) -> int:
@@ -42,10 +28,12 @@ def cmd_run(args) -> int:
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
     check_scene(cfg)  # every static check before anything is written
-    from .jobs import run_job
+    from .experiments import RunFolder, run_job
+    RunFolder(out).check(resume=args.resume, overwrite=args.overwrite)
+    from .progress import TqdmMeter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, progress=_progress_printer, resume=args.resume)
+        run_job(cfg, out, meter=TqdmMeter(), resume=args.resume, overwrite=args.overwrite)
     except ConfigError:
         if created:
             shutil.rmtree(out, ignore_errors=True)   # nothing half-made is left behind
@@ -93,6 +81,8 @@ def main(argv=None) -> int:
                    help="override a config key (repeatable)")
     r.add_argument("--resume", action="store_true",
                    help="continue a stopped run from DIR/checkpoint.h5")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run in DIR (its results, checkpoint and plots)")
     a = sub.add_parser("analyze", help="print the summary table of a results.h5")
     a.add_argument("results")
     pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")
@@ -112,9 +102,11 @@ def main(argv=None) -> int:
     except SimulationError as e:
         print(f"fibrejax: simulation stopped: {e}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("fibrejax: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", signal.SIGINT)
+        print(f"fibrejax: interrupted by {signal.Signals(signum).name}; the checkpoint is kept "
+              "(continue with --resume)", file=sys.stderr)
+        return 128 + int(signum)
     except MemoryError as e:
         print(f"fibrejax: error: out of memory ({_one_line(e) or 'MemoryError'}); make the scene "
               "smaller (domain.size, grid.cells, fibres.n_fibres)", file=sys.stderr)

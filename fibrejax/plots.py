@@ -28,6 +28,7 @@ from matplotlib.figure import Figure
 
 from . import config
 from .errors import ConfigError
+from .io.results import read_results
 
 SUMMARY_KEYS = ("U", "pressure_drop", "dP_star", "bed_height", "H_over_Hmf", "U_over_Umf",
                 "vertical_fraction", "mixing_rate", "S_mean")
@@ -50,37 +51,17 @@ def _plain(value):
 
 
 def load_results(h5_path: str) -> dict:
-    """Read the small parts of ``results.h5`` the plots and the table use.
+    """The results of ``h5_path`` without the snapshots (:func:`fibrejax.io.results.read_results`,
+    the one reader of every job's file)."""
+    return read_results(h5_path, snapshots=False)
 
-    Returns ``{"attrs": root attributes, "summary": {name: array}, "orientation": ...,
-    "timeseries": ..., "forces": ..., "units": {"summary/U": "m/s", ...}}``; groups
-    absent from the file are empty dicts. Particle and gas snapshots are not read.
 
-    Raises FileNotFoundError if the file does not exist and ValueError if it has no
-    ``/summary`` group or that group lacks one of :data:`SUMMARY_KEYS`.
-    """
-    import h5py
-
-    if not os.path.isfile(h5_path):
-        raise FileNotFoundError(f"results file not found: {h5_path}")
-    out = {"attrs": {}, "units": {}}
-    with h5py.File(h5_path, "r") as f:
-        out["attrs"] = {k: _plain(v) for k, v in f.attrs.items()}
-        for group in ("summary", "orientation", "timeseries", "forces", "deposition"):
-            data = {}
-            if group in f:
-                for name, ds in f[group].items():
-                    if isinstance(ds, h5py.Dataset):
-                        data[name] = np.asarray(ds[()])
-                        if "units" in ds.attrs:
-                            out["units"][f"{group}/{name}"] = _plain(ds.attrs["units"])
-            out[group] = data
-    _check_summary(out, h5_path)
-    return out
+def _summary(res: dict) -> dict:
+    return {k: v for k, v in (res.get("summary") or {}).items() if k != "attrs"}
 
 
 def _check_summary(res: dict, where: str = "results") -> None:
-    summary = res.get("summary") or {}
+    summary = _summary(res)
     if not summary:
         raise ValueError(f"{where}: no /summary group (is this a fluidization run's results.h5?)")
     missing = [k for k in SUMMARY_KEYS if k not in summary]
@@ -315,12 +296,33 @@ def _has_orientation(res: dict) -> bool:
     return pdf is not None and bool(np.any(np.isfinite(np.asarray(pdf, dtype=float))))
 
 
+def plot_deposition(res: dict, path: str) -> str:
+    """Kinetic energy (log scale) and bed height (eq 4.1) against time during the deposition."""
+    dep = res["deposition"]
+    t = np.asarray(dep["time"], float)
+    fig, (a, b) = _figure(2, width=9.6, height=4.0)
+    a.semilogy(t, np.maximum(np.asarray(dep["kinetic_energy"], float), 1e-300), color="C0")
+    a.set_xlabel("t (s)")
+    a.set_ylabel("kinetic energy (J)")
+    b.plot(t, 1e3 * np.asarray(dep["bed_height"], float), color="C1")
+    b.set_xlabel("t (s)")
+    b.set_ylabel("bed height, eq 4.1 (mm)")
+    settled = int(_float_attr({"attrs": dep.get("attrs", {})}, "settled") or 0)
+    fig.suptitle(_title(res, "deposition" + ("" if settled else " (not settled)")))
+    return _save(fig, path)
+
+
 def plot_all(h5_path: str, out_dir: str) -> list[str]:
-    """Write pressure_drop.png, bed_expansion.png, orientation.png and mixing.png into
-    out_dir; return their paths. orientation.png is left out when the file has no
-    orientation pdf (no /orientation group, or an all-NaN pdf: a bed of spheres)."""
+    """Write the plots of a results.h5 into out_dir; return their paths.
+
+    A sweep: pressure_drop.png, bed_expansion.png, orientation.png (left out when the
+    file has no orientation pdf: no /orientation group, or an all-NaN pdf, a bed of
+    spheres) and mixing.png. A dry deposition: deposition.png.
+    """
     res = load_results(h5_path)
     os.makedirs(out_dir, exist_ok=True)
+    if not _summary(res) and "bed_height" in (res.get("deposition") or {}):
+        return [plot_deposition(res, os.path.join(out_dir, "deposition.png"))]
     paths = [plot_pressure_drop(res, os.path.join(out_dir, "pressure_drop.png")),
              plot_bed_expansion(res, os.path.join(out_dir, "bed_expansion.png"))]
     if _has_orientation(res):
@@ -349,41 +351,75 @@ def _num(v: float) -> str:
     return "nan" if not math.isfinite(v) else f"{v:#.4g}"
 
 
+def _deposition_lines(res: dict) -> list[str]:
+    dep = (res.get("deposition") or {}).get("attrs") or {}
+    if not dep:
+        return []
+    get = lambda k: _float_attr({"attrs": dep}, k)
+    settled = "settled" if get("settled") == 1 else "NOT settled (raise deposition.time)"
+    return [f"deposition: bed height (eq 4.1) = {_num(get('bed_height') * 1e3)} mm, porosity = "
+            f"{_num(get('porosity'))}, {settled} after {_num(get('simulated_time'))} s "
+            f"({get('steps'):.0f} steps, rms speed {_num(get('rms_speed'))} m/s)"]
+
+
 def format_summary_table(res: dict) -> str:
-    """The per-U table of :func:`summary_table` from an already loaded results dict."""
-    _check_summary(res)
-    cols = [[_num(float(v) * scale) for v in _col(res, key)] for _, key, scale in TABLE_COLUMNS]
-    widths = [max(len(h), *(len(s) for s in c)) for (h, _, _), c in zip(TABLE_COLUMNS, cols)]
-    U_mf = _float_attr(res, "U_mf")
-    method = _attr(res, "U_mf_method", "")
+    """The text of :func:`summary_table` from an already loaded results dict."""
     lines = []
     name = scene_name(res)
     if name:
         lines.append(f"scene {name}")
-    lines.append(f"U_mf = {_num(U_mf)} m/s" + (f" ({method})" if method and math.isfinite(U_mf)
-                                                 else "" if math.isfinite(U_mf) else " (not found)"))
-    lines.append(f"plateau dP = {_num(_float_attr(res, 'dP_plateau'))} Pa   "
-                 f"bed weight per area = {_num(_float_attr(res, 'bed_weight_per_area'))} Pa")
-    lines.append(f"H_mf = {_num(_float_attr(res, 'H_mf') * 1e3)} mm   "
-                 f"initial porosity = {_num(_float_attr(res, 'porosity_initial'))}")
+    lines += _deposition_lines(res)
+    summary = _summary(res)
+    if not summary:
+        if not lines:
+            raise ValueError("results: neither a /summary nor a /deposition group (is this a "
+                             "fibrejax results.h5?)")
+        return "\n".join(lines) + "\n"
+    n = len(np.atleast_1d(summary["U"]))
+    try:
+        planned = len(config.loads(_attr(res, "config", "")).protocol.velocities)
+    except (ConfigError, TypeError):
+        planned = n
+    nan = np.full(n, math.nan)
+    cols = [[_num(float(v) * scale) for v in
+             (np.asarray(summary[key], float).reshape(-1) if key in summary else nan)]
+            for _, key, scale in TABLE_COLUMNS]
+    widths = [max(len(h), *(len(s) for s in c)) for (h, _, _), c in zip(TABLE_COLUMNS, cols)]
+    if n < planned or "dP_star" not in summary:
+        lines.append(f"partial run: {n} of {planned} velocities done (continue with --resume); "
+                     "U_mf and dP* come when the sweep ends")
+    else:
+        U_mf = _float_attr(res, "U_mf")
+        method = _attr(res, "U_mf_method", "")
+        lines.append(f"U_mf = {_num(U_mf)} m/s" + (f" ({method})" if method and math.isfinite(U_mf)
+                                                     else "" if math.isfinite(U_mf)
+                                                     else " (not found)"))
+        lines.append(f"plateau dP = {_num(_float_attr(res, 'dP_plateau'))} Pa   "
+                     f"bed weight per area = {_num(_float_attr(res, 'bed_weight_per_area'))} Pa")
+        lines.append(f"H_mf = {_num(_float_attr(res, 'H_mf') * 1e3)} mm   "
+                     f"initial porosity = {_num(_float_attr(res, 'porosity_initial'))}")
     lines.append("  ".join(h.rjust(w) for (h, _, _), w in zip(TABLE_COLUMNS, widths)))
     for row in zip(*cols):
         lines.append("  ".join(s.rjust(w) for s, w in zip(row, widths)))
+    warnings = str(_attr(res, "warnings", "") or "")
+    lines += [f"warning: {w}" for w in warnings.splitlines() if w]
     return "\n".join(lines) + "\n"
 
 
 def summary_table(h5_path: str) -> str:
-    """Per-velocity table of a run (what ``fibrejax analyze`` prints).
+    """What ``fibrejax analyze`` prints of a results.h5 of any job, finished or partial.
 
-    Header lines: U_mf (and how it was found), the plateau pressure drop, the bed
+    The deposition line (bed height, porosity, settled or not), then for a sweep the
+    header lines: U_mf (and how it was found), the plateau pressure drop, the bed
     weight per area, H_mf and the initial porosity. One row per U: U (m/s),
     dP (Pa), dP*, H (mm, eq 4.1), H/H_mf, fraction of fibres with theta in
     [0, 45] deg, mixing rate (%/s, eq 4.2), S_mean (eqs 5.1-5.2); window means,
-    4 significant digits, "nan" where undefined.
+    4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
+    A partial sweep (a stopped run) shows its finished velocities and says so.
     """
     return format_summary_table(load_results(h5_path))
 
 
 __all__ = ["load_results", "scene_name", "plot_pressure_drop", "plot_bed_expansion",
-           "plot_orientation", "plot_mixing", "plot_all", "format_summary_table",
+           "plot_orientation", "plot_mixing", "plot_deposition", "plot_all", "format_summary_table",
            "summary_table", "SUMMARY_KEYS", "TABLE_COLUMNS"]

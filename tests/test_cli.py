@@ -86,12 +86,43 @@ def test_dry_deposition_writes_results(tmp_path, capsys):
     out = tmp_path / "dep"
     assert main(["run", _write(tmp_path, TINY), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "bed_height" in text and "porosity" in text
+    assert "bed height (eq 4.1)" in text and "porosity" in text
     with h5py.File(out / "results.h5") as f:
         assert "config" in f.attrs
         assert f["particles/00000/position"].shape == (24, 3)
         assert f["particles/00000/position"].attrs["units"] == "m"
+        assert f["deposition"].attrs["bed_height"] > 0 and "time" in f["deposition"]
     assert not [p for p in os.listdir(out) if p.startswith(".tmp-")]
+    # the one reader reads a deposition's file: analyze prints it, plot draws it
+    assert main(["analyze", str(out)]) == 0
+    assert "deposition: bed height" in capsys.readouterr().out
+    assert main(["plot", str(out / "results.h5")]) == 0
+    assert (out / "deposition.png").exists()
+
+
+def test_a_folder_holding_a_run_is_never_overwritten(tmp_path, capsys):
+    cfg, out = _write(tmp_path, TINY), tmp_path / "dep"
+    assert main(["run", cfg, "--out", str(out)]) == 0
+    capsys.readouterr()
+    before = {p: (out / p).read_bytes() for p in ("checkpoint.h5", "results.h5")}
+    assert main(["run", cfg, "--out", str(out)]) == 2
+    _one_error_line(capsys, "--resume", "--overwrite")
+    assert {p: (out / p).read_bytes() for p in before} == before
+    assert main(["run", cfg, "--out", str(out), "--resume", "--overwrite"]) == 2
+    _one_error_line(capsys, "not both")
+    assert main(["run", cfg, "--out", str(tmp_path / "empty"), "--resume"]) == 2
+    _one_error_line(capsys, "no checkpoint")
+    assert not (tmp_path / "empty").exists()
+    assert main(["run", cfg, "--out", str(out), "--overwrite"]) == 0
+
+
+def test_files_that_are_not_results_name_themselves(tmp_path, capsys):
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"\x89HDF but not really" * 20)
+    assert main(["analyze", str(junk)]) == 2
+    _one_error_line(capsys, "junk.h5")
+    assert main(["analyze", str(tmp_path / "nothing")]) == 2
+    _one_error_line(capsys, "nothing")
 
 
 def _one_error_line(capsys, *needles):
@@ -171,11 +202,11 @@ def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
 
 
 def test_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
-    import fibrejax.jobs
+    import fibrejax.experiments
 
     def oom(*args, **kwargs):
         raise MemoryError("Unable to allocate 7.7 GiB for an array")
 
-    monkeypatch.setattr(fibrejax.jobs, "run_job", oom)
+    monkeypatch.setattr(fibrejax.experiments, "run_job", oom)
     assert main(["run", _write(tmp_path, TINY), "--out", str(tmp_path / "o")]) == 2
     _one_error_line(capsys, "out of memory", "7.7 GiB")

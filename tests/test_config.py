@@ -130,8 +130,9 @@ def test_unreadable_path_names_the_file(tmp_path):
 
 
 def test_choices_are_read_from_the_engine_table_at_validation_time(monkeypatch):
+    # a law registered after import is allowed at once (the registry is the table of choices)
     _raises("drag.law", config.from_dict, {"drag": {"law": "my_law"}}, match="di_felice, gidaspow")
-    monkeypatch.setattr(drag_mod, "DRAG_LAWS", drag_mod.DRAG_LAWS + ("my_law",))
+    monkeypatch.setitem(drag_mod.DRAG_LAWS._entries, "my_law", drag_mod.DRAG_LAWS.get("gidaspow"))
     assert config.from_dict({"drag": {"law": "my_law"}}).drag.law == "my_law"
     assert choices.drag_laws()[-1] == "my_law"
 
@@ -200,16 +201,16 @@ def test_memory_estimate_of_the_quickstart_is_modest(monkeypatch):
 def test_drag_constants_reach_the_built_scene():
     # a changed constant changes the drag the built scene computes, and it is exactly the law
     # evaluated directly with that constant
+    from fibrejax.coupling.exchange import bed_geometry, implicit_drag
     from fibrejax.coupling.mapping import interpolate_faces_to_spheres
-    from fibrejax.coupling.step import bed_geometry, implicit_drag
-    from fibrejax.scene import sweep
+    from fibrejax.experiments.fluidization import FluidizationSetup
 
     tiny = ["fibres.n_fibres=20", "domain.size=[0.03, 0.05, 0.015]", "protocol.velocities=[1.0]",
             'fidelity.precision="float64"']
 
     def built_coefficient(extra):
         cfg = config.load(QUICK, tiny + extra)
-        run = sweep.FluidizationRun(cfg, "unused")
+        run = FluidizationSetup(cfg)
         state = run.start_state(run.scene.state, 1.0)
         x = state.dem.spheres.x.reshape(-1, 3)
         v = state.dem.spheres.v.reshape(-1, 3)

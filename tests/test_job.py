@@ -3,25 +3,34 @@
 One sweep (about a minute on 2 cores) is shared by the physics checks; a second, tiny sweep
 checks that a stopped and resumed run equals an uninterrupted one.
 """
+import contextlib
 import os
 import signal
 import xml.etree.ElementTree as ET
 
 import h5py
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from scipy.optimize import brentq
+
 from fibrejax import analysis, config
 from fibrejax.cli import main
+from fibrejax.cfd.grid import Grid
+from fibrejax.coupling.drag import DRAG_LAWS, uniform_bed_pressure_gradient
+from fibrejax.coupling.mapping import (coupling_weights, interpolate_cells_to_spheres,
+                                       porosity_cells)
 from fibrejax.errors import SimulationError
+from fibrejax.experiments import fluidization, run_job
+from fibrejax.io.checkpoint import read_checkpoint_meta
 from fibrejax.io.results import read_results
-from fibrejax.jobs import run_job
-from fibrejax.scene import sweep
+from fibrejax.progress import NullMeter
 
 SPHERES = [
     "scene.seed=4", "fibres.n_fibres=300", "fibres.spheres_per_fibre=1", "fibres.d_eq=4.0e-3",
     "material.E_c=4.4e5", "domain.size=[0.024, 0.12, 0.024]", "dem.chunk_steps=500",
-    "deposition.time=0.25", "grid.cell_size=2.0",
+    "deposition.time=0.4", "grid.cell_size=2.0",
     "protocol.velocities=[0.15, 0.3, 0.45, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6]",
     "protocol.hold_time=0.4", "protocol.average_time=0.25",
     "fidelity.precision=\"float64\"", "output.snapshot_interval=0.5", "output.series_interval=0.01",
@@ -59,42 +68,72 @@ def test_plateau_equals_bed_weight(sphere_sweep):
     assert abs(dp[fluid].mean() / W - 1) < 0.08
 
 
-def test_packed_branch_follows_ergun(sphere_sweep):
-    # Packed points (U <= 0.9 U_mf) against Ergun at the deposited bed's porosity and height
-    # (eq 4.1). Di Felice drag is 4-10 % below Ergun at eps ~ 0.4 and these Re (docs/coupling.md),
-    # and the flat inlet wall leaves a looser layer (eps ~ 0.46 in the inlet half cell against
-    # 0.39 inside) that Ergun's single porosity does not see: tolerance 25 %.
+def _local_drag_dp(res, U):
+    """The drag law's steady pressure drop (Pa) of the deposited bed, sphere by sphere.
+
+    Each sphere of the first fluidization snapshot (the packed bed) is taken in locally
+    uniform flow at its own porosity eps_s (the model's mapping of that snapshot,
+    coupling.mapping): the total gas force on it is V_s G(U, eps_s) / (1 - eps_s), with G
+    the drag law's uniform-bed gradient (coupling.drag.uniform_bed_pressure_gradient), and
+    at steady state the bed's pressure drop carries their sum over the cross-section. No
+    gas solver is involved. (A single uniform bed at the mean porosity and height instead
+    gives 0.89-0.92 of the simulated drop: the loose inlet and surface layers.)
+    """
+    snap = next(s for s in res["particles"] if s["attrs"]["phase"] == "fluidization")
+    box = tuple(float(b) for b in res["attrs"]["box"])
+    grid = Grid(shape=tuple(int(c) for c in res["attrs"]["grid_cells"]), lengths=box)
+    x = jnp.asarray(snap["position"])
+    r = float(snap["radius"][0])
+    w = coupling_weights(x, grid, "cic")
+    eps_s = np.asarray(interpolate_cells_to_spheres(porosity_cells(x, r, grid, "cic", weights=w), w))
+    law = DRAG_LAWS.get("di_felice")
+    V_s = 4.0 / 3.0 * np.pi * r ** 3
+    G = lambda u: np.asarray(uniform_bed_pressure_gradient(law, law.default_params(), u, eps_s,
+                                                           2 * r, 1.204, 1.81e-5))
+    return np.array([np.sum(V_s * G(u) / (1 - eps_s)) / (box[0] * box[2])
+                     for u in np.atleast_1d(U)])
+
+
+def test_packed_branch_follows_the_drag_law_through_the_beds_porosity(sphere_sweep):
+    # Packed points (U <= 0.9 U_mf) against the drag law sphere by sphere at the porosity
+    # of each sphere in the deposited bed (_local_drag_dp; independent of the gas solver).
+    # Left over: the flow is not locally uniform (it finds the looser paths; measured
+    # +2 % to -1 %) and the bed loosens by < 1 % in height over the packed points:
+    # tolerance 5 %, so a drag law 20 % off fails.
     cfg, summary, out = sphere_sweep
     res = read_results(os.path.join(out, "results.h5"))
     U, dp = _rows(res)
-    ergun = np.asarray(res["summary"]["ergun_pressure_drop"])
     packed = U <= 0.9 * res["attrs"]["U_mf"]
     assert packed.sum() >= 3
-    ratio = dp[packed] / ergun[packed]
-    print("packed dp / Ergun:", ratio)
-    assert np.all(np.abs(ratio - 1) < 0.25)
-    # and the independent hand evaluation of the Ergun line used there
+    ratio = dp[packed] / _local_drag_dp(res, U[packed])
+    print("packed dp / local drag law:", ratio)
+    assert np.all(np.abs(ratio - 1) < 0.05)
+    # and the Ergun line stored in the file is Ergun's equation written out by hand
     eps0, H0 = res["attrs"]["porosity_initial"], res["deposition"]["attrs"]["bed_height"]
+    ergun = np.asarray(res["summary"]["ergun_pressure_drop"])
     hand = (150 * 1.81e-5 * U * (1 - eps0) ** 2 / (eps0 ** 3 * 0.004 ** 2)
             + 1.75 * 1.204 * U ** 2 * (1 - eps0) / (eps0 ** 3 * 0.004)) * H0
     np.testing.assert_allclose(ergun, hand, rtol=1e-9)
 
 
-def test_umf_is_found_where_the_plateau_begins(sphere_sweep):
+def test_umf_is_where_the_drag_law_carries_the_bed(sphere_sweep):
+    # U_mf from the sweep (an Ergun-shaped fit of the packed points meeting the plateau)
+    # against the velocity at which the drag law through the bed's own porosity
+    # (_local_drag_dp) reaches the same plateau. Tolerance 6 %: the fit's shape against the
+    # law's and the 5 % of the packed-branch check; a drag law 20 % off would move U_mf by
+    # ~20 % (viscous regime, U_mf ~ 1/C_s).
     cfg, summary, out = sphere_sweep
     res = read_results(os.path.join(out, "results.h5"))
     U, dp = _rows(res)
     U_mf, W = res["attrs"]["U_mf"], res["attrs"]["bed_weight_per_area"]
-    assert np.isfinite(U_mf)
+    P = res["attrs"]["dP_plateau"]
+    expected = brentq(lambda u: float(_local_drag_dp(res, u)[0]) - P, 0.05, 5.0)
+    print(f"U_mf {U_mf:.4f} m/s, local drag law {expected:.4f} m/s")
+    assert abs(U_mf / expected - 1) < 0.06
     # below U_mf the drop is clearly under the weight; the first point at or above U_mf is on it
     assert np.all(dp[U < 0.8 * U_mf] < 0.9 * W)
     first = np.argmax(U >= U_mf)
     assert abs(dp[first] / W - 1) < 0.12
-    # the Ergun/Wen-Yu estimate of U_mf for these spheres (Wen & Yu 1966) is of the same order
-    d, rho_s, rho_g, mu = 4e-3, 500.0, 1.204, 1.81e-5
-    Ar = rho_g * (rho_s - rho_g) * 9.81 * d ** 3 / mu ** 2
-    U_wy = mu / (rho_g * d) * (np.sqrt(33.7 ** 2 + 0.0408 * Ar) - 33.7)
-    assert 0.5 * U_wy < U_mf < 2.0 * U_wy
 
 
 def test_results_file_holds_the_documented_datasets(sphere_sweep):
@@ -141,19 +180,40 @@ def test_resumed_run_equals_uninterrupted(tmp_path, monkeypatch):
     run_job(cfg, str(a))
     # second run: Ctrl-C (a real SIGINT) during the second velocity, then --resume
     b = tmp_path / "b"
-    calls = {"n": 0}
 
-    def progress(label):
-        def bar(done, total, state=None):
-            if label == "fluidization":
-                calls["n"] += 1
-                if calls["n"] == 8:
-                    os.kill(os.getpid(), signal.SIGINT)
-        return bar
+    class StopMidway(NullMeter):
+        """A meter whose fluidization bar sends a real signal at its at-th update."""
+        def __init__(self, signum, at):
+            self.signum, self.at, self.n = signum, at, 0
 
-    with pytest.raises(KeyboardInterrupt):
-        run_job(cfg, str(b), progress=progress)
+        @contextlib.contextmanager
+        def phase(self, label, total, unit=""):
+            meter = self
+
+            class Bar:
+                def update(self, done, **fields):
+                    if label == "fluidization":
+                        meter.n += 1
+                        if meter.n == meter.at:
+                            os.kill(os.getpid(), meter.signum)
+            yield Bar()
+
+    with pytest.raises(KeyboardInterrupt):                 # in the first hold (6 chunks)
+        run_job(cfg, str(b), meter=StopMidway(signal.SIGINT, 4))
     assert (b / "checkpoint.h5").exists()
+    # without --resume (or --overwrite) the folder is refused, the checkpoint untouched
+    before = (b / "checkpoint.h5").read_bytes()
+    with pytest.raises(config.ConfigError, match="--resume"):
+        run_job(cfg, str(b))
+    assert (b / "checkpoint.h5").read_bytes() == before
+    # a changed config is refused naming the key
+    with pytest.raises(config.ConfigError, match="protocol.hold_time"):
+        run_job(config.replace(cfg, "protocol.hold_time", 0.04), str(b), resume=True)
+    # SIGTERM (a scheduler's stop) is handled like Ctrl-C: checkpoint, then stop
+    with pytest.raises(KeyboardInterrupt) as stop:          # in the second hold
+        run_job(cfg, str(b), resume=True, meter=StopMidway(signal.SIGTERM, 4))
+    assert stop.value.signum == signal.SIGTERM
+    assert read_checkpoint_meta(str(b / "checkpoint.h5"))["sweep"]["k"] == 1
     run_job(cfg, str(b), resume=True)
     ra, rb = read_results(str(a / "results.h5")), read_results(str(b / "results.h5"))
     for k, v in ra["summary"].items():
@@ -164,38 +224,43 @@ def test_resumed_run_equals_uninterrupted(tmp_path, monkeypatch):
 
 
 def test_nan_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch, capsys):
-    # A state that turns non-finite (forced here) stops the run with a message naming what and
-    # where, exit status 3 from the command line, and the last good checkpoint stays loadable.
-    real = sweep.FluidizationRun.run_chunk
+    # A state that turns non-finite (forced here at the start of the second hold) stops the
+    # run with a message naming what and where, exit status 3 from the command line, and the
+    # checkpoint of the first hold stays loadable.
+    real = fluidization.advance
     calls = {"n": 0}
 
-    def poisoned(self, state, U):
-        state = real(self, state, U)
+    def poisoned(program, state, *a, **k):
         calls["n"] += 1
-        if calls["n"] == 3:
+        if calls["n"] == 2:
             x = state.dem.spheres.x.at[0, 0, 1].set(np.nan)
             state = state.replace(dem=state.dem.replace(spheres=state.dem.spheres.replace(x=x)))
-        return state
+        return real(program, state, *a, **k)
 
-    monkeypatch.setattr(sweep.FluidizationRun, "run_chunk", poisoned)
+    monkeypatch.setattr(fluidization, "advance", poisoned)
     out = tmp_path / "nan"
     args = ["run", QUICK, "--out", str(out)] + sum((["--set", t] for t in TINY), [])
     rc = main(args)
     err = capsys.readouterr().err
     assert rc == 3
     assert "non-finite" in err and "sphere 0" in err
-    assert (out / "checkpoint.h5").exists()
+    meta = read_checkpoint_meta(str(out / "checkpoint.h5"))
+    assert meta["stage"] == "sweep" and meta["sweep"]["k"] == 1
+    # the partial results (one velocity done) are readable by `fibrejax analyze`
+    assert main(["analyze", str(out)]) == 0
+    assert "partial run: 1 of 2 velocities" in capsys.readouterr().out
 
 
 def test_runaway_energy_is_refused(tmp_path):
     # A kinetic energy above 100 x (N m_s g Ly) cannot come from a bed driven by gas at these
     # speeds (the whole bed falling the full box height has 1 x): the run stops and says so.
     cfg = config.load(QUICK, TINY)
-    run = sweep.FluidizationRun(cfg, str(tmp_path))
-    state = run.start_state(run.scene.state, 0.6)
-    good = run.sample(state, 0.6)
-    run.check(state, 0.6, good)                      # a fresh bed passes
-    import dataclasses
-    bad = dataclasses.replace(good, kinetic_energy=2.0 * run.runaway)
+    setup = fluidization.FluidizationSetup(cfg)
+    state = setup.start_state(setup.scene.state, 0.6)
+    program = setup.program(0.6)
+    program.check(state, 0)                           # a fresh bed passes
+    m, N = setup.m_s, setup.scene.model.n_spheres
+    v = np.sqrt(2 * 2.0 * setup.runaway / (m * N))    # twice the limit as kinetic energy
+    fast = state.dem.spheres.replace(v=np.full(state.dem.spheres.v.shape, v / np.sqrt(3)))
     with pytest.raises(SimulationError, match="runaway kinetic energy"):
-        run.check(state, 0.6, bad)
+        program.check(state.replace(dem=state.dem.replace(spheres=fast)), 0)

@@ -4,7 +4,6 @@ Independent references: conservation laws (volume, momentum), exact reproduction
 of linear fields, a hand-computed periodic stencil, Poisson statistics of random
 sphere centres, Ergun's equation through the full eq 2.13 path.
 """
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 
 from fibrejax.coupling.drag import DRAG_LAWS
+from fibrejax.cfd.grid import Grid
 from fibrejax.coupling.kernels import KERNELS
 from fibrejax.registry import UnknownName
 from fibrejax.coupling.mapping import (
@@ -21,19 +21,9 @@ from fibrejax.coupling.mapping import (
 )
 
 
-@dataclasses.dataclass(frozen=True)
-class _StandInGrid:
-    shape: tuple
-    lengths: tuple
-
-
 def make_grid(shape, lengths):
-    """The gas solver's Grid when it exists, else a stand-in with the same attributes."""
-    try:
-        from fibrejax.cfd.grid import Grid
-        return Grid(shape=tuple(shape), lengths=tuple(lengths))
-    except Exception:  # noqa: BLE001 - module absent or different constructor
-        return _StandInGrid(tuple(shape), tuple(lengths))
+    """The gas solver's Grid (a broken import or constructor fails the tests, never hides)."""
+    return Grid(shape=tuple(shape), lengths=tuple(lengths))
 
 
 GRID = make_grid((6, 5, 4), (0.024, 0.020, 0.016))   # 4 mm cells
@@ -330,7 +320,7 @@ def test_fibre_across_the_flow_feels_more_drag_than_aligned():
     feels less total drag. Runs the real gas solver to steady state (300 implicit
     steps, one jit-compiled scan shared by both orientations).
     """
-    cfd = pytest.importorskip("fibrejax.cfd.projection")
+    import fibrejax.cfd.projection as cfd
     from fibrejax.cfd import pressure_drop
 
     d, U = 2e-3, 0.5

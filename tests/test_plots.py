@@ -223,7 +223,10 @@ def test_bad_files_give_clear_errors(tmp_path):
         s["U"] = np.array([1.0, 2.0])
         s["pressure_drop"] = np.array([1.0, 2.0])
     with pytest.raises(ValueError, match="lacks dataset.*dP_star"):
-        plots.summary_table(str(partial))
+        plots.plot_all(str(partial), str(tmp_path / "f"))
+    # a stopped run's partial summary is printed as far as it goes, and says so
+    text = plots.summary_table(str(partial))
+    assert "partial run: 2 of" in text and "nan" in text
     path = tmp_path / "results.h5"
     write_results(path)
     res = plots.load_results(str(path))
@@ -235,7 +238,7 @@ def test_bad_files_give_clear_errors(tmp_path):
 def test_plots_accept_the_io_reader_dict(synthetic, tmp_path):
     # fibrejax.io.results.read_results returns groups with an extra "attrs" entry; the
     # plots and the table work on it the same way as on plots.load_results
-    read_results = pytest.importorskip("fibrejax.io.results").read_results
+    from fibrejax.io.results import read_results
     path, _ = synthetic
     res = read_results(str(path))
     p = plots.plot_pressure_drop(res, str(tmp_path / "dp.png"))

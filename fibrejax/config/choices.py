@@ -32,3 +32,15 @@ def drag_law_constants(law: str) -> dict[str, dict]:
     from ..coupling.drag import DRAG_LAWS
     from ..coupling.drag.base import constants
     return constants(DRAG_LAWS.get(law).Params)
+
+
+def jobs() -> tuple[str, ...]:
+    """"auto" and the names of the registered jobs (``scene.job``)."""
+    from ..experiments import JOBS
+    return ("auto",) + JOBS.names()
+
+
+def fibre_shapes() -> tuple[str, ...]:
+    """Names of the fibre shapes (``fibres.shape``)."""
+    from ..scene.shapes import FIBRE_SHAPES
+    return FIBRE_SHAPES.names()

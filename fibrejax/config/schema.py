@@ -33,6 +33,11 @@ class SceneSection(Section):
                         "(not empty, `.` or `..`, no `/`, no control characters)")
     seed: int = setting(0, lo=0, doc="random seed of the fibre insertion (positions and "
                         "orientations)")
+    job: str = setting("auto", choices=choices.jobs,
+                       doc="the job `fibrejax run` runs: \"auto\" = `deposition` when "
+                       "`gas.enabled` is false, else `fluidization` (a frozen bed with "
+                       "`gas.frozen_bed`); or a job's name from the registry "
+                       "(fibrejax/experiments/__init__.py)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +53,13 @@ class FibresSection(Section):
     sphere_diameter: float = setting(
         0.0, unit="m", lo=0.0, doc="sphere diameter d_s directly; if > 0 it overrides "
         "`fibres.d_eq`")
+    shape: str = setting("straight", choices=choices.fibre_shapes,
+                         doc="shape of a fibre at insertion, stress-free (the bonds keep it): "
+                         "a straight chain, or an arc of curvature `fibres.curvature` "
+                         "(fibrejax/scene/shapes.py)")
+    curvature: float = setting(0.0, unit="1/m", lo=0.0,
+                               doc="curvature 1/R of the centre line of an \"arc\" fibre; "
+                               "the chain must not close on itself: n d < 1.8 pi R")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,9 +120,23 @@ class DemSection(Section):
 @dataclasses.dataclass(frozen=True)
 class DepositionSection(Section):
     NAME: ClassVar[str] = "deposition"
-    time: float = _positive(0.5, "s", "maximum simulated time of the deposition under gravity")
-    settle_velocity: float = _positive(5e-3, "m/s", "the deposition ends early once the rms "
-                                       "sphere speed is below this")
+    time: float = _positive(0.5, "s", "maximum simulated time of the fall under gravity")
+    settle_velocity: float = _positive(5e-3, "m/s", "settled (and the fall ends early) only "
+                                       "when the rms sphere speed is below this, ...")
+    min_time: float = setting(0.0, unit="s", lo=0.0,
+                              doc="... not before this time; 0 = the free-fall time of the "
+                              "highest sphere to the floor, sqrt(2 y_max / g) ...")
+    height_tolerance: float = setting(0.02, unit="sphere diameters", lo=0.0, lo_open=True,
+                                      doc="... and when the bed height (eq 4.1) changed by at "
+                                      "most this between two checks (`dem.chunk_steps` apart)")
+    modulus: float = setting(0.0, unit="Pa", lo=0.0,
+                             doc="fall at contact and bond moduli capped at this (a larger "
+                             "DEM step), then stiffen to [material] in stages of sqrt(10); "
+                             "0 = fall at the material's moduli")
+    quench_steps: int = setting(1000, lo=1, doc="DEM steps of one quench cycle of a "
+                                "stiffening stage (velocities zeroed, then these steps)")
+    quench_cycles: int = setting(2, lo=1, doc="quench cycles per stiffening stage (twice as "
+                                 "many at the target moduli)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,6 +16,7 @@ attributes get a sibling ``<attr>_units`` attribute (:data:`fibrejax.io.hdf5.ATT
 from __future__ import annotations
 
 import numbers
+import os
 
 import h5py
 import numpy as np
@@ -419,31 +420,37 @@ def _dataset(group, name, arr, unit: str, compression) -> None:
 
 
 # --------------------------------------------------------------------------- reader
-def read_results(path: str) -> dict:
-    """Read a results.h5 into plain Python containers.
+def read_results(path: str, snapshots: bool = True) -> dict:
+    """Read a results.h5 (of any job, finished or partial) into plain Python containers.
 
     Returns a dict with
       "attrs": root attributes;
       "summary", "timeseries", and every other plain group: {dataset: array,
         "attrs": {group attributes}};
       "particles", "gas": lists of snapshots in index order, each
-        {dataset: array, "attrs": {...}};
-      "units": {"group/dataset": unit} for every dataset (snapshots as
+        {dataset: array, "attrs": {...}} (empty lists with ``snapshots=False``);
+      "units": {"group/dataset": unit} for every dataset read (snapshots as
         "particles/00000/position").
+    Raises FileNotFoundError for a missing file and ValueError naming the file when
+    HDF5 cannot read it.
     """
-    out: dict = {"units": {}}
-    with h5py.File(path, "r") as f:
-        out["attrs"] = {k: _attr(v) for k, v in f.attrs.items()}
-        for gname, g in f.items():
-            if not isinstance(g, h5py.Group):
-                raise ValueError(f"{path}: unexpected top-level dataset {gname!r}")
-            if gname in ("particles", "gas"):
-                snaps = []
-                for sname in sorted(g):
-                    snaps.append(_read_group(g[sname], f"{gname}/{sname}", out["units"]))
-                out[gname] = snaps
-            else:
-                out[gname] = _read_group(g, gname, out["units"])
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"results file not found: {path}")
+    out: dict = {"units": {}, "particles": [], "gas": []}
+    try:
+        with h5py.File(path, "r") as f:
+            out["attrs"] = {k: _attr(v) for k, v in f.attrs.items()}
+            for gname, g in f.items():
+                if not isinstance(g, h5py.Group):
+                    raise ValueError(f"{path}: unexpected top-level dataset {gname!r}")
+                if gname in ("particles", "gas"):
+                    if snapshots:
+                        out[gname] = [_read_group(g[s], f"{gname}/{s}", out["units"])
+                                      for s in sorted(g)]
+                else:
+                    out[gname] = _read_group(g, gname, out["units"])
+    except OSError as e:
+        raise ValueError(f"{path} is not a readable results file (HDF5: {e})") from None
     return out
 
 

@@ -12,12 +12,11 @@ from ..errors import ConfigError
 from ..params import DEMModel, DEMParams, Domain
 from .budget import check_memory
 from .fibres import check_fits, insert_fibres
+from .shapes import FIBRE_SHAPES
 from .sizes import sphere_diameter
 
-# Config keys of [material] whose DEMParams field is named differently today (the only place).
-
-__all__ = ["Scene", "sphere_diameter", "params_from_config", "model_from_config", "check_scene",
-           "build_scene"]
+__all__ = ["Scene", "sphere_diameter", "params_from_config", "model_from_config", "time_step",
+           "check_scene", "build_scene"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +48,8 @@ def model_from_config(cfg: Config) -> DEMModel:
                     tangential=d.tangential, skin=d.skin * sphere_diameter(cfg), walls=True)
 
 
-def _time_step(cfg: Config, params: DEMParams) -> float:
+def time_step(cfg: Config, params: DEMParams) -> float:
+    """The DEM step (s) of ``params`` under the config's [dem] rule (eq 3.1 / Rayleigh)."""
     return choose_time_step(params, cfg.fibres.spheres_per_fibre > 1,
                             fraction=cfg.dem.dt_fraction, dt=cfg.dem.dt or None)
 
@@ -61,10 +61,11 @@ def check_scene(cfg: Config) -> None:
     f, dom = cfg.fibres, cfg.domain
     H = dom.insert_height or dom.size[1]
     check_fits(f.n_fibres, f.spheres_per_fibre, d, dom.size, H)
+    FIBRE_SHAPES.get(f.shape)(f.spheres_per_fibre, d, f.curvature)   # refuses a bad curvature
     if dom.size[1] < 4 * d:
         raise ConfigError("domain.size", f"height {dom.size[1]:.4g} m must be >= 4 sphere "
                                          f"diameters ({4*d:.4g} m)")
-    dt_dem = _time_step(cfg, params_from_config(cfg))
+    dt_dem = time_step(cfg, params_from_config(cfg))
     if cfg.gas.enabled:
         from .gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
         grid = grid_from_config(cfg, d)
@@ -86,9 +87,10 @@ def build_scene(cfg: Config) -> Scene:
     model = model_from_config(cfg)
     d = sphere_diameter(cfg)
     system = dem.make_system(model, params, skin=model.skin)
-    dt = _time_step(cfg, params)
+    dt = time_step(cfg, params)
     dom = cfg.domain
     x = insert_fibres(model.n_fibres, model.n_per_fibre, d, dom.size,
-                      dom.insert_height or None, seed=cfg.scene.seed)
+                      dom.insert_height or None, seed=cfg.scene.seed, shape=cfg.fibres.shape,
+                      curvature=cfg.fibres.curvature)
     state = dem.init_state(system, jnp.asarray(x))
     return Scene(cfg=cfg, system=system, params=params, dt=dt, state=state)

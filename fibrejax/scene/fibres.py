@@ -1,7 +1,8 @@
-"""Building a scene: straight fibres at random positions and orientations.
+"""Building a scene: fibres of a given shape at random positions and orientations.
 
 Random sequential addition (host-side numpy): a candidate fibre (random centre,
-isotropic random axis) is accepted if all its spheres lie inside the insertion
+isotropic random axis, a random roll about it for shapes that are not straight;
+shapes in :mod:`fibrejax.scene.shapes`) is accepted if all its spheres lie inside the insertion
 slab and none comes closer than (1 + gap) d to a sphere of an accepted fibre
 (minimum image in x and z). A uniform hash grid keeps each test local.
 """
@@ -12,16 +13,25 @@ import math
 import numpy as np
 
 from ..errors import ConfigError
+from .shapes import FIBRE_SHAPES
 
 # Random sequential addition of spheres jams near solid fraction 0.38 and of
 # rods lower; above this fraction of the insertion volume we refuse at once.
 MAX_INSERT_FRACTION = 0.30
 
 
-def straight_fibre(centre, axis, n: int, d: float):
-    """Sphere centres of a straight chain of n touching spheres of diameter d (m)."""
-    offs = (np.arange(n) - (n - 1) / 2.0) * d
-    return centre[None, :] + offs[:, None] * axis[None, :]
+def place(centre, axis, body, roll: float | None = None):
+    """Sphere centres (m) of a fibre whose body-frame offsets ``body`` [n, 3] are turned so
+    that the body's first axis is the unit vector ``axis`` (and its second axis is turned by
+    ``roll`` radians about it), then moved to ``centre``."""
+    if roll is None:                                   # a straight fibre needs no roll
+        return centre[None, :] + body[:, 0:1] * axis[None, :]
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e2 = np.cross(axis, helper)
+    e2 /= np.linalg.norm(e2)
+    e3 = np.cross(axis, e2)
+    e2, e3 = math.cos(roll) * e2 + math.sin(roll) * e3, -math.sin(roll) * e2 + math.cos(roll) * e3
+    return centre[None, :] + body @ np.stack([axis, e2, e3])
 
 
 def random_unit_vectors(rng, m):
@@ -52,8 +62,9 @@ def check_fits(n_fibres: int, n: int, d: float, lengths, insert_height: float):
 
 
 def insert_fibres(n_fibres: int, n: int, d: float, lengths, insert_height: float | None = None,
-                  seed: int = 0, gap: float = 0.02, max_tries_per_fibre: int = 2000):
-    """Positions [F, n, 3] (m) of non-touching straight fibres in 0 < y < insert_height.
+                  seed: int = 0, gap: float = 0.02, max_tries_per_fibre: int = 2000,
+                  shape: str = "straight", curvature: float = 0.0):
+    """Positions [F, n, 3] (m) of non-touching fibres of ``shape`` in 0 < y < insert_height.
 
     Fibre positions are unwrapped (contiguous); their centres lie in the box.
     Raises ConfigError if the fibres cannot be placed.
@@ -62,6 +73,7 @@ def insert_fibres(n_fibres: int, n: int, d: float, lengths, insert_height: float
     H = Ly if not insert_height else float(insert_height)
     check_fits(n_fibres, n, d, (Lx, Ly, Lz), H)
     rng = np.random.default_rng(seed)
+    body = FIBRE_SHAPES.get(shape)(n, d, curvature)
     r = d / 2.0
     dmin = (1.0 + gap) * d
     # hash cells at least dmin wide, so the 27 surrounding cells hold every close sphere
@@ -87,7 +99,7 @@ def insert_fibres(n_fibres: int, n: int, d: float, lengths, insert_height: float
         for _ in range(max_tries_per_fibre):
             c = rng.uniform((0.0, 0.0, 0.0), (Lx, H, Lz))
             u = random_unit_vectors(rng, 1)[0]
-            P = straight_fibre(c, u, n, d)
+            P = place(c, u, body, None if shape == "straight" else rng.uniform(0.0, 2 * math.pi))
             if P[:, 1].min() < lo_y or P[:, 1].max() > hi_y:
                 continue
             ix, iy, iz = cells(P)

@@ -1,27 +1,31 @@
-"""The fluidization protocol: sweep the superficial gas velocity over a deposited bed.
+"""Samples of a fluidizing bed and their window means (host numpy, SI units).
 
-For each U of the protocol the coupled DEM-CFD model runs ``hold_time`` of
-simulated time in chunks of ``series_interval``; after every chunk the host
-samples the bed (pressure drop, bed height eq 4.1, orientation, deformation,
-fibre heights for the mixing rate eq 4.2, energies, gas-fibre forces) and, at
-the snapshot cadence, records particle and gas snapshots. The last
-``average_time`` of each hold is the averaging window of the summary row.
-
-Mode "ascending" (the default) continues each U from the state the previous U
-left, like raising the blower speed in an experiment and like the paper's sweep:
-a bed near U_mf is already loosened, and no hold is spent re-settling from the
-packed bed. Mode "independent" restarts every U from the deposited bed, so the
-U values are independent runs (what a batched vmap over U computes).
+:func:`sample_bed` reads everything the per-velocity summary needs from one
+saved state: pressure drop, bed height (eq 4.1), energies, orientation and its
+vertical fraction, deformation S (eqs 5.1-5.2), fibre heights (for the mixing
+rate, eq 4.2), gas-fibre forces F_gf/G_f, and whether the bed touches the top
+of the box. :func:`summarize_window` averages the samples of one hold's window
+into a summary row.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
 
 import numpy as np
 
-from .. import analysis
+from .bed import bed_height
+from .deformation import mean_deformation_parameter
+from .energy import gravitational_potential_energy, kinetic_energy
+from .forces import fibre_resultant
+from .geometry import fibre_centres
+from .mixing import mean_mixing_rate
+from .orientation import orientation_angles, orientation_pdf, vertical_fraction
+from .timeseries import dominant_period
+
+# A sphere whose centre is within this many radii of the top of the box touches the top
+# wall (1.0) or nearly: the bed has reached the outlet.
+OUTLET_REACH = 1.5
 
 
 @dataclasses.dataclass
@@ -39,28 +43,39 @@ class Sample:
     fibre_height: np.ndarray   # [F] m
     fgf_over_gf: np.ndarray    # [F] |F_res| / G_f
     theta: np.ndarray          # [F] deg, orientation to the flow (NaN for spheres)
+    at_outlet: float = 0.0     # 1 if a sphere reaches the top of the box (the outlet), else 0
 
 
-def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre) -> Sample:
-    """Everything the summary needs from one saved state (host numpy)."""
+def touches_top(x, radius: float, height: float) -> bool:
+    """Whether a sphere centre lies within OUTLET_REACH radii of the top y = height (m)."""
+    return bool(np.max(np.asarray(x)[..., 1]) > height - OUTLET_REACH * radius)
+
+
+def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre,
+               radius=None, box_height=None) -> Sample:
+    """Everything the summary needs from one saved state (host numpy).
+
+    With ``radius`` and ``box_height`` (m), ``at_outlet`` flags a bed that reaches the top.
+    """
     x = np.asarray(x)
-    ke = float(analysis.kinetic_energy(np.asarray(v), np.asarray(w), m_s, J_s))
-    pe = float(analysis.gravitational_potential_energy(x, m_s, np.array([0.0, -g, 0.0])))
-    centres = np.asarray(analysis.fibre_centres(x))
+    ke = float(kinetic_energy(np.asarray(v), np.asarray(w), m_s, J_s))
+    pe = float(gravitational_potential_energy(x, m_s, np.array([0.0, -g, 0.0])))
+    centres = np.asarray(fibre_centres(x))
     if n_per_fibre > 1:
-        theta = np.asarray(analysis.orientation_angles(x))
-        vf = float(analysis.vertical_fraction(theta))
-        S = float(analysis.mean_deformation_parameter(x))
+        theta = np.asarray(orientation_angles(x))
+        vf = float(vertical_fraction(theta))
+        S = float(mean_deformation_parameter(x))
     else:
         theta = np.full(x.shape[0], np.nan)
         vf, S = math.nan, 0.0
-    F_res, _ = analysis.fibre_resultant(np.asarray(gas_force), x)
+    F_res, _ = fibre_resultant(np.asarray(gas_force), x)
     G_f = n_per_fibre * m_s * g
     ratio = np.linalg.norm(np.asarray(F_res), axis=-1) / G_f
+    top = float(touches_top(x, radius, box_height)) if radius is not None else 0.0
     return Sample(time=float(time), U=float(U), pressure_drop=float(dp_bed),
-                  bed_height=float(analysis.bed_height(x)), kinetic_energy=ke, potential_energy=pe,
+                  bed_height=float(bed_height(x)), kinetic_energy=ke, potential_energy=pe,
                   vertical_fraction=vf, S_mean=S, fibre_height=centres[:, 1], fgf_over_gf=ratio,
-                  theta=theta)
+                  theta=theta, at_outlet=top)
 
 
 THETA_BINS = 18  # 5-degree bins over [0, 90]
@@ -83,20 +98,21 @@ def summarize_window(samples: list[Sample], t_start: float, t_end: float) -> dic
         kinetic_energy=float(np.mean(arr("kinetic_energy"))),
         potential_energy=float(np.mean(arr("potential_energy"))),
         Fgf_over_Gf_mean=float(np.mean([s.fgf_over_gf.mean() for s in sel])),
+        outlet_fraction=float(np.mean(arr("at_outlet"))),
         t_start=float(t[0]), t_end=float(t[-1]),
     )
     try:
-        row["mixing_rate"] = float(analysis.mean_mixing_rate(t, heights))
+        row["mixing_rate"] = float(mean_mixing_rate(t, heights))
     except ValueError:
         row["mixing_rate"] = math.nan
     try:
-        row["energy_period"] = float(analysis.dominant_period(t, arr("potential_energy")))
+        row["energy_period"] = float(dominant_period(t, arr("potential_energy")))
     except ValueError:
         row["energy_period"] = math.nan
     row["fgf_per_fibre"] = np.mean([s.fgf_over_gf for s in sel], axis=0)
     theta = np.concatenate([s.theta for s in sel])
     if np.isfinite(theta).all() and theta.size:
-        pdf, _ = analysis.orientation_pdf(theta, bins=THETA_BINS)
+        pdf, _ = orientation_pdf(theta, bins=THETA_BINS)
         row["theta_pdf"] = np.asarray(pdf)
     else:
         row["theta_pdf"] = np.full(THETA_BINS, np.nan)

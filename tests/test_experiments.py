@@ -1,0 +1,96 @@
+"""The jobs layer: a dry run resumes where it stopped, a blown-out bed is reported, registries
+reach the config.
+
+References: the uninterrupted run (a resumed one must equal it bit for bit), the box (a bed
+at the outlet is flagged, never reported as fluidized), and the registries themselves.
+"""
+import contextlib
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from fibrejax import config
+from fibrejax.experiments import JOBS, job_for, run_job
+from fibrejax.io.checkpoint import read_checkpoint_meta
+from fibrejax.io.results import read_results
+from fibrejax.progress import NullMeter
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
+DRY = ["gas.enabled=false", "fibres.n_fibres=30", "domain.size=[0.03, 0.05, 0.015]",
+       "deposition.time=0.03", "dem.chunk_steps=100", "output.snapshots=3",
+       'fidelity.precision="float64"']
+
+
+class SignalAt(NullMeter):
+    """A meter whose bar of phase ``label`` sends ``signum`` to this process at update ``at``."""
+
+    def __init__(self, label, signum, at):
+        self.label, self.signum, self.at, self.n = label, signum, at, 0
+
+    @contextlib.contextmanager
+    def phase(self, label, total, unit=""):
+        meter = self
+
+        class Bar:
+            def update(self, done, **fields):
+                if label == meter.label:
+                    meter.n += 1
+                    if meter.n == meter.at:
+                        os.kill(os.getpid(), meter.signum)
+        yield Bar()
+
+
+def test_a_stopped_dry_run_resumes_where_it_stopped(tmp_path):
+    cfg = config.load(QUICK, DRY)
+    assert job_for(cfg) is JOBS.get("deposition")
+    run_job(cfg, str(tmp_path / "a"), quiet=True)
+    b = str(tmp_path / "b")
+    with pytest.raises(KeyboardInterrupt):
+        run_job(cfg, b, quiet=True, meter=SignalAt("deposition", signal.SIGTERM, 3))
+    meta = read_checkpoint_meta(os.path.join(b, "checkpoint.h5"))
+    assert meta["deposition"]["stage"] == -1 and meta["deposition"]["steps"] == 300
+    run_job(cfg, b, quiet=True, resume=True)
+    ra, rb = (read_results(os.path.join(d, "results.h5")) for d in (str(tmp_path / "a"), b))
+    for k in ("time", "kinetic_energy", "bed_height"):
+        np.testing.assert_array_equal(rb["deposition"][k], ra["deposition"][k], err_msg=k)
+    np.testing.assert_array_equal(rb["particles"][-1]["position"], ra["particles"][-1]["position"])
+    assert len(rb["particles"]) == len(ra["particles"])
+    assert rb["deposition"]["attrs"]["steps"] == ra["deposition"]["attrs"]["steps"]
+
+
+def test_a_bed_blown_to_the_outlet_is_reported(tmp_path, capsys):
+    # Ten times the quickstart's top velocity: the bed is thrown against the top wall within
+    # a hold. The summary must say so (outlet_fraction > 0, a warning naming the velocity),
+    # not report a fluidized bed.
+    cfg = config.load(QUICK, ["fibres.n_fibres=30", "domain.size=[0.03, 0.05, 0.015]",
+                              "deposition.time=0.05", "protocol.velocities=[0.6, 21.0]",
+                              "protocol.hold_time=0.04", "protocol.average_time=0.02",
+                              "output.series_interval=0.005", "output.snapshot_interval=0.02",
+                              'fidelity.precision="float64"'])
+    summary = run_job(cfg, str(tmp_path / "blow"), quiet=True)
+    res = read_results(str(tmp_path / "blow" / "results.h5"), snapshots=False)
+    frac = np.asarray(res["summary"]["outlet_fraction"])
+    print("outlet fraction per U:", frac, summary["warnings"])
+    assert frac[0] == 0.0 and frac[1] > 0.5
+    assert len(summary["warnings"]) == 1 and "U = 21 m/s" in summary["warnings"][0]
+    assert "reaches the outlet" in res["attrs"]["warnings"]
+    assert np.asarray(res["timeseries"]["at_outlet"]).max() == 1.0
+
+
+def test_registries_are_the_configs_choices():
+    from fibrejax.coupling.drag import DRAG_LAWS
+    from fibrejax.coupling.kernels import KERNELS
+    from fibrejax.dem.tangential import TANGENTIAL_MODELS
+    from fibrejax.scene.shapes import FIBRE_SHAPES
+    for key, reg in (("drag.law", DRAG_LAWS), ("gas.kernel", KERNELS),
+                     ("dem.tangential", TANGENTIAL_MODELS), ("fibres.shape", FIBRE_SHAPES)):
+        for name in reg.names():
+            assert getattr(config.replace(config.Config(), key, name),
+                           key.split(".")[0]).__getattribute__(key.split(".")[1]) == name
+        with pytest.raises(config.ConfigError, match=", ".join(reg.names())):
+            config.replace(config.Config(), key, "no-such-thing")
+    assert config.replace(config.Config(), "scene.job", "fluidization").scene.job == "fluidization"
+    assert set(JOBS.names()) >= {"deposition", "fluidization"}
