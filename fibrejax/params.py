@@ -7,8 +7,6 @@ All quantities are SI.
 """
 from __future__ import annotations
 
-import math
-
 import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass, static

@@ -34,7 +34,6 @@ from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop
 from fibrejax.params import DEMModel, DEMParams, Domain
-from fibrejax.scene.build import build_scene
 
 RHO_G, MU_AIR, G = 1.204, 1.81e-5, 9.81
 D_SPHERE = 3.969e-3           # AR = 1 spheres of the paper's cases 1 and 4

@@ -15,7 +15,7 @@ import pytest
 
 from scipy.optimize import brentq
 
-from fibrejax import analysis, config
+from fibrejax import config
 from fibrejax.cli import main
 from fibrejax.cfd.grid import Grid
 from fibrejax.coupling.drag import DRAG_LAWS, uniform_bed_pressure_gradient

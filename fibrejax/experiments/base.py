@@ -15,7 +15,6 @@ every job keeps:
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 import tomllib
@@ -203,11 +202,6 @@ def table_capacities(**states) -> dict:
     """{name: [slots per sphere, cell capacity]} of DEM states (a checkpoint's meta)."""
     from ..dem import system as dem
     return {k: list(dem.table_capacity(s)) for k, s in states.items()}
-
-
-def finite_or_nan(value) -> float:
-    v = float(value)
-    return v if math.isfinite(v) else math.nan
 
 
 def as_arrays(rows: list[dict]) -> dict:

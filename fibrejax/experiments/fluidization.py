@@ -39,7 +39,7 @@ from ..scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,
                               gas_params_from_config, grid_from_config)
 from ..scene.sizes import sphere_diameter
 from .base import Job, as_arrays, table_capacities
-from .deposition import DepositedBed, DepositionPhase, DepositionProgress, static_attrs
+from .deposition import DepositionPhase, DepositionProgress, static_attrs
 
 # A bed whose kinetic energy exceeds this many times N m_s g L_y has blown up (the whole
 # bed falling the full box height has 1 x).
