@@ -99,6 +99,9 @@ class Domain:
     top_wall: bool = static(default=True)
 
 
+FIBRE_MODELS = ("bonded", "rigid")
+
+
 @pytree_dataclass
 class DEMModel:
     """Static choices that fix the compiled DEM program.
@@ -119,6 +122,9 @@ class DEMModel:
       skin: neighbour-list skin (m); the list is rebuilt when a sphere has moved
         more than skin/2 since the last build.
       walls: whether sphere-wall contacts are computed (False for wall-free tests).
+      fibre_model: "bonded" (default: spheres joined by the bonds of eqs 2.1-2.4, the
+        fibre bends) or "rigid" (each fibre one rigid body, :mod:`fibrejax.dem.rigid`:
+        no bonds, no eq 3.1 step limit, no contacts within a fibre).
     """
 
     n_fibres: int = static()
@@ -128,6 +134,12 @@ class DEMModel:
     normal_clamp: bool = static(default=False)
     skin: float = static(default=0.0)
     walls: bool = static(default=True)
+    fibre_model: str = static(default="bonded")
+
+    def __post_init__(self):
+        if self.fibre_model not in FIBRE_MODELS:
+            raise ValueError(f"fibre_model must be one of {FIBRE_MODELS}, got "
+                             f"{self.fibre_model!r}")
 
     @property
     def n_spheres(self) -> int:
@@ -135,7 +147,12 @@ class DEMModel:
 
     @property
     def has_bonds(self) -> bool:
-        return self.n_per_fibre > 1
+        return self.n_per_fibre > 1 and self.fibre_model == "bonded"
+
+    @property
+    def rigid(self) -> bool:
+        """Fibres of more than one sphere moved as rigid bodies."""
+        return self.n_per_fibre > 1 and self.fibre_model == "rigid"
 
 
 def equal_volume_sphere_diameter(d_eq: float, n_per_fibre: int) -> float:

@@ -163,3 +163,88 @@ def test_body_force_and_torque_of_a_force_couple():
     half = 3 * A
     assert np.allclose(np.asarray(F), 0.0, atol=1e-15)
     assert np.allclose(np.asarray(T[0]), [0.0, 0.0, 2 * half], rtol=1e-12, atol=1e-18)
+
+
+# --------------------------------------------------------------------------- in the DEM system
+from fibrejax.dem import system as dem                       # noqa: E402
+from fibrejax.params import DEMModel, DEMParams, Domain       # noqa: E402
+
+
+def _two_chains(fibre_model, mu, beta_c, n=4, speed=0.4):
+    """Two straight chains on a crossing course (off-centre: the collision spins them),
+    no gravity, no walls, in a periodic box far larger than they travel."""
+    L = (0.05, 0.05, 0.05)
+    model = DEMModel(n_fibres=2, n_per_fibre=n, domain=Domain(lengths=L, top_wall=False),
+                     walls=False, fibre_model=fibre_model)
+    params = DEMParams.create(radius=A, E_c=4.4e7, mu=mu, beta_c=beta_c, gravity=(0, 0, 0))
+    x = np.zeros((2, n, 3))
+    x[0, :, 0] = 0.02 + 2 * A * np.arange(n)
+    x[1, :, 1] = 0.02 + 2 * A * np.arange(n) - 3 * A    # chain 1 along y, crossing chain 0's end
+    x[0, :, 1], x[0, :, 2] = 0.02 + 0.3 * A, 0.02
+    x[1, :, 0], x[1, :, 2] = 0.02 + 2 * A * (n - 1) - 0.5 * A, 0.02 + 2.6 * A
+    v = np.zeros_like(x)
+    v[0, :, 2], v[1, :, 2] = speed, -speed
+    system = dem.make_system(model, params)
+    state = dem.init_state(system, jnp.asarray(x), jnp.asarray(v), params=params)
+    return system, params, state
+
+
+def _totals(state, params):
+    """Linear momentum, angular momentum about the origin and kinetic energy of the spheres."""
+    m, J = float(params.sphere_mass), float(params.sphere_inertia)
+    x, v, w = (np.asarray(a).reshape(-1, 3) for a in (state.spheres.x, state.spheres.v,
+                                                      state.spheres.w))
+    P = m * v.sum(0)
+    L = m * np.cross(x, v).sum(0) + J * w.sum(0)
+    E = 0.5 * m * np.sum(v * v) + 0.5 * J * np.sum(w * w)
+    return P, L, E
+
+
+def _run(system, params, state, dt, n_steps):
+    step = jax.jit(lambda s: jax.lax.fori_loop(0, 100, lambda _, s: dem.step(s, system, params, dt), s))
+    for _ in range(n_steps // 100):
+        state = step(state)
+    return state
+
+
+@pytest.mark.parametrize("mu,beta_c", [(0.0, 0.0), (0.485, 1.63e-2)])
+def test_colliding_rigid_fibres_conserve_momentum_and_angular_momentum(mu, beta_c):
+    """Contact forces are equal and opposite at one contact point, so P and L about the
+    origin are conserved to round-off (leapfrog: sum m x_{n+1} x v_{n+1/2} is invariant
+    under central pair forces) whatever the friction and damping; without either the
+    Hertz collision is elastic: the kinetic energy after it equals that before to the
+    O(dt^2) of the scheme (measured 3.3e-8 at dt = 2e-7 s; tolerance 1e-6). Measured:
+    |dP| 1e-15 of one fibre's momentum, |dL|/|L| 5e-14 (frictionless) and 9e-15."""
+    system, params, state = _two_chains("rigid", mu, beta_c)
+    P0, L0, E0 = _totals(state, params)
+    dt = 2e-7
+    final = _run(system, params, state, dt, 6000)
+    P1, L1, E1 = _totals(final, params)
+    # they did collide and turn
+    w = np.asarray(final.spheres.w)
+    assert np.abs(w).max() > 1.0
+    assert np.linalg.norm(P1 - P0) < 1e-12 * np.abs(np.asarray(state.spheres.v)).max() * 8 * \
+        float(params.sphere_mass)
+    assert np.linalg.norm(L1 - L0) < 1e-10 * np.linalg.norm(L0)
+    if mu == 0.0 and beta_c == 0.0:
+        assert abs(E1 - E0) < 1e-6 * E0, (E0, E1)
+    else:
+        assert E1 < E0
+    # the fibres stayed rigid: neighbour distances as built
+    d = np.linalg.norm(np.diff(np.asarray(final.spheres.x), axis=1), axis=-1)
+    assert np.abs(d - 2 * A).max() < 1e-14
+
+
+def test_rigid_fibres_have_no_bonds_and_no_bond_step_limit():
+    """A rigid model carries no bond forces (a bent rigid fibre stays bent with no
+    restoring force) and its step is the Rayleigh limit alone."""
+    from fibrejax.dem.timestep import critical_time_step, rayleigh_time_step
+    system, params, state = _two_chains("rigid", 0.0, 0.0)
+    assert not system.model.has_bonds and system.model.rigid
+    assert critical_time_step(params, system.model.has_bonds) == pytest.approx(
+        rayleigh_time_step(A, 500.0, 4.4e7, 0.3), rel=1e-14)
+    bonded, _, _ = _two_chains("bonded", 0.0, 0.0)
+    assert critical_time_step(params, bonded.model.has_bonds) < critical_time_step(
+        params, system.model.has_bonds)
+    with pytest.raises(ValueError, match="fibre_model"):
+        DEMModel(n_fibres=1, n_per_fibre=2, domain=Domain(lengths=(1, 1, 1)), fibre_model="stiff")

@@ -34,6 +34,12 @@ def drag_law_constants(law: str) -> dict[str, dict]:
     return constants(DRAG_LAWS.get(law).Params)
 
 
+def fibre_models() -> tuple[str, ...]:
+    """How a fibre's spheres hold together (``fibres.model``): bonds or one rigid body."""
+    from ..params import FIBRE_MODELS
+    return FIBRE_MODELS
+
+
 def jobs() -> tuple[str, ...]:
     """"auto" and the names of the registered jobs (``scene.job``)."""
     from ..experiments import JOBS

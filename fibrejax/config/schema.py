@@ -60,6 +60,11 @@ class FibresSection(Section):
     curvature: float = setting(0.0, unit="1/m", lo=0.0,
                                doc="curvature 1/R of the centre line of an \"arc\" fibre; "
                                "the chain must not close on itself: n d < 1.8 pi R")
+    model: str = setting("bonded", choices=choices.fibre_models,
+                         doc="\"bonded\": spheres joined by the bonds of eqs 2.1-2.4 (the fibre "
+                         "bends; the bond wave limit eq 3.1 sets the step); \"rigid\": each "
+                         "fibre one rigid body (fibrejax/dem/rigid.py: no bonds, `material.E_b` "
+                         "unused, the contacts alone set the step)")
 
 
 @dataclasses.dataclass(frozen=True)

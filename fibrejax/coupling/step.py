@@ -102,8 +102,7 @@ def init_coupled(dem_state: dem.DEMState, csys: CoupledSystem, dem_params, gas_p
         raise ValueError(f"gas_params.gravity {g_gas} must equal dem_params.gravity {g_dem} "
                          "(m/s^2)")
     if csys.frozen_bed:
-        dem_state = dem_state.replace(spheres=dem_state.spheres.replace(
-            v=jnp.zeros_like(x), w=jnp.zeros_like(x)))
+        dem_state = dem.at_rest(dem_state)
     if drag_params is None:
         drag_params = DRAG_LAWS.get(csys.drag).default_params()
     return _init_fields(dem_state, csys, dem_params, gas_params, drag_params, gas)

@@ -67,6 +67,8 @@ class NeighbourSpec:
       skin: extra radius (m); rebuild when any sphere moved more than skin/2.
       n_per_fibre: spheres per fibre (for masking bonded pairs).
       pad: y padding of the hashing box (m).
+      whole_fibre: drop every pair within one fibre, not only the bonded neighbours
+        (rigid fibres: their spheres never touch each other).
     """
 
     lengths: tuple = static()
@@ -75,6 +77,7 @@ class NeighbourSpec:
     n_per_fibre: int = static()
     pad: float = static()
     capacity_multiplier: float = static(default=1.5)
+    whole_fibre: bool = static(default=False)
 
     @property
     def hash_box(self):
@@ -83,11 +86,23 @@ class NeighbourSpec:
 
 
 def make_spec(lengths, radius: float, skin: float, n_per_fibre: int,
-              capacity_multiplier: float = 1.5) -> NeighbourSpec:
+              capacity_multiplier: float = 1.5, whole_fibre: bool = False) -> NeighbourSpec:
     cutoff = 2.0 * float(radius) + float(skin)
     return NeighbourSpec(lengths=tuple(float(v) for v in lengths), cutoff=cutoff,
                          skin=float(skin), n_per_fibre=int(n_per_fibre),
-                         pad=cutoff, capacity_multiplier=capacity_multiplier)
+                         pad=cutoff, capacity_multiplier=capacity_multiplier,
+                         whole_fibre=bool(whole_fibre))
+
+
+def same_fibre_dropped(i, j, n_per_fibre: int, whole_fibre: bool):
+    """True for the pairs (i, j > i) that are not contacts: the bonded neighbour
+    j = i + 1 within a fibre of n_per_fibre spheres, or any j of the same fibre when
+    ``whole_fibre`` (rigid fibres)."""
+    if n_per_fibre <= 1:
+        return jnp.zeros(jnp.broadcast_shapes(jnp.shape(i), jnp.shape(j)), bool)
+    if whole_fibre:
+        return (j // n_per_fibre) == (i // n_per_fibre)
+    return (j == i + 1) & ((i % n_per_fibre) != n_per_fibre - 1)
 
 
 def hash_positions(x_flat, spec: NeighbourSpec):
@@ -99,15 +114,13 @@ def hash_positions(x_flat, spec: NeighbourSpec):
     return jnp.stack([xw, yw, zw], axis=-1)
 
 
-def _upper_unbonded_mask(n_per_fibre: int):
-    """jax-md custom mask: keep j > i and drop the bonded neighbour i+1 of a fibre."""
+def _upper_unbonded_mask(n_per_fibre: int, whole_fibre: bool = False):
+    """jax-md custom mask: keep j > i and drop the pairs of :func:`same_fibre_dropped`."""
 
     def mask(idx):
         N = idx.shape[0]
         i = jnp.arange(N, dtype=idx.dtype)[:, None]
-        bonded = (idx == i + 1) & ((i % n_per_fibre) != n_per_fibre - 1) if n_per_fibre > 1 \
-            else jnp.zeros(idx.shape, bool)
-        drop = (idx <= i) | bonded
+        drop = (idx <= i) | same_fibre_dropped(i, idx, n_per_fibre, whole_fibre)
         return jnp.where(drop, N, idx)
 
     return mask
@@ -122,7 +135,7 @@ def neighbour_fns(spec: NeighbourSpec):
         disp, box, r_cutoff=spec.cutoff, dr_threshold=0.0,
         capacity_multiplier=spec.capacity_multiplier,
         disable_cell_list=not use_cells, mask_self=True,
-        custom_mask_function=_upper_unbonded_mask(spec.n_per_fibre),
+        custom_mask_function=_upper_unbonded_mask(spec.n_per_fibre, spec.whole_fibre),
         format=partition.Dense)
 
 
@@ -241,7 +254,7 @@ def _block_rows(i, ix, iy, iz, pos, tables, spec: NeighbourSpec, slots: int):
     n = spec.n_per_fibre
     keep = (cand < N) & (cand > ii) & (d2 < spec.cutoff ** 2)
     if n > 1:
-        keep = keep & ~((cand == ii + 1) & ((ii % n) != n - 1))   # the bonded neighbour
+        keep = keep & ~same_fibre_dropped(ii, cand, n, spec.whole_fibre)
     # Compaction into the row's slots: running counts of kept candidates within each cell
     # and across the 27 cells, summed slice by slice (XLA's cumsum along a short axis is a
     # slow reduce-window on CPU; the masks are materialised first so that they are not

@@ -30,6 +30,7 @@ from ..params import DEMModel, DEMParams
 from . import bonds as bonds_mod
 from . import contact as contact_mod
 from . import neighbours as nb
+from . import rigid as rigid_mod
 from . import walls as walls_mod
 from .tangential import MODE_NONE, empty_history
 from .integrate import Spheres, kinetic_energy, leapfrog_update, potential_energy
@@ -52,6 +53,8 @@ class DEMState:
       x_ref: flat positions at the last neighbour build, [N, 3] (m).
       time: simulated time (s).
       n_rebuilds: number of neighbour-list rebuilds so far.
+      bodies: the rigid bodies of a rigid-fibre model (:class:`rigid.RigidBodies`),
+        whose spheres ``spheres`` follows; None for bonded fibres and spheres.
     """
 
     spheres: Spheres
@@ -62,6 +65,7 @@ class DEMState:
     x_ref: jnp.ndarray
     time: jnp.ndarray
     n_rebuilds: jnp.ndarray
+    bodies: Any = None
 
 
 @pytree_dataclass
@@ -88,21 +92,37 @@ def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
     if skin is None:
         skin = model.skin if model.skin > 0 else 0.4 * float(radius)
     spec = nb.make_spec(model.domain.lengths, float(radius), float(skin),
-                        model.n_per_fibre, capacity_multiplier)
+                        model.n_per_fibre, capacity_multiplier, whole_fibre=model.rigid)
     return DEMSystem(model=model, spec=spec)
 
 
 def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
-               min_slots: int = MIN_SLOTS) -> DEMState:
+               min_slots: int = MIN_SLOTS, params: DEMParams | None = None) -> DEMState:
     """Initial state from positions x [F, n, 3] (m), on the host (allocates the list).
 
     The table gets max(min_slots, 1.5 x current occupancy) + extra_capacity slots per
-    sphere; it is regrown automatically when a run overflows it.
+    sphere; it is regrown automatically when a run overflows it. A rigid-fibre model
+    makes each fibre a rigid body of its spheres (:func:`rigid.bodies_from_spheres`);
+    sphere velocities v, w then need ``params`` (the sphere mass and inertia weigh
+    them into the body's angular momentum).
     """
     x = jnp.asarray(x, dtype=jnp.result_type(float))
     F, n, _ = x.shape
     v = jnp.zeros_like(x) if v is None else jnp.asarray(v, x.dtype)
     w = jnp.zeros_like(x) if w is None else jnp.asarray(w, x.dtype)
+    bodies = None
+    if system.model.rigid:
+        moving = bool(jnp.any(v != 0) | jnp.any(w != 0))
+        if moving and params is None:
+            raise ValueError("init_state of rigid fibres with sphere velocities needs params "
+                             "(sphere mass and inertia)")
+        m, J = (1.0, 0.4) if params is None else (float(params.sphere_mass),
+                                                   float(params.sphere_inertia))
+        bodies = rigid_mod.bodies_from_spheres(x, v, w, m, J)
+        bodies = jax.tree_util.tree_map(lambda a: jnp.asarray(a, x.dtype), bodies)
+        if moving:
+            sph = rigid_mod.sphere_kinematics(bodies, m, J)
+            v, w = sph.v, sph.w
     x_flat = x.reshape(-1, 3)
     nbrs = _allocate(x_flat, system.spec, extra_capacity, min_slots)
     N = F * n
@@ -112,7 +132,17 @@ def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
         contacts=empty_history(system.model.tangential, nbrs.idx.shape, dtype=x.dtype),
         walls=walls_mod.empty_wall_history(N, system.model.tangential, dtype=x.dtype),
         nbrs=nbrs, x_ref=x_flat, time=jnp.zeros((), x.dtype),
-        n_rebuilds=jnp.zeros((), jnp.int32))
+        n_rebuilds=jnp.zeros((), jnp.int32), bodies=bodies)
+
+
+def at_rest(state: DEMState) -> DEMState:
+    """The state with every sphere (and rigid body) at rest: velocities zeroed."""
+    sph = state.spheres
+    state = state.replace(spheres=sph.replace(v=jnp.zeros_like(sph.v), w=jnp.zeros_like(sph.w)))
+    if state.bodies is not None:
+        b = state.bodies
+        state = state.replace(bodies=b.replace(v=jnp.zeros_like(b.v), L=jnp.zeros_like(b.L)))
+    return state
 
 
 def _allocate(x_flat, spec, extra_capacity, min_slots=MIN_SLOTS):
@@ -450,10 +480,16 @@ def step_with_aux(state: DEMState, system: DEMSystem, params: DEMParams, dt,
     (the forces of the spheres on the walls, for observers and momentum budgets)."""
     state = maybe_rebuild(state, system)
     force, torque, contacts, walls, bonds, load = total_forces(state, system, params, dt, f_ext)
-    spheres = leapfrog_update(state.spheres, force, torque, params.sphere_mass,
-                              params.sphere_inertia, dt)
+    m, J = params.sphere_mass, params.sphere_inertia
+    bodies = state.bodies
+    if system.model.rigid:
+        body_force, body_torque = rigid_mod.body_force_and_torque(bodies, force, torque)
+        bodies = rigid_mod.rigid_update(bodies, body_force, body_torque, m, J, dt)
+        spheres = rigid_mod.sphere_kinematics(bodies, m, J)
+    else:
+        spheres = leapfrog_update(state.spheres, force, torque, m, J, dt)
     new = state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
-                        time=state.time + dt)
+                        time=state.time + dt, bodies=bodies)
     return new, StepAux(bottom_wall_force=load[0], top_wall_force=load[1])
 
 

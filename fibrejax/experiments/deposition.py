@@ -209,7 +209,8 @@ def _fall(progress: DepositionProgress, scene, dep, chunk_steps: int, meter, int
 
 
 def _stiffen(progress: DepositionProgress, scene, dep, meter, interrupt, on_chunk) -> None:
-    target = float(max(scene.params.E_c, scene.params.E_b))
+    target = float(scene.params.E_c if not scene.model.has_bonds
+                   else max(scene.params.E_c, scene.params.E_b))
     moduli = stiffening_moduli(min(dep.modulus, target), target) if dep.modulus else []
     for k in range(max(progress.stage, 0), len(moduli)):
         params = softened(scene.params, moduli[k])
@@ -218,9 +219,7 @@ def _stiffen(progress: DepositionProgress, scene, dep, meter, interrupt, on_chun
         cycles = dep.quench_cycles * (2 if k == len(moduli) - 1 else 1)
         state = progress.state
         for _ in range(cycles):
-            sph = state.spheres
-            state = state.replace(spheres=sph.replace(v=jnp.zeros_like(sph.v),
-                                                      w=jnp.zeros_like(sph.w)))
+            state = dem.at_rest(state)
             state = advance(program, state, dep.quench_steps, chunk=dep.quench_steps,
                             interrupt=None).state
         progress.state, progress.stage = state, k + 1

@@ -45,12 +45,14 @@ def model_from_config(cfg: Config) -> DEMModel:
     f, d = cfg.fibres, cfg.dem
     return DEMModel(n_fibres=f.n_fibres, n_per_fibre=f.spheres_per_fibre,
                     domain=Domain(lengths=tuple(cfg.domain.size), top_wall=True),
-                    tangential=d.tangential, skin=d.skin * sphere_diameter(cfg), walls=True)
+                    tangential=d.tangential, skin=d.skin * sphere_diameter(cfg), walls=True,
+                    fibre_model=f.model)
 
 
 def time_step(cfg: Config, params: DEMParams) -> float:
     """The DEM step (s) of ``params`` under the config's [dem] rule (eq 3.1 / Rayleigh)."""
-    return choose_time_step(params, cfg.fibres.spheres_per_fibre > 1,
+    bonded = cfg.fibres.spheres_per_fibre > 1 and cfg.fibres.model == "bonded"
+    return choose_time_step(params, bonded,
                             fraction=cfg.dem.dt_fraction, dt=cfg.dem.dt or None)
 
 
@@ -92,5 +94,5 @@ def build_scene(cfg: Config) -> Scene:
     x = insert_fibres(model.n_fibres, model.n_per_fibre, d, dom.size,
                       dom.insert_height or None, seed=cfg.scene.seed, shape=cfg.fibres.shape,
                       curvature=cfg.fibres.curvature)
-    state = dem.init_state(system, jnp.asarray(x))
+    state = dem.init_state(system, jnp.asarray(x), params=params)
     return Scene(cfg=cfg, system=system, params=params, dt=dt, state=state)
