@@ -161,6 +161,16 @@ class GasSection(Section):
                         "`gas.cfl`")
     frozen_bed: bool = setting(False, doc="true = the deposited bed is held fixed and only the "
                                "gas is solved (no DEM cost): gas through a packed bed")
+    solid_volume_scale: float = _positive(
+        1.0, "", "k_V: each sphere deposits k_V V_s of solid volume in the porosity mapping; "
+        "1 = its own volume (a porosity knob, fitted by `fibrejax calibrate`; "
+        "docs/calibration.md)")
+    porosity_scale: float = _positive(
+        1.0, "", "s: the mapped porosity becomes min(max(s eps + delta, 0.2), 1) on every cell "
+        "and face; 1 = unchanged (a porosity knob, as `gas.solid_volume_scale`)")
+    porosity_offset: float = setting(
+        0.0, lo=-1.0, hi=1.0, lo_open=True, hi_open=True,
+        doc="delta of `gas.porosity_scale`'s formula; 0 = unchanged (a porosity knob)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,8 +29,9 @@ from .._pytree import pytree_dataclass
 from ..cfd.boundary import GasBC
 from ..cfd.grid import Grid
 from ..cfd.projection import GasParams, GasState, gas_step, pressure_gradient, viscous_term
-from .mapping import (EPS_MIN, CouplingWeights, coupling_weights, interpolate_faces_to_spheres,
-                      porosity_cells, porosity_faces, sphere_gas_forces, sphere_volume)
+from .mapping import (EPS_MIN, CouplingWeights, PorosityKnobs, coupling_weights,
+                      interpolate_faces_to_spheres, porosity_cells, porosity_faces,
+                      sphere_gas_forces, sphere_volume)
 from .system import CoupledSystem
 
 
@@ -69,18 +70,30 @@ class Exchange:
 
 
 def bed_geometry(x_flat, radius, grid: Grid, kernel: str = "cic", eps_min: float = EPS_MIN,
-                 porosity_radius=None) -> BedGeometry:
+                 porosity_radius=None, knobs: PorosityKnobs | None = None) -> BedGeometry:
     """Weights W and the cell/face porosities eps = max(1 - sum W V_s / V, eps_min).
 
     ``porosity_radius`` (m) is the sphere radius used for the solid volume
     V_s = 4/3 pi r^3 in the porosity only (default: ``radius``); it exists so the
-    porosity model can be perturbed or differentiated on its own.
+    porosity model can be perturbed or differentiated on its own. ``knobs``
+    (:class:`fibrejax.coupling.mapping.PorosityKnobs`, traced) adjust the mapped
+    porosity (None: none). With knobs other than the identity the pressure and viscous
+    parts of eq 2.13 (V_s of the spheres themselves) no longer match the solid fraction
+    1 - eps the gas sees; the drag is still exchanged exactly.
     """
     r = radius if porosity_radius is None else porosity_radius
     w = coupling_weights(x_flat, grid, kernel)
     return BedGeometry(weights=w,
-                       eps_c=porosity_cells(x_flat, r, grid, kernel, eps_min, weights=w),
-                       eps_f=porosity_faces(x_flat, r, grid, kernel, eps_min, weights=w))
+                       eps_c=porosity_cells(x_flat, r, grid, kernel, eps_min, weights=w,
+                                            knobs=knobs),
+                       eps_f=porosity_faces(x_flat, r, grid, kernel, eps_min, weights=w,
+                                            knobs=knobs))
+
+
+def system_geometry(csys: CoupledSystem, x_flat, radius) -> BedGeometry:
+    """:func:`bed_geometry` of a coupled system: its grid, kernel, porosity floor and knobs."""
+    return bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min,
+                        knobs=csys.porosity_knobs)
 
 
 def implicit_drag(gas: GasState, geom: BedGeometry, sphere_velocity, radius, gas_params: GasParams,
@@ -153,5 +166,5 @@ def gas_exchange(gas: GasState, eps_c_old, geom: BedGeometry, sphere_velocity, r
     return gas_new, ex
 
 
-__all__ = ["BedGeometry", "Exchange", "bed_geometry", "implicit_drag", "gas_pressure_gradient",
+__all__ = ["BedGeometry", "Exchange", "bed_geometry", "system_geometry", "implicit_drag", "gas_pressure_gradient",
            "gas_force_with_coefficient", "gas_exchange"]

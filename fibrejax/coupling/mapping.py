@@ -272,27 +272,72 @@ def solid_fraction_faces(x_flat, radius, grid, kernel="cic", weights=None):
     return spread_scalar_to_faces(vs, w, grid)
 
 
-def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None):
+@pytree_dataclass
+class PorosityKnobs:
+    """Adjustments of the mapped porosity, traced (a calibration fits them; docs/calibration.md).
+
+    With the unclipped solid fraction phi = sum_s W_s V_s / V of :func:`solid_fraction_cells`
+    (and faces), the porosity becomes
+
+        eps = min(max(scale (1 - volume_scale phi) + offset, eps_min), 1)
+
+    instead of max(1 - phi, eps_min). ``volume_scale`` k_V scales the solid volume each
+    sphere deposits (empty cells keep eps = 1); ``scale`` s and ``offset`` delta act on
+    the mapped porosity of every cell and face, capped at 1 (so above the bed s > 1 or
+    delta > 0 changes nothing, while delta < 0 or s < 1 lowers the gas volume fraction
+    there too: drag-free gas, whose pressure stays hydrostatic). At (1, 1, 0) the result
+    equals max(1 - phi, eps_min) bit for bit (1 x = x, x + 0 = x, and eps <= 1 already).
+
+    Attributes:
+      volume_scale: k_V > 0 (dimensionless); scale: s > 0; offset: delta.
+    """
+
+    volume_scale: jnp.ndarray
+    scale: jnp.ndarray
+    offset: jnp.ndarray
+
+    @staticmethod
+    def create(volume_scale=1.0, scale=1.0, offset=0.0) -> "PorosityKnobs":
+        f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
+        return PorosityKnobs(volume_scale=f(volume_scale), scale=f(scale), offset=f(offset))
+
+    def porosity(self, phi, eps_min):
+        """eps of the class docstring from the unclipped solid fraction ``phi``."""
+        eps = self.scale * (1.0 - self.volume_scale * phi) + self.offset
+        return jnp.minimum(jnp.maximum(eps, eps_min), 1.0)
+
+
+def _porosity(phi, eps_min, knobs: PorosityKnobs | None):
+    if knobs is None:
+        return jnp.maximum(1.0 - phi, eps_min)
+    return knobs.porosity(phi, eps_min)
+
+
+def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
+                   knobs: PorosityKnobs | None = None):
     """Cell porosity eps_c = max(1 - sum_s W_sc V_s / V_cell, eps_min), shape (nx, ny, nz).
 
     Args:
       x_flat: sphere centres [N, 3] (m); radius: sphere radius r_s (m).
       grid: ``.shape``/``.lengths`` grid; kernel: "cic"/"tsc"; eps_min: floor (see EPS_MIN).
       weights: precomputed :func:`coupling_weights` (else computed from x_flat).
+      knobs: :class:`PorosityKnobs` applied to the porosity (None: none).
     Raises ValueError for cells smaller than a sphere diameter.
     """
     _check_eps_min(eps_min)
-    return jnp.maximum(1.0 - solid_fraction_cells(x_flat, radius, grid, kernel, weights), eps_min)
+    return _porosity(solid_fraction_cells(x_flat, radius, grid, kernel, weights), eps_min, knobs)
 
 
-def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None):
+def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
+                   knobs: PorosityKnobs | None = None):
     """Face porosity tuple eps_f = max(1 - sum_s W_sf V_s / V_f, eps_min), MAC face shapes.
 
     Same kernel as the spreading of forces, which makes the model-A split of the
-    pressure and viscous terms conserve momentum (see docs/coupling.md).
+    pressure and viscous terms conserve momentum (see docs/coupling.md). ``knobs`` as in
+    :func:`porosity_cells`.
     """
     _check_eps_min(eps_min)
-    return tuple(jnp.maximum(1.0 - phi, eps_min)
+    return tuple(_porosity(phi, eps_min, knobs)
                  for phi in solid_fraction_faces(x_flat, radius, grid, kernel, weights))
 
 
@@ -378,7 +423,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
 
 
 __all__ = [
-    "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling",
+    "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling", "PorosityKnobs",
     "grid_spacing", "cell_volume", "face_control_volumes", "wrap_positions",
     "coupling_weights", "interpolate", "deposit", "interpolate_faces_to_spheres",
     "interpolate_cells_to_spheres", "spread_spheres_to_faces", "spread_scalar_to_faces",

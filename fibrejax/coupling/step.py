@@ -42,7 +42,8 @@ from .._pytree import pytree_dataclass
 from ..cfd.projection import GasParams, GasState, initial_gas_state
 from ..dem import system as dem
 from .drag import DRAG_LAWS
-from .exchange import Exchange, bed_geometry, gas_exchange, gas_force_with_coefficient, implicit_drag
+from .exchange import (Exchange, gas_exchange, gas_force_with_coefficient, implicit_drag,
+                       system_geometry)
 from .mapping import check_cell_size
 from .system import CoupledState, CoupledSystem
 
@@ -116,7 +117,7 @@ def _init_fields(dem_state, csys, dem_params, gas_params, drag_params, gas):
     v_flat = dem_state.spheres.v.reshape(-1, 3)
     radius = dem_params.radius
     bc = csys.gas_bc(gas_params)
-    geom = bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
+    geom = system_geometry(csys, x_flat, radius)
     if gas is None:
         gas = initial_gas_state(csys.grid, gas_params, geom.eps_f, bc=bc)
     out = implicit_drag(gas, geom, v_flat, radius, gas_params, csys.grid, csys.drag, drag_params)
@@ -152,14 +153,13 @@ def coupled_step_with_aux(state: CoupledState, csys: CoupledSystem, dem_params,
         dem_aux = dem.StepAux.zeros(state.dem.spheres.x.dtype)
         x_flat = new_dem.spheres.x.reshape(-1, 3)
         v_flat = jnp.zeros_like(x_flat)
-        geom = geometry if geometry is not None else bed_geometry(
-            x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
+        geom = geometry if geometry is not None else system_geometry(csys, x_flat, radius)
     else:
         new_dem, dem_aux = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub,
                                         csys.n_sub, f_ext=state.gas_force)
         x_flat = new_dem.spheres.x.reshape(-1, 3)
         v_flat = new_dem.spheres.v.reshape(-1, 3)
-        geom = bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
+        geom = system_geometry(csys, x_flat, radius)
     gas, ex = gas_exchange(state.gas, state.eps_c, geom, v_flat, radius, gas_params, drag_params,
                            dt_gas, csys)
     new = CoupledState(dem=new_dem, gas=gas, eps_c=geom.eps_c,

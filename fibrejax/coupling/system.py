@@ -20,7 +20,10 @@ from ..cfd.projection import GasParams, GasState
 from ..dem import system as dem
 from .drag import DRAG_LAWS
 from .kernels import KERNELS
-from .mapping import EPS_MIN
+from .mapping import EPS_MIN, PorosityKnobs
+
+NO_KNOBS = (1.0, 1.0, 0.0)
+"""(volume_scale, scale, offset) of unadjusted porosity."""
 
 
 @pytree_dataclass
@@ -43,6 +46,8 @@ class CoupledSystem:
         (:class:`fibrejax.cfd.boundary.GasBC`).
       outlet: gas outlet condition at y = Ly, registered in
         :data:`fibrejax.cfd.outlets.OUTLETS` ("pressure" or "wall").
+      porosity: (volume_scale, scale, offset) of the mapped porosity
+        (:class:`fibrejax.coupling.mapping.PorosityKnobs`); (1, 1, 0) = none.
     """
 
     dem: dem.DEMSystem = static()
@@ -56,10 +61,16 @@ class CoupledSystem:
     maxiter: int = static(default=200)
     inlet_tangential: str = static(default="no-slip")
     outlet: str = static(default="pressure")
+    porosity: tuple = static(default=NO_KNOBS)
 
     @property
     def dry(self) -> bool:
         return self.grid is None
+
+    @property
+    def porosity_knobs(self) -> PorosityKnobs | None:
+        """The porosity knobs as constants, or None when they are the identity (1, 1, 0)."""
+        return None if self.porosity == NO_KNOBS else PorosityKnobs.create(*self.porosity)
 
     def gas_bc(self, gas_params: GasParams) -> GasBC:
         """The gas boundary conditions: this system's kinds with the traced U_in (m/s)."""
@@ -96,7 +107,7 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
                         kernel: str = "cic", n_sub: int = 1, frozen_bed: bool = False,
                         eps_min: float = EPS_MIN, gas_tol: float | None = None,
                         maxiter: int = 200, inlet_tangential: str = "no-slip",
-                        outlet: str = "pressure") -> CoupledSystem:
+                        outlet: str = "pressure", porosity=NO_KNOBS) -> CoupledSystem:
     """Check and bundle the static pieces of a coupled scene.
 
     The gas grid must span the DEM domain exactly (same Lx, Ly, Lz), because
@@ -116,6 +127,11 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
         raise ValueError(f"maxiter must be an integer >= 1, got {maxiter!r}")
     if gas_tol is not None and not (isinstance(gas_tol, (int, float)) and 0.0 < gas_tol < 1.0):
         raise ValueError(f"gas_tol must be None or in (0, 1), got {gas_tol!r}")
+    porosity = tuple(float(v) for v in porosity)
+    if len(porosity) != 3 or not (porosity[0] > 0 and porosity[1] > 0
+                                  and all(np.isfinite(porosity))):
+        raise ValueError(f"porosity must be (volume_scale > 0, scale > 0, offset), finite, "
+                         f"got {porosity!r}")
     if grid is None:
         if frozen_bed:
             raise ValueError("frozen_bed=True needs a gas grid (a frozen dry scene does nothing)")
@@ -127,7 +143,7 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
     return CoupledSystem(dem=dem_system, grid=grid, drag=drag, kernel=kernel, n_sub=int(n_sub),
                          frozen_bed=bool(frozen_bed), eps_min=float(eps_min),
                          gas_tol=None if gas_tol is None else float(gas_tol), maxiter=maxiter,
-                         inlet_tangential=inlet_tangential, outlet=outlet)
+                         inlet_tangential=inlet_tangential, outlet=outlet, porosity=porosity)
 
 
-__all__ = ["CoupledSystem", "CoupledState", "make_coupled_system"]
+__all__ = ["CoupledSystem", "CoupledState", "make_coupled_system", "NO_KNOBS"]

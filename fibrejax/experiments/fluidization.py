@@ -36,7 +36,7 @@ from ..io.results import ResultsRecorder
 from ..runner import CoupledProgram, Interrupted, advance
 from ..scene.build import build_scene
 from ..scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,
-                              gas_params_from_config, grid_from_config)
+                              gas_params_from_config, grid_from_config, porosity_from_config)
 from ..scene.sizes import sphere_diameter
 from .base import Job, as_arrays, table_capacities
 from .deposition import DepositedBed, DepositionPhase, DepositionProgress, static_attrs
@@ -63,7 +63,8 @@ class FluidizationSetup:
                                                       self.scene.dt)
         self.csys = make_coupled_system(self.scene.system, self.grid, drag=cfg.drag.law,
                                         kernel=cfg.gas.kernel, n_sub=self.n_sub,
-                                        frozen_bed=cfg.gas.frozen_bed)
+                                        frozen_bed=cfg.gas.frozen_bed,
+                                        porosity=porosity_from_config(cfg))
         self.steps_per_chunk = max(1, int(round(cfg.output.series_interval / self.dt_gas)))
         chunk_time = self.steps_per_chunk * self.dt_gas
         self.chunks_per_hold = max(2, int(math.ceil(cfg.protocol.hold_time / chunk_time)))

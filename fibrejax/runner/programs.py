@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass, static
-from ..coupling.exchange import bed_geometry
+from ..coupling.exchange import system_geometry
 from ..coupling.step import coupled_step_with_aux
 from ..coupling.system import CoupledState, CoupledSystem
 from ..dem import system as dem
@@ -119,8 +119,7 @@ class CoupledProgram:
         if not self.csys.frozen_bed:
             return None
         x_flat = state.dem.spheres.x.reshape(-1, 3)
-        return bed_geometry(x_flat, self.dem_params.radius, self.csys.grid, self.csys.kernel,
-                            self.csys.eps_min)
+        return system_geometry(self.csys, x_flat, self.dem_params.radius)
 
     def step(self, state: CoupledState, ctx=None):
         return coupled_step_with_aux(state, self.csys, self.dem_params, self.gas_params,

@@ -43,6 +43,12 @@ def drag_params_from_config(cfg: Config):
     return DRAG_LAWS.get(cfg.drag.law).Params.create(**dict(cfg.drag.constants))
 
 
+def porosity_from_config(cfg: Config) -> tuple[float, float, float]:
+    """(volume_scale, scale, offset) of the mapped porosity ([gas] porosity knobs)."""
+    g = cfg.gas
+    return (g.solid_volume_scale, g.porosity_scale, g.porosity_offset)
+
+
 def sweep_gas_speed(cfg: Config) -> float:
     """Largest interstitial gas speed (m/s) expected in the sweep (see PACKED_POROSITY)."""
     return max(max(cfg.protocol.velocities) / PACKED_POROSITY, SETTLING_GAS_SPEED)
