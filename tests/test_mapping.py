@@ -102,28 +102,36 @@ def test_uniform_lattice_bed_has_uniform_porosity_up_to_the_walls(kernel):
 
 def test_porosity_knobs_act_as_documented_and_are_the_identity_by_default():
     # References: the exact solid fraction of the lattice of the test above (8 V_s / V_cell on
-    # every cell and face) put through the documented formula min(max(s (1 - k phi) + d, 0.2), 1)
-    # by hand; and the unadjusted porosity itself, which the identity knobs must give bit for bit.
+    # every cell and face) and the documented formulas, by hand: the volume scale k gives
+    # max(1 - k phi, 0.2) on cells and faces (s and d leave them alone), s and d give the
+    # porosity the drag sees at each sphere, min(max(s eps_s + d, 0.2), 1); the identity
+    # knobs reproduce the unadjusted porosity bit for bit.
     h = np.array(GRID.lengths) / np.array(GRID.shape)
     axes = [(np.arange(2 * m) + 0.5) * hh / 2 for m, hh in zip(GRID.shape, h)]
     lattice = jnp.asarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3))
     phi = 8 * float(sphere_volume(R)) / cell_volume(GRID)
+    w = coupling_weights(lattice, GRID)
+    zeros = tuple(jnp.zeros(sh) for sh in GRID.face_shapes)
+    v0 = jnp.zeros_like(lattice)
     for k, s, d in ((1.1, 1.0, 0.0), (1.0, 0.95, 0.0), (1.0, 1.0, -0.03), (0.9, 1.05, 0.02)):
         knobs = PorosityKnobs.create(k, s, d)
-        want = min(max(s * (1 - k * phi) + d, 0.2), 1.0)
-        np.testing.assert_allclose(np.asarray(porosity_cells(lattice, R, GRID, knobs=knobs)),
-                                   want, rtol=1e-12)
+        eps = max(1 - k * phi, 0.2)
+        eps_c = porosity_cells(lattice, R, GRID, knobs=knobs)
+        np.testing.assert_allclose(np.asarray(eps_c), eps, rtol=1e-12)
         for f in porosity_faces(lattice, R, GRID, knobs=knobs):
-            np.testing.assert_allclose(np.asarray(f), want, rtol=1e-12)
-    # a non-uniform bed: every cell follows the formula, empty cells included (capped at 1
-    # for s > 1, d > 0; 1 + d for d < 0), piles at the floor 0.2
+            np.testing.assert_allclose(np.asarray(f), eps, rtol=1e-12)
+        out = sphere_gas_forces(zeros, zeros, zeros, eps_c, v0, R, 1.2, 1.8e-5, w, GRID,
+                                knobs=knobs)
+        np.testing.assert_allclose(np.asarray(out.eps), min(max(s * eps + d, 0.2), 1.0),
+                                   rtol=1e-12)
+    # a non-uniform bed: every cell follows the formula, empty cells (phi = 0) stay at 1,
+    # piles at the floor 0.2
     x = _scattered_spheres()
     pile = jnp.concatenate([x[:12], jnp.zeros((60, 3)) + jnp.array([0.01, 0.01, 0.008])])
     phi = np.asarray(solid_fraction_cells(pile, R, GRID))
     assert phi.min() == 0.0 and phi.max() > 1.0
-    for k, s, d in ((1.0, 1.2, 0.05), (1.1, 1.0, -0.05)):
-        eps = np.asarray(porosity_cells(pile, R, GRID, knobs=PorosityKnobs.create(k, s, d)))
-        np.testing.assert_allclose(eps, np.clip(s * (1 - k * phi) + d, 0.2, 1.0), rtol=1e-14)
+    eps = np.asarray(porosity_cells(pile, R, GRID, knobs=PorosityKnobs.create(1.1, 1.2, 0.05)))
+    np.testing.assert_allclose(eps, np.maximum(1 - 1.1 * phi, 0.2), rtol=1e-14)
     ident = PorosityKnobs.create()
     np.testing.assert_array_equal(np.asarray(porosity_cells(x, R, GRID, knobs=ident)),
                                   np.asarray(porosity_cells(x, R, GRID)))

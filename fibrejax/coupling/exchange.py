@@ -37,11 +37,13 @@ from .system import CoupledSystem
 
 @pytree_dataclass
 class BedGeometry:
-    """Mapping of the spheres at one instant: weights, cell and face porosity."""
+    """Mapping of the spheres at one instant: weights, cell and face porosity, and the
+    porosity knobs the drag applies at the spheres (None: none)."""
 
     weights: CouplingWeights
     eps_c: jnp.ndarray
     eps_f: tuple
+    knobs: PorosityKnobs | None = None
 
 
 @pytree_dataclass
@@ -76,10 +78,12 @@ def bed_geometry(x_flat, radius, grid: Grid, kernel: str = "cic", eps_min: float
     ``porosity_radius`` (m) is the sphere radius used for the solid volume
     V_s = 4/3 pi r^3 in the porosity only (default: ``radius``); it exists so the
     porosity model can be perturbed or differentiated on its own. ``knobs``
-    (:class:`fibrejax.coupling.mapping.PorosityKnobs`, traced) adjust the mapped
-    porosity (None: none). With knobs other than the identity the pressure and viscous
-    parts of eq 2.13 (V_s of the spheres themselves) no longer match the solid fraction
-    1 - eps the gas sees; the drag is still exchanged exactly.
+    (:class:`fibrejax.coupling.mapping.PorosityKnobs`, traced) adjust the porosity model
+    (None: none): their volume scale the mapped porosity here, their scale and offset the
+    porosity the drag sees at the spheres (kept in the geometry for :func:`implicit_drag`).
+    With a volume scale other than 1 the pressure and viscous parts of eq 2.13 (V_s of the
+    spheres themselves) no longer match the solid fraction 1 - eps the gas sees; the drag
+    is still exchanged exactly.
     """
     r = radius if porosity_radius is None else porosity_radius
     w = coupling_weights(x_flat, grid, kernel)
@@ -87,7 +91,8 @@ def bed_geometry(x_flat, radius, grid: Grid, kernel: str = "cic", eps_min: float
                        eps_c=porosity_cells(x_flat, r, grid, kernel, eps_min, weights=w,
                                             knobs=knobs),
                        eps_f=porosity_faces(x_flat, r, grid, kernel, eps_min, weights=w,
-                                            knobs=knobs))
+                                            knobs=knobs),
+                       knobs=knobs)
 
 
 def system_geometry(csys: CoupledSystem, x_flat, radius) -> BedGeometry:
@@ -109,7 +114,7 @@ def implicit_drag(gas: GasState, geom: BedGeometry, sphere_velocity, radius, gas
     zeros = grid.zeros_faces(dtype=gas.p.dtype)
     return sphere_gas_forces(gas.velocity, zeros, zeros, geom.eps_c, sphere_velocity, radius,
                              gas_params.rho_g, gas_params.mu_g, geom.weights, grid, law=drag,
-                             law_params=drag_params)
+                             law_params=drag_params, knobs=geom.knobs)
 
 
 def gas_pressure_gradient(gas: GasState, grid: Grid, bc: GasBC):

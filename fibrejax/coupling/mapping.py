@@ -274,19 +274,21 @@ def solid_fraction_faces(x_flat, radius, grid, kernel="cic", weights=None):
 
 @pytree_dataclass
 class PorosityKnobs:
-    """Adjustments of the mapped porosity, traced (a calibration fits them; docs/calibration.md).
+    """Adjustments of the porosity model, traced (a calibration fits them; docs/calibration.md).
 
-    With the unclipped solid fraction phi = sum_s W_s V_s / V of :func:`solid_fraction_cells`
-    (and faces), the porosity becomes
+    - ``volume_scale`` k_V acts on the mapping: each sphere deposits k_V V_s of solid, so
+      eps = max(1 - k_V phi, eps_min) on every cell and face (phi the unclipped solid
+      fraction of :func:`solid_fraction_cells`); empty cells keep eps = 1.
+    - ``scale`` s and ``offset`` delta act on the porosity the drag sees at each sphere
+      (eqs 2.13 and 2.17-2.20): eps_s = min(max(s eps_s + delta, eps_min), 1), eps_s
+      interpolated from the cells as before (:func:`sphere_gas_forces`). The gas's own
+      volume fraction (continuity, the model-A split) is not changed by them, so they have
+      no effect where there are no spheres, and the drag is still exchanged exactly.
 
-        eps = min(max(scale (1 - volume_scale phi) + offset, eps_min), 1)
-
-    instead of max(1 - phi, eps_min). ``volume_scale`` k_V scales the solid volume each
-    sphere deposits (empty cells keep eps = 1); ``scale`` s and ``offset`` delta act on
-    the mapped porosity of every cell and face, capped at 1 (so above the bed s > 1 or
-    delta > 0 changes nothing, while delta < 0 or s < 1 lowers the gas volume fraction
-    there too: drag-free gas, whose pressure stays hydrostatic). At (1, 1, 0) the result
-    equals max(1 - phi, eps_min) bit for bit (1 x = x, x + 0 = x, and eps <= 1 already).
+    At (1, 1, 0) both formulas give the unadjusted values (1 x = x, x + 0 = x) up to the
+    cap at 1, which a sphere's eps_s can exceed only by round-off; the coupled model
+    passes no knobs at all then (:attr:`fibrejax.coupling.system.CoupledSystem.porosity_knobs`),
+    so the default path is bit for bit the unadjusted one.
 
     Attributes:
       volume_scale: k_V > 0 (dimensionless); scale: s > 0; offset: delta.
@@ -302,9 +304,12 @@ class PorosityKnobs:
         return PorosityKnobs(volume_scale=f(volume_scale), scale=f(scale), offset=f(offset))
 
     def porosity(self, phi, eps_min):
-        """eps of the class docstring from the unclipped solid fraction ``phi``."""
-        eps = self.scale * (1.0 - self.volume_scale * phi) + self.offset
-        return jnp.minimum(jnp.maximum(eps, eps_min), 1.0)
+        """Mapped porosity max(1 - k_V phi, eps_min) from the unclipped solid fraction phi."""
+        return jnp.maximum(1.0 - self.volume_scale * phi, eps_min)
+
+    def drag_porosity(self, eps_s, eps_min=EPS_MIN):
+        """The porosity the drag law sees at the spheres, min(max(s eps_s + delta, eps_min), 1)."""
+        return jnp.minimum(jnp.maximum(self.scale * eps_s + self.offset, eps_min), 1.0)
 
 
 def _porosity(phi, eps_min, knobs: PorosityKnobs | None):
@@ -386,7 +391,8 @@ def implicit_drag_fields(eps_c_s, sphere_velocity, weights: CouplingWeights, gri
 
 def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells,
                       sphere_velocity, radius, rho_g, mu_g, weights: CouplingWeights, grid,
-                      law: str = "di_felice", law_params=None) -> SphereGasCoupling:
+                      law: str = "di_felice", law_params=None,
+                      knobs: PorosityKnobs | None = None) -> SphereGasCoupling:
     """Gas force on every sphere, eq 2.13, and the implicit drag fields for the gas.
 
         F_gs = -V_s grad p + V_s div tau + eps_s C_s (u_s - v_s)            (eq 2.13)
@@ -404,6 +410,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
       weights: :func:`coupling_weights` of the current positions.
       law: drag-law name (static), registered in :data:`fibrejax.coupling.drag.DRAG_LAWS`.
       law_params: that law's traced parameter pytree (default constants if None).
+      knobs: :class:`PorosityKnobs` whose scale and offset adjust eps_s (None: none).
     """
     drag_law = DRAG_LAWS.get(law)
     params = drag_law.default_params() if law_params is None else law_params
@@ -412,6 +419,8 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
     gp_s = interpolate_faces_to_spheres(grad_p_faces, weights)
     dt_s = interpolate_faces_to_spheres(div_tau_faces, weights)
     eps_s = interpolate_cells_to_spheres(eps_cells, weights)
+    if knobs is not None:
+        eps_s = knobs.drag_porosity(eps_s)
     slip = u_s - sphere_velocity
     c = drag_law.coefficient(params, slip, eps_s, 2.0 * radius, rho_g, mu_g)
     ec = eps_s * c
