@@ -1,20 +1,58 @@
-"""Gas through a fixed bed: the pressure drop of spheres held at rest (gas only, no DEM)."""
+"""Gas through a fixed bed: the pressure drop of spheres held at rest (gas only, no DEM).
+
+Two ways to the gas through a frozen bed, with one step map G (:func:`frozen_bed_step`,
+one implicit-drag gas step of eqs 2.14-2.15 with the spheres at rest):
+
+- :func:`fixed_bed_pressure_drop`: ``n_steps`` steps of G from plug flow, a checkpointed
+  ``lax.scan`` (:func:`fibrejax.scan.checkpointed_scan`); reverse mode differentiates
+  every step, memory ~ sqrt(n_steps) gas states.
+- :func:`steady_bed_pressure_drop`: the steady state itself, the fixed point g* = G(g*),
+  iterated until the change of one step is below a tolerance
+  (:func:`fibrejax.implicit.fixed_point`); its derivatives come from the implicit
+  function theorem: one linear solve with the Jacobian of G at g* (GMRES, ``lineax``),
+  so no iteration is stored and the memory of the backward pass is that of one step.
+  docs/calibration.md compares the two (and diffrax's and optimistix's steady-state
+  solvers).
+
+Both return the inlet-minus-outlet pressure drop with the gas head rho_g g L_y included.
+"""
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 
+from .._pytree import pytree_dataclass
 from ..cfd.grid import Grid
 from ..cfd.projection import GasParams, GasState, gas_step, initial_gas_state, pressure_drop
-from ..coupling.exchange import bed_geometry, implicit_drag
+from ..coupling.exchange import BedGeometry, bed_geometry, implicit_drag
 from ..coupling.mapping import EPS_MIN
+from ..implicit import fixed_point
 from ..scan import checkpointed_scan
+
+
+def frozen_bed_step(gas: GasState, geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
+                    drag: str, drag_params, dt_gas, *, tol=None, maxiter: int = 200) -> GasState:
+    """One gas step of ``dt_gas`` (s) through the spheres of ``geom`` held at rest.
+
+    The drag coefficients C_s come from the slip of the current gas (implicit drag,
+    :func:`fibrejax.coupling.exchange.implicit_drag`); the porosity is constant in time,
+    so continuity sees no d eps/dt. The seed paper's boundary conditions
+    (GasBC.from_params); ``tol``, ``maxiter``: the pressure solver's.
+    """
+    v0 = jnp.zeros((geom.weights.cells.index.shape[0], 3), gas.p.dtype)
+    out = implicit_drag(gas, geom, v0, radius, gas_params, grid, drag, drag_params)
+    new, _ = gas_step(gas, grid, gas_params, geom.eps_c, geom.eps_c, geom.eps_f, out.beta_face,
+                      out.vs_face, None, dt_gas, tol=tol, maxiter=maxiter)
+    return new
 
 
 def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams, drag_params,
                             drag: str = "di_felice", kernel: str = "cic", dt_gas=None,
                             n_steps: int = 100, *, tail: int = 1, porosity_radius=None,
                             eps_min: float = EPS_MIN, tol=None, maxiter: int = 200,
-                            gas0: GasState | None = None, history: bool = False):
+                            gas0: GasState | None = None, history: bool = False, knobs=None):
     """Pressure drop (Pa, inlet minus outlet, gas head included) of gas through a fixed bed.
 
     Gas only (no DEM): the spheres at ``x_spheres`` ([F, n, 3] or [N, 3], m) are
@@ -23,12 +61,13 @@ def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams
     returns the mean pressure drop over the last ``tail`` steps (1 = final).
     Differentiable with respect to everything traced: drag_params, gas_params
     (U_in, rho_g, mu_g), radius, porosity_radius (the radius used only in the
-    porosity model, default radius), x_spheres. The steps are a two-level
-    checkpointed scan (:func:`fibrejax.scan.checkpointed_scan`), so reverse-mode memory grows
-    like sqrt(n_steps) gas states when n_steps has a divisor near its square root.
-    The gas has the seed paper's boundary conditions (GasBC.from_params).
-    With ``history=True`` returns (mean, pressure drop after every step [n_steps]).
-    Subtract rho_g g Ly for the bed's own drop.
+    porosity model, default radius), the porosity ``knobs``
+    (:class:`fibrejax.coupling.mapping.PorosityKnobs`, default none), x_spheres. The steps
+    are a two-level checkpointed scan (:func:`fibrejax.scan.checkpointed_scan`), so
+    reverse-mode memory grows like sqrt(n_steps) gas states when n_steps has a divisor
+    near its square root. The gas has the seed paper's boundary conditions
+    (GasBC.from_params). With ``history=True`` returns (mean, pressure drop after every
+    step [n_steps]). Subtract rho_g g Ly for the bed's own drop.
     """
     if dt_gas is None:
         raise ValueError("dt_gas (s) is required, e.g. from fibrejax.coupling.timestep.choose_gas_time_step")
@@ -37,15 +76,13 @@ def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams
     if isinstance(tail, bool) or not isinstance(tail, int) or not 1 <= tail <= n_steps:
         raise ValueError(f"tail must be an integer in [1, n_steps={n_steps}], got {tail!r}")
     x_flat = jnp.asarray(x_spheres).reshape(-1, 3)
-    geom = bed_geometry(x_flat, radius, grid, kernel, eps_min, porosity_radius)
-    v0 = jnp.zeros_like(x_flat)
+    geom = bed_geometry(x_flat, radius, grid, kernel, eps_min, porosity_radius, knobs=knobs)
     gas = initial_gas_state(grid, gas_params, geom.eps_f) if gas0 is None else gas0
 
     def step(carry, k):
         g, acc = carry
-        out = implicit_drag(g, geom, v0, radius, gas_params, grid, drag, drag_params)
-        g, _ = gas_step(g, grid, gas_params, geom.eps_c, geom.eps_c, geom.eps_f, out.beta_face,
-                        out.vs_face, None, dt_gas, tol=tol, maxiter=maxiter)
+        g = frozen_bed_step(g, geom, radius, grid, gas_params, drag, drag_params, dt_gas,
+                            tol=tol, maxiter=maxiter)
         dp = pressure_drop(g, grid)
         weight = jnp.where(k >= n_steps - tail, 1.0 / tail, 0.0)
         return (g, acc + weight * dp), (dp if history else None)
@@ -55,4 +92,87 @@ def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams
     return (dp, series) if history else dp
 
 
-__all__ = ["fixed_bed_pressure_drop"]
+# --------------------------------------------------------------------------------------------
+# the steady state as a fixed point
+# --------------------------------------------------------------------------------------------
+@pytree_dataclass
+class SteadyBed:
+    """The steady gas through a frozen bed (returned by :func:`steady_bed_pressure_drop`).
+
+    Attributes:
+      gas: the steady :class:`GasState`.
+      pressure_drop: inlet minus outlet (Pa), gas head included.
+      steps: gas steps taken (the first one from plug flow included), int.
+      converged: whether the change of one step fell below the tolerance within max_steps.
+    """
+
+    gas: GasState
+    pressure_drop: jnp.ndarray
+    steps: jnp.ndarray
+    converged: jnp.ndarray
+
+
+def _rescale(gas: GasState, velocity, pressure) -> GasState:
+    """The gas with velocities multiplied by ``velocity`` and pressures by ``pressure``."""
+    return gas.replace(u=gas.u * velocity, v=gas.v * velocity, w=gas.w * velocity,
+                       p=gas.p * pressure,
+                       p_in=None if gas.p_in is None else gas.p_in * pressure)
+
+
+def _scaled_step(y: GasState, args) -> GasState:
+    """G in units of the velocity and pressure scales (the map that is iterated)."""
+    (geom, radius, gas_params, drag_params, dt_gas, vs, ps), statics = args
+    grid, drag, tol, maxiter = statics
+    g = frozen_bed_step(_rescale(y, vs, ps), geom, radius, grid, gas_params, drag, drag_params,
+                        dt_gas, tol=tol, maxiter=maxiter)
+    return _rescale(g, 1.0 / vs, 1.0 / ps)
+
+
+def steady_bed_pressure_drop(geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
+                             drag_params, drag: str = "di_felice", dt_gas=None, *,
+                             rtol: float = 1e-7, max_steps: int = 2000, tol=None,
+                             maxiter: int = 200, adjoint_rtol: float | None = None,
+                             gas0: GasState | None = None) -> SteadyBed:
+    """The steady gas through the frozen bed ``geom``: the fixed point g* = G(g*).
+
+    G is :func:`frozen_bed_step` with ``dt_gas`` (s; the steady state does not depend on
+    it, only the number of steps to reach it: fibrejax.cfd.projection). From ``gas0``
+    (default plug flow, fibrejax.cfd.projection.initial_gas_state) G is iterated until
+    one step changes no velocity by more than ``rtol`` (U_in + |u|) and no pressure by
+    more than ``rtol`` (P + |p|), P the inlet pressure of ``gas0``, at most ``max_steps``
+    steps (:func:`fibrejax.implicit.fixed_point`).
+
+    Reverse-mode derivatives (with respect to everything traced: drag_params, gas_params,
+    radius, the porosities and weights of ``geom``) are those of the exact fixed point, by
+    the implicit function theorem: (I - dG/dg)^T lambda = dL/dg* is solved by GMRES to the
+    relative residual ``adjoint_rtol`` (default ``rtol``), one vector-Jacobian product of G
+    per iteration; nothing of the forward iterations is stored. Needs U_in > 0 (the
+    velocity scale).
+
+    Returns a :class:`SteadyBed` (pressure drop inlet minus outlet, gas head included).
+    """
+    if dt_gas is None:
+        raise ValueError("dt_gas (s) is required, e.g. from fibrejax.coupling.timestep.choose_gas_time_step")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    if not 0.0 < rtol < 1.0:
+        raise ValueError(f"rtol must be in (0, 1), got {rtol!r}")
+    adjoint_rtol = rtol if adjoint_rtol is None else adjoint_rtol
+    gas = initial_gas_state(grid, gas_params, geom.eps_f) if gas0 is None else gas0
+    # units of the fixed-point unknowns (a choice of units only: no derivative flows here)
+    vs = jax.lax.stop_gradient(gas_params.U_in)
+    ps = jax.lax.stop_gradient(jnp.abs(pressure_drop(gas, grid)))
+    args = ((geom, radius, gas_params, drag_params, dt_gas, vs, ps), (grid, drag, tol, maxiter))
+    step = functools.partial(_split_args, statics=args[1])
+    y, steps, ok = fixed_point(step, _rescale(gas, 1.0 / vs, 1.0 / ps), args[0], rtol,
+                               max_steps, adjoint_rtol)
+    steady = _rescale(y, vs, ps)
+    return SteadyBed(gas=steady, pressure_drop=pressure_drop(steady, grid), steps=steps,
+                     converged=ok)
+
+
+def _split_args(y, traced, statics):
+    return _scaled_step(y, (traced, statics))
+
+
+__all__ = ["frozen_bed_step", "fixed_bed_pressure_drop", "SteadyBed", "steady_bed_pressure_drop"]
