@@ -13,6 +13,7 @@ import pytest
 
 from fibrejax import config
 from fibrejax.config import docs as config_docs
+from fibrejax.config.fields import kind_of
 from fibrejax.scene.build import check_scene, sphere_diameter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -209,10 +210,14 @@ def test_configs_doc_defaults_match_schema():
             assert shown == str(default).lower(), (section, name)
         elif isinstance(default, str):
             assert shown.strip('"') == default, (section, name)
-        elif isinstance(default, tuple) and name == "constants":
+        elif kind_of(keys[f"{section}.{name}"]).name == "table":
             assert shown == "{}" and default == (), (section, name)
+        elif kind_of(keys[f"{section}.{name}"]).name == "names":
+            assert [v.strip().strip('"') for v in shown.strip("[]").split(",")] == list(default)
         elif isinstance(default, tuple):
-            assert [float(v) for v in shown.strip("[]").split(",")] == [float(v) for v in default]
+            entries = shown.strip("[]")
+            got = [float(v) for v in entries.split(",")] if entries else []
+            assert got == [float(v) for v in default], (section, name)
         else:
             assert float(shown) == pytest.approx(float(default), rel=1e-12), (section, name)
 

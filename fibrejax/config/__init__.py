@@ -17,7 +17,8 @@ from ..errors import ConfigError
 from .build import from_dict, parse_override, replace, to_dict
 from .fields import Meta, Section, setting
 from .paths import output_dir
-from .schema import (SECTIONS, Config, DemSection, DepositionSection, DomainSection,
+from .schema import (SECTIONS, CalibrationSection, Config, DemSection, DepositionSection,
+                     DomainSection,
                      DragSection, FibresSection, FidelitySection, GasSection, GridSection,
                      MaterialSection, OutputSection, ProtocolSection, SceneSection)
 from .tomlfile import load, loads, to_toml
@@ -27,5 +28,5 @@ __all__ = [
     "from_dict", "to_dict", "to_toml", "replace", "parse_override", "output_dir",
     "SceneSection", "FibresSection", "MaterialSection", "DomainSection", "DemSection",
     "DepositionSection", "GasSection", "DragSection", "GridSection", "ProtocolSection",
-    "FidelitySection", "OutputSection",
+    "FidelitySection", "OutputSection", "CalibrationSection",
 ]

@@ -41,7 +41,7 @@ def from_dict(raw: dict) -> Config:
 
 def _plain(field: dataclasses.Field, value):
     kind = kind_of(field).name
-    return dict(value) if kind == "table" else list(value) if kind == "list" else value
+    return dict(value) if kind == "table" else list(value) if kind in ("list", "names") else value
 
 
 def to_dict(cfg: Config) -> dict[str, dict[str, Any]]:

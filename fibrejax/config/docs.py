@@ -42,7 +42,8 @@ def fmt_value(v) -> str:
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, tuple):
-        return "[" + ", ".join(fmt_number(x) for x in v) + "]"
+        return "[" + ", ".join(fmt_value(x) if isinstance(x, str) else fmt_number(x)
+                               for x in v) + "]"
     return fmt_number(v)
 
 
@@ -54,8 +55,12 @@ def allowed(kind: str, meta: Meta) -> str:
         c = meta.allowed_choices()
         return " / ".join(f'`"{x}"`' for x in c) if c else "any text"
     if kind == "list":
-        count = str(meta.length) if meta.length else "one or more"
+        count = str(meta.length) if meta.length else "zero or more" if meta.empty else "one or more"
         return f"{count} entries in {interval(meta)}"
+    if kind == "names":
+        c = meta.allowed_choices()
+        return ("distinct names of " + " / ".join(f'`"{x}"`' for x in c) if c
+                else "distinct names")
     if kind == "table":
         return "numbers named by the law's constants"
     return interval(meta)

@@ -4,7 +4,7 @@ A section of a scene config is a frozen dataclass derived from :class:`Section`;
 each of its fields is made by :func:`setting`, which stores the unit, the allowed
 range (open or closed at each end), a one-line doc and the allowed choices in the
 field's metadata. The field's annotation gives its kind (number, integer, bool,
-string, list of numbers or integers, table of named numbers). Constructing a
+string, list of numbers or integers, list of names, table of named numbers). Constructing a
 section checks and normalises every field (ints to floats, lists to tuples), so a
 section that exists is valid; a bad value raises :class:`ConfigError` with a
 one-line message that names the key (``section.key``) and what is allowed.
@@ -35,6 +35,7 @@ class Meta:
       choices: allowed strings: a tuple, or a zero-argument callable evaluated
         when a value is checked (so registries filled later are seen).
       length: required number of list entries (None: one or more).
+      empty: whether a list may also be empty (``[]``, e.g. "not given").
       rule: extra check of the normalised value: returns a message or None.
     """
 
@@ -46,6 +47,7 @@ class Meta:
     doc: str = ""
     choices: tuple | Callable[[], tuple] | None = None
     length: int | None = None
+    empty: bool = False
     rule: Callable[[Any], str | None] | None = None
 
     def allowed_choices(self) -> tuple[str, ...]:
@@ -56,12 +58,12 @@ class Meta:
 
 def setting(default, *, unit: str = "", lo: float = -INF, hi: float = INF, lo_open: bool = False,
             hi_open: bool = False, doc: str = "", choices=None, length: int | None = None,
-            rule=None):
+            empty: bool = False, rule=None):
     """A dataclass field with a default and the :class:`Meta` of its key."""
     if isinstance(default, (list, dict, set)):
         raise TypeError("settings are immutable: give a tuple default, not a list or dict")
     meta = Meta(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, doc=doc,
-                choices=choices, length=length, rule=rule)
+                choices=choices, length=length, empty=empty, rule=rule)
     return dataclasses.field(default=default, metadata={"setting": meta})
 
 
@@ -160,8 +162,8 @@ def _list(entry_kind: str, entry_ok: Callable[[Any], bool], convert):
     def coerce(key: str, meta: Meta, v):
         count = f"{meta.length} " if meta.length else ""
         unit = f" ({meta.unit})" if meta.unit else ""
-        if not isinstance(v, (list, tuple)) or not v or (meta.length and len(v) != meta.length) \
-                or not all(entry_ok(x) for x in v):
+        if not isinstance(v, (list, tuple)) or (not v and not meta.empty) \
+                or (meta.length and len(v) != meta.length) or not all(entry_ok(x) for x in v):
             shown = list(v) if isinstance(v, tuple) else v
             raise ConfigError(key, f"must be a list of {count}{entry_kind}{unit}, got {shown!r}")
         for x in v:
@@ -170,6 +172,22 @@ def _list(entry_kind: str, entry_ok: Callable[[Any], bool], convert):
                                   + f", got {list(v)!r}")
         return tuple(convert(x) for x in v)
     return coerce
+
+
+def _names(key: str, meta: Meta, v):
+    """A list of distinct strings (e.g. names of parameters); ``choices`` if given."""
+    if not isinstance(v, (list, tuple)) or (not v and not meta.empty) \
+            or not all(isinstance(x, str) and x for x in v):
+        shown = list(v) if isinstance(v, tuple) else v
+        raise ConfigError(key, f"must be a list of names (non-empty strings), got {shown!r}")
+    repeated = sorted({x for x in v if list(v).count(x) > 1})
+    if repeated:
+        raise ConfigError(key, f"names must be distinct, {', '.join(repeated)} repeated")
+    choices = meta.allowed_choices()
+    for x in v:
+        if choices and x not in choices:
+            raise ConfigError(key, f"must name only {', '.join(choices)}; got {x!r}")
+    return tuple(v)
 
 
 def _table(key: str, meta: Meta, v):
@@ -202,6 +220,7 @@ KINDS: dict[Any, Kind] = {
     str: Kind("string", _string),
     tuple[float, ...]: Kind("list", _list("numbers", _is_number, float)),
     tuple[int, ...]: Kind("list", _list("integers", _is_integer, int)),
+    tuple[str, ...]: Kind("names", _names),
     Table: Kind("table", _table),
 }
 

@@ -162,12 +162,13 @@ class GasSection(Section):
     frozen_bed: bool = setting(False, doc="true = the deposited bed is held fixed and only the "
                                "gas is solved (no DEM cost): gas through a packed bed")
     solid_volume_scale: float = _positive(
-        1.0, "", "k_V: each sphere deposits k_V V_s of solid volume in the porosity mapping; "
-        "1 = its own volume (a porosity knob, fitted by `fibrejax calibrate`; "
-        "docs/calibration.md)")
+        1.0, "", "k_V: each sphere deposits k_V V_s of solid volume in the porosity mapping, "
+        "eps = max(1 - k_V phi, 0.2) on every cell and face; 1 = its own volume (a porosity "
+        "knob, fitted by `fibrejax calibrate`; docs/calibration.md)")
     porosity_scale: float = _positive(
-        1.0, "", "s: the mapped porosity becomes min(max(s eps + delta, 0.2), 1) on every cell "
-        "and face; 1 = unchanged (a porosity knob, as `gas.solid_volume_scale`)")
+        1.0, "", "s: the porosity the drag sees at each sphere (eqs 2.13, 2.17-2.20) becomes "
+        "min(max(s eps_s + delta, 0.2), 1); the gas's own porosity is unchanged; 1 = "
+        "unchanged (a porosity knob)")
     porosity_offset: float = setting(
         0.0, lo=-1.0, hi=1.0, lo_open=True, hi_open=True,
         doc="delta of `gas.porosity_scale`'s formula; 0 = unchanged (a porosity knob)")
@@ -245,6 +246,100 @@ class OutputSection(Section):
                                            "checkpoints (`--resume` continues from the last)")
 
 
+POROSITY_KNOBS = ("solid_volume_scale", "porosity_scale", "porosity_offset")
+"""The [gas] porosity knobs a calibration may fit besides the drag law's constants."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationSection(Section):
+    NAME: ClassVar[str] = "calibration"
+    data: str = setting("", doc="target data: a CSV file (columns `U`, `pressure_drop`, "
+                        "optional `uncertainty`, header line first) or an HDF5 file (datasets "
+                        "`U`, `pressure_drop`, optional `uncertainty` or `pressure_drop_std`, "
+                        "at the root or in /summary, as a fluidization results.h5 holds them), "
+                        "which replaces the inline points; \"\" = the inline "
+                        "`calibration.velocities` and `calibration.pressure_drop`")
+    velocities: tuple[float, ...] = setting(
+        (), unit="m/s", lo=0.0, lo_open=True, empty=True,
+        doc="superficial gas velocities U of inline target data")
+    pressure_drop: tuple[float, ...] = setting(
+        (), unit="Pa", lo=0.0, lo_open=True, empty=True,
+        doc="the bed's pressure drop at each U (inlet minus outlet, gas head excluded, as "
+        "results.h5's /summary/pressure_drop)")
+    uncertainty: tuple[float, ...] = setting(
+        (), unit="Pa", lo=0.0, lo_open=True, empty=True,
+        doc="one standard deviation of each pressure drop; [] = equal relative weights (and "
+        "standard errors scaled by the residual)")
+    max_velocity: float = setting(0.0, unit="m/s", lo=0.0,
+                                  doc="target points at larger U are left out (e.g. the "
+                                  "fluidized points of a sweep); 0 = none left out")
+    parameters: tuple[str, ...] = setting(
+        ("c0", "c1"), doc="what is fitted: constants of `drag.law` (table below `[drag]`) "
+        "and the [gas] porosity knobs `solid_volume_scale`, `porosity_scale`, "
+        "`porosity_offset`; the others keep their configured values")
+    lower: Table = setting((), doc="lower bounds of fitted parameters, e.g. `{ c0 = 0.3 }`; "
+                           "intersected with the law's range")
+    upper: Table = setting((), doc="upper bounds of fitted parameters; a parameter bounded on "
+                           "both sides is fitted through a logistic map, one bounded below "
+                           "only through a log, an unbounded one as it is")
+    optimizer: str = setting("adam", choices=("adam", "lbfgs"),
+                             doc="optax's Adam, or optax's L-BFGS direction with a "
+                             "backtracking (Armijo) line search")
+    steps: int = setting(200, lo=1, doc="maximum optimizer steps")
+    learning_rate: float = _positive(0.05, "", "Adam's step size in the fitted coordinates "
+                                     "(log for positive constants: 0.05 ~ 5 %); unused by "
+                                     "lbfgs")
+    tolerance: float = setting(1e-9, lo=0.0, doc="stop when a step lowers the loss by less "
+                               "than this fraction of it (or the loss is 0)")
+    bed: str = setting("deposit", doc="the frozen bed: \"deposit\" = deposited from this "
+                       "config (`[deposition]`) and kept as `bed.h5` in the output folder; or "
+                       "the path of a results.h5 or bed.h5 (its last deposition snapshot, else "
+                       "its last fluidization snapshot) or of a checkpoint.h5 (the deposited "
+                       "bed it holds)")
+    steady_tolerance: float = setting(
+        0.0, lo=0.0, hi=0.01, doc="the gas counts as steady when one gas step changes no "
+        "velocity by more than this times U (and no pressure by more than this times the "
+        "inlet pressure); 0 = 1e-7 in float64, 1e-4 in float32")
+    max_gas_steps: int = setting(3000, lo=1, doc="gas steps allowed to reach the steady state "
+                                 "at each U")
+    cfl: float = setting(0.9, lo=0.0, lo_open=True, hi=1.0,
+                         doc="CFL number of the gas steps towards the steady state (which "
+                         "does not depend on it; larger = fewer steps)")
+
+    def check(self) -> None:
+        n = len(self.velocities)
+        if len(self.pressure_drop) != n:
+            raise ConfigError("calibration.pressure_drop", f"needs one value per "
+                              f"calibration.velocities entry ({n}), got "
+                              f"{len(self.pressure_drop)}")
+        if self.uncertainty and len(self.uncertainty) != n:
+            raise ConfigError("calibration.uncertainty", f"needs one value per "
+                              f"calibration.velocities entry ({n}) or none, got "
+                              f"{len(self.uncertainty)}")
+        for name, bounds in (("lower", self.lower), ("upper", self.upper)):
+            for k, _ in bounds:
+                if k not in self.parameters:
+                    raise ConfigError(f"calibration.{name}.{k}", "bounds a parameter that is "
+                                      f"not fitted; calibration.parameters = "
+                                      f"{list(self.parameters)}")
+        hi = dict(self.upper)
+        for k, lo in self.lower:
+            if k in hi and not lo < hi[k]:
+                raise ConfigError(f"calibration.lower.{k}", f"must be below "
+                                  f"calibration.upper.{k} = {hi[k]:g}, got {lo:g}")
+
+    def check_with(self, cfg) -> None:
+        """Rules that need another section, checked when a calibration starts (any law's
+        config stays loadable with the default names): the fitted names against
+        ``drag.law``."""
+        allowed = tuple(choices.drag_law_constants(cfg.drag.law)) + POROSITY_KNOBS
+        for name in self.parameters:
+            if name not in allowed:
+                raise ConfigError("calibration.parameters", f"{name!r} is not a constant of "
+                                  f"drag law {cfg.drag.law!r} or a porosity knob; allowed: "
+                                  f"{', '.join(allowed)}")
+
+
 def _section(cls):
     return dataclasses.field(default_factory=cls)
 
@@ -265,6 +360,7 @@ class Config:
     protocol: ProtocolSection = _section(ProtocolSection)
     fidelity: FidelitySection = _section(FidelitySection)
     output: OutputSection = _section(OutputSection)
+    calibration: CalibrationSection = _section(CalibrationSection)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
