@@ -210,6 +210,18 @@ def checkpoint_leaves(path: str) -> list:
         return [(g[k].attrs["path"], tuple(g[k].shape), str(g[k].dtype)) for k in sorted(g)]
 
 
+def read_checkpoint_leaf(path: str, key_path: str) -> np.ndarray:
+    """One stored array leaf by its key path (e.g. ``"['state'].spheres.x"``), without a
+    template; the checksum is verified. CheckpointError if no leaf has that path."""
+    with _open(path) as f:
+        _open_checked(f, path)
+        leaves = _verify(f, path)
+        for name in sorted(f["leaves"]):
+            if f["leaves"][name].attrs["path"] == key_path:
+                return np.asarray(leaves[name])
+    raise CheckpointError(f"{path} holds no leaf {key_path}")
+
+
 def load_checkpoint(path: str, like):
     """Rebuild the saved state with the tree structure of the template ``like``.
 
