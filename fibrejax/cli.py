@@ -1,4 +1,5 @@
-"""Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...] [--resume | --overwrite]``.
+"""Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...] [--resume | --overwrite]``,
+``fibrejax calibrate CONFIG [--out DIR] [--set key=value ...] [--overwrite]``.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
 a time step above the limit, a scene larger than the memory, a folder that holds a
@@ -28,12 +29,24 @@ def cmd_run(args) -> int:
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
     check_scene(cfg)  # every static check before anything is written
-    from .experiments import RunFolder, run_job
-    RunFolder(out).check(resume=args.resume, overwrite=args.overwrite)
+    from .experiments import job_for
+    if cfg.scene.job == "calibration":
+        from .experiments.calibration import check_calibration
+        check_calibration(cfg)
+    return _run_in(cfg, out, job_for(cfg).name, resume=args.resume, overwrite=args.overwrite)
+
+
+def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool) -> int:
+    """Run ``job`` into ``out`` behind the folder guard; a folder this made is removed again
+    if the run fails before writing anything in it."""
+    from .experiments import JOBS, RunFolder, run_job
+    job_cls = JOBS.get(job)
+    RunFolder.for_job(out, job_cls).check(resume=resume, overwrite=overwrite,
+                                          inputs=job_cls.inputs(cfg))
     from .progress import TqdmMeter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, meter=TqdmMeter(), resume=args.resume, overwrite=args.overwrite)
+        run_job(cfg, out, meter=TqdmMeter(), resume=resume, overwrite=overwrite, job=job)
     except ConfigError:
         if created:
             shutil.rmtree(out, ignore_errors=True)   # nothing half-made is left behind
@@ -43,6 +56,17 @@ def cmd_run(args) -> int:
             shutil.rmtree(out, ignore_errors=True)
         raise
     return 0
+
+
+def cmd_calibrate(args) -> int:
+    from . import config as config_mod
+    cfg = config_mod.load(args.config, args.set or [])
+    out = config_mod.output_dir(cfg, args.out)
+    from .precision import set_precision
+    set_precision(cfg.fidelity.precision)
+    from .experiments.calibration import check_calibration
+    check_calibration(cfg)  # every static check before anything is written
+    return _run_in(cfg, out, "calibration", resume=False, overwrite=args.overwrite)
 
 
 def _one_line(error: BaseException) -> str:
@@ -83,6 +107,14 @@ def main(argv=None) -> int:
                    help="continue a stopped run from DIR/checkpoint.h5")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the run in DIR (its results, checkpoint and plots)")
+    c = sub.add_parser("calibrate", help="fit drag-law constants and porosity knobs to a "
+                       "frozen bed's pressure drops ([calibration])")
+    c.add_argument("config")
+    c.add_argument("--out", default=None, help="output directory (default runs/<scene.name>)")
+    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a config key (repeatable)")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace the calibration in DIR (calibration.h5, .png, fitted.toml)")
     a = sub.add_parser("analyze", help="print the summary table of a results.h5")
     a.add_argument("results")
     pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")
@@ -92,6 +124,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "run":
             return cmd_run(args)
+        if args.command == "calibrate":
+            return cmd_calibrate(args)
         if args.command == "analyze":
             return cmd_analyze(args)
         if args.command == "plot":
@@ -104,8 +138,11 @@ def main(argv=None) -> int:
         return 3
     except KeyboardInterrupt as e:
         signum = getattr(e, "signum", signal.SIGINT)
-        print(f"fibrejax: interrupted by {signal.Signals(signum).name}; the checkpoint is kept "
-              "(continue with --resume)", file=sys.stderr)
+        kept = ("calibration.h5 and fitted.toml hold the best parameters so far, if the fit "
+                "had started" if args.command == "calibrate" else
+                "the checkpoint is kept (continue with --resume)")
+        print(f"fibrejax: interrupted by {signal.Signals(signum).name}; {kept}",
+              file=sys.stderr)
         return 128 + int(signum)
     except MemoryError as e:
         print(f"fibrejax: error: out of memory ({_one_line(e) or 'MemoryError'}); make the scene "

@@ -312,6 +312,34 @@ def plot_deposition(res: dict, path: str) -> str:
     return _save(fig, path)
 
 
+def plot_calibration(cal: dict, path: str) -> str:
+    """A calibration (fibrejax.io.calibration.read_calibration): the target pressure drops
+    against U (error bars where uncertainties were given), the model at the start and at the
+    fitted parameters; and the loss against the optimizer step."""
+    data, hist = cal["data"], cal["history"]
+    U = np.asarray(data["U"], float)
+    order = np.argsort(U)
+    fig, (a, b) = _figure(2, width=10.4, height=4.2)
+    sigma = np.asarray(data["uncertainty"], float)
+    a.errorbar(U, data["pressure_drop"], yerr=sigma if np.all(np.isfinite(sigma)) else None,
+               fmt="o", color="k", label="data")
+    a.plot(U[order], np.asarray(data["model_initial"])[order], "--", color="C0",
+           label="model, start")
+    a.plot(U[order], np.asarray(data["model_final"])[order], "-", color="C1",
+           label="model, fitted")
+    a.set_xlabel("U (m/s)")
+    a.set_ylabel("bed pressure drop (Pa)")
+    a.legend()
+    b.semilogy(hist["step"], np.maximum(np.asarray(hist["loss"], float), 1e-300), "-o",
+               markersize=3, color="C2")
+    b.set_xlabel("optimizer step")
+    b.set_ylabel("loss (weighted squared relative error)")
+    at = cal["attrs"]
+    names = ", ".join(at.get("parameter_names", []))
+    fig.suptitle(f"calibration of {names} ({at.get('drag_law', '')}): {at.get('status', '')}")
+    return _save(fig, path)
+
+
 def plot_all(h5_path: str, out_dir: str) -> list[str]:
     """Write the plots of a results.h5 into out_dir; return their paths.
 

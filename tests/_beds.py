@@ -1,4 +1,6 @@
-"""Shared test helper: deposit a small bed with the real scene builder and deposition (float64)."""
+"""Shared test helpers: deposit a small bed with the real scene builder and deposition (float64)."""
+import os
+
 from fibrejax.config import from_dict
 from fibrejax.experiments.deposition import deposit_bed
 from fibrejax.progress import NullMeter
@@ -25,3 +27,17 @@ def deposited_bed(n_fibres, n_per_fibre, size, time, d_eq=3.969e-3, E_c=4.4e6, E
     scene = build_scene(cfg)
     bed = deposit_bed(scene, cfg.deposition, cfg.dem.chunk_steps, meter=NullMeter())
     return scene, bed
+
+
+CALIBRATE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                         "configs", "calibrate.toml")
+
+
+def calibration_bed(folder):
+    """``fibrejax calibrate configs/calibrate.toml`` with the bed deposited from the config
+    (calibration.bed = "deposit") and one optimizer step into ``folder``; returns the folder
+    (bed.h5: the deposited bed; calibration.h5, fitted.toml, calibration.png)."""
+    from fibrejax.cli import main
+    rc = main(["calibrate", CALIBRATE, "--out", str(folder), "--set", "calibration.steps=1"])
+    assert rc == 0, rc
+    return str(folder)

@@ -1,4 +1,4 @@
-"""The jobs a user runs, above the engine: deposition, fluidization, fixed bed, ...
+"""The jobs a user runs, above the engine: deposition, fluidization, calibration, ...
 
 :data:`JOBS` is the registry of jobs (``scene.job``); :func:`run_job` runs the job a
 config asks for in an output folder. A new job is a :class:`~fibrejax.experiments.base.Job`
@@ -9,12 +9,14 @@ from .base import Job, JobContext, RunFolder
 
 JOBS: Registry = Registry("job")
 
+from .calibration import CalibrationJob  # noqa: E402
 from .deposition import DepositionJob  # noqa: E402
 from .fluidization import FluidizationJob  # noqa: E402
 
 JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
+JOBS.register(CalibrationJob.name, CalibrationJob)
 
-from .run import job_for, run_job  # noqa: E402
+from .run import job_class, job_for, run_job  # noqa: E402
 
-__all__ = ["JOBS", "Job", "JobContext", "RunFolder", "job_for", "run_job"]
+__all__ = ["JOBS", "Job", "JobContext", "RunFolder", "job_class", "job_for", "run_job"]

@@ -30,10 +30,12 @@ from ..progress import NullMeter
 
 RESULTS = "results.h5"
 CHECKPOINT = "checkpoint.h5"
-# Files a job writes into its folder (removed by --overwrite, nothing else is touched).
-OUTPUTS = (RESULTS, "results.xdmf", CHECKPOINT, "calibration.h5", "pressure_drop.png",
-           "bed_expansion.png", "orientation.png", "mixing.png", "deposition.png",
-           "calibration.png", "fitted.toml")
+RUN_FILES = (RESULTS, CHECKPOINT)
+"""The files that say a folder holds a simulation run (deposition, fluidization)."""
+# Files a simulation job writes into its folder (removed by --overwrite, nothing else is
+# touched); a job with other files names them in Job.run_files / Job.outputs.
+OUTPUTS = (RESULTS, "results.xdmf", CHECKPOINT, "pressure_drop.png", "bed_expansion.png",
+           "orientation.png", "mixing.png", "deposition.png")
 
 
 class RunFolder:
@@ -41,10 +43,19 @@ class RunFolder:
 
     Args:
       path: the folder (made if missing).
+      run_files: the files whose presence means the folder holds a run of this kind of job.
+      outputs: the files this kind of job writes (``--overwrite`` removes them, nothing else).
+      resumable: whether the job can continue a run (``--resume``).
     """
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, run_files=RUN_FILES, outputs=OUTPUTS, resumable: bool = True):
         self.path = str(path)
+        self.run_files, self.outputs, self.resumable = tuple(run_files), tuple(outputs), resumable
+
+    @classmethod
+    def for_job(cls, path: str, job_cls) -> "RunFolder":
+        """The folder with the run files, outputs and resumability of ``job_cls``."""
+        return cls(path, job_cls.run_files, job_cls.outputs, job_cls.resumable)
 
     def file(self, name: str) -> str:
         return os.path.join(self.path, name)
@@ -58,30 +69,43 @@ class RunFolder:
         return self.file(CHECKPOINT)
 
     def existing_run(self) -> list[str]:
-        """Names of the run files already in the folder (results, checkpoint)."""
-        return [n for n in (RESULTS, CHECKPOINT) if os.path.exists(self.file(n))]
+        """Names of the run files already in the folder (results, checkpoint, ...)."""
+        return [n for n in self.run_files if os.path.exists(self.file(n))]
 
-    def check(self, resume: bool, overwrite: bool) -> None:
-        """Refuse what would destroy a run or resume nothing (ConfigError, one line)."""
+    def check(self, resume: bool, overwrite: bool, inputs=()) -> None:
+        """Refuse what would destroy a run or resume nothing (ConfigError, one line).
+
+        ``inputs``: (config key, path) of files the job reads; ``overwrite`` must not remove
+        one of them (it would be gone before it is read).
+        """
+        if overwrite:
+            outs = {os.path.realpath(self.file(n)) for n in self.outputs}
+            for key, path in inputs:
+                if os.path.realpath(path) in outs:
+                    raise ConfigError(key, f"{path} is one of the files --overwrite removes "
+                                           f"from {self.path}: copy it elsewhere or choose "
+                                           "another --out")
         if resume and overwrite:
             raise ConfigError("--resume", "give --resume (continue the run) or --overwrite "
                                           "(replace it), not both")
         if resume:
+            if not self.resumable:
+                raise ConfigError("--resume", "this job cannot be resumed; start it again")
             if not os.path.exists(self.checkpoint):
                 raise ConfigError("--resume", f"no checkpoint in {self.path} to continue from "
                                               f"({CHECKPOINT} is missing)")
             return
         held = self.existing_run()
         if held and not overwrite:
-            raise ConfigError("--out", f"{self.path} holds a run ({', '.join(held)}): continue "
-                                       "it with --resume, replace it with --overwrite, or "
-                                       "choose another folder")
+            cont = "continue it with --resume, " if self.resumable else ""
+            raise ConfigError("--out", f"{self.path} holds a run ({', '.join(held)}): {cont}"
+                                       "replace it with --overwrite, or choose another folder")
 
-    def prepare(self, resume: bool, overwrite: bool) -> None:
+    def prepare(self, resume: bool, overwrite: bool, inputs=()) -> None:
         """:meth:`check`, then make the folder; with ``overwrite`` remove the old run's files."""
-        self.check(resume, overwrite)
+        self.check(resume, overwrite, inputs)
         if overwrite:
-            for name in OUTPUTS:
+            for name in self.outputs:
                 if os.path.exists(self.file(name)):
                     os.remove(self.file(name))
         os.makedirs(self.path, exist_ok=True)
@@ -181,10 +205,14 @@ class Job:
 
     Subclasses set ``name`` and implement :meth:`run`; register them in
     :data:`fibrejax.experiments.JOBS`. ``applies(cfg)`` says whether ``scene.job =
-    "auto"`` picks this job for a config.
+    "auto"`` picks this job for a config. ``run_files``, ``outputs`` and ``resumable``
+    tell :class:`RunFolder` what a run of this job is in a folder.
     """
 
     name: ClassVar[str] = ""
+    run_files: ClassVar[tuple] = RUN_FILES
+    outputs: ClassVar[tuple] = OUTPUTS
+    resumable: ClassVar[bool] = True
 
     def __init__(self, cfg: Config, ctx: JobContext):
         self.cfg, self.ctx = cfg, ctx
@@ -194,6 +222,11 @@ class Job:
     @staticmethod
     def applies(cfg: Config) -> bool:
         return False
+
+    @staticmethod
+    def inputs(cfg: Config) -> list[tuple[str, str]]:
+        """(config key, path) of the files the job reads (guarded against --overwrite)."""
+        return []
 
     def run(self) -> dict:
         raise NotImplementedError

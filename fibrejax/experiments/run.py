@@ -19,19 +19,26 @@ def job_for(cfg: Config):
     raise LookupError("no registered job applies to this config")
 
 
-def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
-            overwrite: bool = False, quiet: bool = False) -> dict:
-    """Run the job of ``cfg`` into ``out_dir``; returns its summary dict.
+def job_class(cfg: Config, job: str | None = None):
+    """The job class named ``job`` (a registered name), else the one ``cfg`` runs."""
+    from . import JOBS
+    return job_for(cfg) if job is None else JOBS.get(job)
 
-    The folder is refused if it holds a run and neither ``resume`` nor ``overwrite`` is
-    given (fibrejax.experiments.base.RunFolder). Ctrl-C and SIGTERM stop the run at the
-    next chunk boundary with a checkpoint written (fibrejax.runner.Interrupted, a
-    KeyboardInterrupt, is raised then). ``meter`` is a progress meter (fibrejax.progress;
-    default: none).
+
+def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
+            overwrite: bool = False, quiet: bool = False, job: str | None = None) -> dict:
+    """Run the job of ``cfg`` (or the registered job named ``job``) into ``out_dir``;
+    returns its summary dict.
+
+    The folder is refused if it holds a run of that job and neither ``resume`` nor
+    ``overwrite`` is given (fibrejax.experiments.base.RunFolder). Ctrl-C and SIGTERM stop
+    the run at the next chunk boundary with a checkpoint written (or, for a calibration,
+    with the best parameters so far; fibrejax.runner.Interrupted, a KeyboardInterrupt, is
+    raised then). ``meter`` is a progress meter (fibrejax.progress; default: none).
     """
-    folder = RunFolder(out_dir)
-    job_cls = job_for(cfg)
-    folder.prepare(resume=resume, overwrite=overwrite)
+    job_cls = job_class(cfg, job)
+    folder = RunFolder.for_job(out_dir, job_cls)
+    folder.prepare(resume=resume, overwrite=overwrite, inputs=job_cls.inputs(cfg))
     with deferred_interrupts() as flag:
         ctx = JobContext(folder=folder, meter=meter or NullMeter(), resume=resume,
                          interrupt=flag, quiet=quiet)

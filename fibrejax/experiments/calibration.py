@@ -1,0 +1,535 @@
+"""The calibration job: fit drag-law constants and porosity knobs to a packed bed's dP(U).
+
+``fibrejax calibrate CONFIG`` (docs/calibration.md):
+
+1. the frozen bed: deposited from the config (the deposition phase of
+   :mod:`fibrejax.experiments.deposition`; kept as DIR/bed.h5, a deposition's results file),
+   or read from an earlier results.h5 or bed.h5 (its last deposition snapshot, else its
+   last fluidization snapshot) or checkpoint.h5 (``calibration.bed``);
+2. the target data: inline, CSV or HDF5 (``calibration.data``), U (m/s), the bed's
+   pressure drop (Pa) and optionally its uncertainty;
+3. the fit: the loss L = sum_i w_i ((dp_i - D_i) / D_i)^2 of the steady frozen-bed
+   pressure drop at every U, one vmapped call, its gradient by the implicit function
+   theorem (fibrejax.experiments.calibration_fit), Adam or L-BFGS in transformed
+   coordinates, a progress bar with the loss;
+4. the analysis: the Gauss-Newton covariance (J^T W J)^-1, standard errors, correlations,
+   eigenvectors and condition number;
+5. the outputs, written atomically: DIR/calibration.h5 (fibrejax.io.calibration),
+   DIR/calibration.png, DIR/fitted.toml (the fitted values as config keys).
+
+Ctrl-C or SIGTERM stops after the evaluation in flight and keeps the best parameters so
+far (written to calibration.h5 and fitted.toml, then exit 130 / 143); a non-finite loss
+or gradient stops with SimulationError naming the step and the parameter values (exit 3).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import time
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+
+from .. import analysis
+from ..cfd.projection import GasParams, gas_time_step
+from ..config import Config, loads, to_toml
+from ..config.schema import POROSITY_KNOBS
+from ..config.tomlfile import toml_string, toml_value
+from ..errors import ConfigError, SimulationError
+from ..io import checkpoint as ckpt
+from ..io.atomic import atomic_path
+from ..io.calibration import PER_PARAMETER, write_calibration
+from ..io.results import read_results
+from ..scene.gasbuild import PACKED_POROSITY, grid_from_config
+from ..scene.sizes import sphere_diameter
+from ..coupling.mapping import EPS_MIN
+from .base import Job
+from .calibration_fit import (BedModel, ModelSettings, Objective, describe_combination,
+                              gauss_newton, make_steps, parameter_space)
+
+CALIBRATION = "calibration.h5"
+FITTED = "fitted.toml"
+FIGURE = "calibration.png"
+BED = "bed.h5"                # the bed a calibration deposited (calibration.bed = "deposit")
+VISCOUS_NUMBER = 0.5          # of the gas steps towards the steady state (stable to 0.6)
+
+
+def default_steady_tolerance(precision: str) -> float:
+    """calibration.steady_tolerance = 0: 1e-7 in float64, 1e-4 in float32 (whose pressure
+    solver stops at 1e-5)."""
+    return 1e-7 if precision == "float64" else 1e-4
+
+
+# --------------------------------------------------------------------------------------------
+# target data
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class TargetData:
+    """Superficial velocities U (m/s), the bed's pressure drop (Pa), its uncertainty (Pa,
+    None = not given) and where they came from."""
+
+    U: np.ndarray
+    pressure_drop: np.ndarray
+    uncertainty: np.ndarray | None
+    source: str
+
+    @property
+    def raw_weight(self) -> np.ndarray:
+        """w_i: (D_i / sigma_i)^2 with uncertainties (chi^2 of the pressure drops), else 1."""
+        if self.uncertainty is None:
+            return np.ones_like(self.U)
+        return (self.pressure_drop / self.uncertainty) ** 2
+
+
+def _read_csv(path: str) -> dict:
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = [r for r in csv.reader(f) if r and not r[0].lstrip().startswith("#")]
+    except OSError as e:
+        raise ConfigError("calibration.data", f"cannot read {path}: {e.strerror or e}") from None
+    if not rows:
+        raise ConfigError("calibration.data", f"{path} is empty")
+    header = [h.strip() for h in rows[0]]
+    try:
+        cols = {h: np.array([float(r[i]) for r in rows[1:]]) for i, h in enumerate(header)}
+    except (ValueError, IndexError):
+        raise ConfigError("calibration.data", f"{path}: every row after the header "
+                          f"({', '.join(header)}) must hold {len(header)} numbers") from None
+    return cols
+
+
+def _read_hdf5(path: str) -> dict:
+    try:
+        with h5py.File(path, "r") as f:
+            for where in ("/", "/summary"):
+                g = f[where] if where in f else None
+                if g is not None and "U" in g and "pressure_drop" in g:
+                    return {k: np.asarray(g[k][()], float) for k in
+                            ("U", "pressure_drop", "uncertainty") if k in g}
+    except OSError as e:
+        raise ConfigError("calibration.data", f"{path} is not a readable HDF5 file ({e})") from None
+    raise ConfigError("calibration.data", f"{path} has no datasets U and pressure_drop (at the "
+                      "root or in /summary)")
+
+
+def load_target_data(cal) -> TargetData:
+    """The target points of [calibration] (inline, CSV or HDF5), those above max_velocity
+    left out; ConfigError (one line) for anything unusable."""
+    if cal.data:
+        path = cal.data
+        if not os.path.isfile(path):
+            raise ConfigError("calibration.data", f"file not found: {path}")
+        with open(path, "rb") as f:
+            is_hdf5 = f.read(8) == b"\x89HDF\r\n\x1a\n"
+        cols = _read_hdf5(path) if is_hdf5 else _read_csv(path)
+        missing = [k for k in ("U", "pressure_drop") if k not in cols]
+        if missing:
+            raise ConfigError("calibration.data", f"{path} lacks the column(s) "
+                              f"{', '.join(missing)} (has {', '.join(cols)})")
+        U, dp, sigma, source = cols["U"], cols["pressure_drop"], cols.get("uncertainty"), path
+    else:
+        if not cal.velocities:
+            raise ConfigError("calibration.velocities", "no target data: give "
+                              "calibration.velocities and calibration.pressure_drop, or "
+                              "calibration.data")
+        U, dp = np.array(cal.velocities), np.array(cal.pressure_drop)
+        sigma = np.array(cal.uncertainty) if cal.uncertainty else None
+        source = "inline"
+    key = "calibration.data" if cal.data else "calibration.pressure_drop"
+    if sigma is not None and len(sigma) != len(U):
+        raise ConfigError(key, f"{len(sigma)} uncertainties for {len(U)} points")
+    keep = U <= cal.max_velocity if cal.max_velocity > 0 else np.ones(len(U), bool)
+    U, dp = U[keep], dp[keep]
+    sigma = None if sigma is None else sigma[keep]
+    if not len(U):
+        raise ConfigError("calibration.max_velocity", f"leaves no target point (all U > "
+                          f"{cal.max_velocity:g} m/s)")
+    for name, v in (("U", U), ("pressure_drop", dp)) + ((("uncertainty", sigma),)
+                                                       if sigma is not None else ()):
+        if not np.all(np.isfinite(v) & (v > 0)):
+            raise ConfigError(key, f"every {name} must be finite and > 0 (the loss is a "
+                              f"relative error), got {list(map(float, v))}")
+    return TargetData(U=U, pressure_drop=dp, uncertainty=sigma, source=source)
+
+
+# --------------------------------------------------------------------------------------------
+# the frozen bed
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class FrozenBed:
+    """Sphere centres [N, 3] (m), radius (m) and where the bed came from."""
+
+    x: np.ndarray
+    radius: float
+    source: str
+
+
+def _check_bed_box(cfg: Config, path: str, box, diameter: float) -> None:
+    size = np.asarray(cfg.domain.size, float)
+    if not np.allclose(np.asarray(box, float), size, rtol=1e-9, atol=0.0):
+        raise ConfigError("calibration.bed", f"{path} holds a bed in a box "
+                          f"{list(map(float, box))} m, the config's domain.size is "
+                          f"{list(size)} m: calibrate with the config the bed was made with")
+    d = sphere_diameter(cfg)
+    if not math.isclose(diameter, d, rel_tol=1e-9):
+        raise ConfigError("calibration.bed", f"{path} holds spheres of {diameter:.6g} m, the "
+                          f"config's are {d:.6g} m: calibrate with the config the bed was "
+                          "made with")
+
+
+def bed_from_file(cfg: Config, path: str) -> FrozenBed:
+    """The packed bed of a results.h5 (its last deposition snapshot, else its last
+    fluidization snapshot) or of a checkpoint.h5 (the deposited bed of a sweep, or the
+    state of a finished deposition)."""
+    if not os.path.isfile(path):
+        raise ConfigError("calibration.bed", f"file not found: {path} (or use \"deposit\")")
+    try:
+        with h5py.File(path, "r") as f:
+            is_checkpoint = f.attrs.get("format") == ckpt.FORMAT
+    except OSError as e:
+        raise ConfigError("calibration.bed", f"{path} is not a readable HDF5 file ({e})") from None
+    if is_checkpoint:
+        try:
+            meta = ckpt.read_checkpoint_meta(path)
+            stored = loads(meta["config"])
+            if meta.get("stage") == "sweep":
+                leaf = "['deposited'].spheres.x"
+            elif meta.get("job") == "deposition" and meta["deposition"]["stage"] >= 10 ** 6:
+                leaf = "['state'].spheres.x"
+            else:
+                raise ConfigError("calibration.bed", f"{path} holds a deposition that has not "
+                                  "finished (continue it with fibrejax run --resume)")
+            x = ckpt.read_checkpoint_leaf(path, leaf)
+        except ckpt.CheckpointError as e:
+            raise ConfigError("calibration.bed", str(e)) from None
+        d = sphere_diameter(stored)
+        _check_bed_box(cfg, path, stored.domain.size, d)
+        return FrozenBed(x=np.asarray(x, float).reshape(-1, 3), radius=d / 2,
+                         source=f"{path} ({leaf[2:].split(chr(39))[0]} state of the "
+                         f"{meta['job']} checkpoint)")
+    try:
+        res = read_results(path)
+    except ValueError as e:
+        raise ConfigError("calibration.bed", str(e)) from None
+    snaps = res["particles"]
+    for phase in ("deposition", "fluidization"):
+        picked = [s for s in snaps if s["attrs"].get("phase") == phase]
+        if picked:
+            snap = picked[-1]
+            break
+    else:
+        raise ConfigError("calibration.bed", f"{path} holds no particle snapshot")
+    r = np.asarray(snap["radius"], float)
+    _check_bed_box(cfg, path, res["attrs"]["box"], 2 * float(r[0]))
+    a = snap["attrs"]
+    return FrozenBed(x=np.asarray(snap["position"], float), radius=float(r[0]),
+                     source=f"{path} ({a['phase']} snapshot at t = {float(a['time']):.4g} s, "
+                            f"U = {float(a['U']):.4g} m/s)")
+
+
+# --------------------------------------------------------------------------------------------
+# the set-up: everything a fit needs, built from the config (also for notebooks, benchmarks)
+# --------------------------------------------------------------------------------------------
+def check_calibration(cfg: Config) -> None:
+    """Every static check of a calibration before anything is written (ConfigError)."""
+    parameter_space(cfg)
+    load_target_data(cfg.calibration)
+    if cfg.calibration.bed == "deposit":
+        from ..scene.build import check_scene
+        check_scene(cfg)
+    elif not os.path.isfile(cfg.calibration.bed):
+        raise ConfigError("calibration.bed", f"file not found: {cfg.calibration.bed} (or use "
+                          "\"deposit\")")
+    grid_from_config(cfg, sphere_diameter(cfg))
+
+
+class CalibrationSetup:
+    """The objective of a config's calibration for a given bed (fibrejax.experiments.
+    calibration_fit): grid, gas steps per U, model arrays, fitted parameters."""
+
+    def __init__(self, cfg: Config, bed: FrozenBed, data: TargetData | None = None):
+        self.cfg, self.bed = cfg, bed
+        self.data = load_target_data(cfg.calibration) if data is None else data
+        self.space = parameter_space(cfg)
+        cal, gas = cfg.calibration, cfg.gas
+        self.grid = grid_from_config(cfg, 2 * bed.radius)
+        gp = GasParams.create(rho_g=gas.rho_g, mu_g=gas.mu_g,
+                              gravity=(0.0, -cfg.domain.gravity, 0.0))
+        self.dt = np.array([float(gas_time_step(self.grid, gp, U / PACKED_POROSITY, cfl=cal.cfl,
+                                                viscous_number=VISCOUS_NUMBER))
+                            for U in self.data.U])
+        self.steady_tolerance = (cal.steady_tolerance
+                                 or default_steady_tolerance(cfg.fidelity.precision))
+        self.settings = ModelSettings(grid=self.grid, law=cfg.drag.law, kernel=gas.kernel,
+                                      eps_min=EPS_MIN, rtol=self.steady_tolerance,
+                                      max_steps=cal.max_gas_steps, pressure_tol=None)
+        Ly = cfg.domain.size[1]
+        self.head = float(analysis.gas_hydrostatic_head(gas.rho_g, cfg.domain.gravity, Ly))
+        w = self.data.raw_weight
+        f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
+        self.model = BedModel(x=f(bed.x), radius=f(bed.radius), rho_g=gp.rho_g, mu_g=gp.mu_g,
+                              gravity=gp.gravity, U=f(self.data.U), dt=f(self.dt),
+                              head=f(self.head), data=f(self.data.pressure_drop),
+                              weight=f(w / np.sum(w)))
+        self.objective = Objective(self.settings, self.model, self.space)
+        Lx, _, Lz = cfg.domain.size
+        x = bed.x.reshape(-1, 1, 3)
+        self.bed_height = float(analysis.bed_height(x))
+        self.bed_porosity = float(analysis.bed_porosity(x, bed.radius, Lx * Lz, self.bed_height))
+
+
+# --------------------------------------------------------------------------------------------
+# the job
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class FitHistory:
+    """The accepted evaluations of a fit, in order (the first is the start)."""
+
+    evaluations: list = dataclasses.field(default_factory=list)
+
+    @property
+    def best(self):
+        return min(self.evaluations, key=lambda e: e.loss)
+
+
+class CalibrationJob(Job):
+    """Fit [calibration]'s parameters to a frozen bed's pressure drops (module docstring)."""
+
+    name = "calibration"
+    run_files = (CALIBRATION,)
+    outputs = (CALIBRATION, FIGURE, FITTED, BED)
+    resumable = False
+
+    @staticmethod
+    def inputs(cfg: Config) -> list[tuple[str, str]]:
+        cal = cfg.calibration
+        return ([("calibration.bed", cal.bed)] if cal.bed != "deposit" else []) + (
+            [("calibration.data", cal.data)] if cal.data else [])
+
+    def _deposit(self) -> FrozenBed:
+        """The bed deposited from the config (the one deposition path, DepositionPhase),
+        kept as DIR/bed.h5 (a deposition's results file: a later calibration can read it)."""
+        from ..io.results import ResultsRecorder
+        from ..scene.build import build_scene
+        from .deposition import DepositionPhase, static_attrs
+        scene = build_scene(self.cfg)
+        recorder = ResultsRecorder()
+        recorder.set_attrs(static_attrs(self.cfg, scene))
+        bed = DepositionPhase(self, scene, recorder, lambda progress: None).run()
+        path = self.ctx.folder.file(BED)
+        recorder.write(path, xdmf=False)
+        if not bed.settled:
+            self.ctx.say("calibration: the deposited bed has not settled; it is calibrated as "
+                         "it lies")
+        return FrozenBed(x=np.asarray(bed.state.spheres.x, float).reshape(-1, 3),
+                         radius=float(scene.params.radius),
+                         source=f"deposited from the config ({bed.steps} DEM steps, "
+                                f"{bed.time:.4g} s), kept in {path}")
+
+    def run(self) -> dict:
+        t0 = time.perf_counter()
+        cfg, ctx = self.cfg, self.ctx
+        check_calibration(cfg)
+        bed = (self._deposit() if cfg.calibration.bed == "deposit"
+               else bed_from_file(cfg, cfg.calibration.bed))
+        setup = CalibrationSetup(cfg, bed)
+        n, P = len(setup.data.U), len(setup.space.fitted)
+        if n <= P:
+            ctx.say(f"calibration: {n} target points for {P} parameters: the fit is not "
+                    "determined (standard errors are not available)")
+        history = FitHistory()
+        status = "max steps"
+        try:
+            status = self._fit(setup, history)
+        except KeyboardInterrupt:
+            if history.evaluations:
+                self._finish(setup, history, "interrupted", t0)
+                ctx.say(f"interrupted; the best parameters so far are in "
+                        f"{ctx.folder.file(CALIBRATION)} and {ctx.folder.file(FITTED)}")
+            raise
+        except SimulationError:
+            if history.evaluations:
+                self._finish(setup, history, "non-finite", t0)
+            raise
+        return self._finish(setup, history, status, t0)
+
+    def _check(self, ev, k: int, setup: CalibrationSetup) -> None:
+        """Stop on a non-finite loss or gradient, or a gas that did not reach steady state."""
+        values = ", ".join(f"{n} = {v:.8g}" for n, v in setup.space.values(ev.theta_full).items())
+        if not ev.finite:
+            what = "loss" if not np.isfinite(ev.loss) else "gradient"
+            raise SimulationError(f"calibration step {k}: non-finite {what} (loss = "
+                                  f"{ev.loss:.6g}) at {values}; the best parameters so far "
+                                  f"are in {self.ctx.folder.file(CALIBRATION)}")
+        if not np.all(ev.converged):
+            U = [float(u) for u, ok in zip(setup.data.U, ev.converged) if not ok]
+            raise SimulationError(f"calibration step {k}: the gas did not reach its steady "
+                                  f"state within calibration.max_gas_steps = "
+                                  f"{setup.settings.max_steps} steps at U = {U} m/s ({values});"
+                                  " raise calibration.max_gas_steps or calibration.cfl")
+
+    def _fit(self, setup: CalibrationSetup, history: FitHistory) -> str:
+        cal, ctx = self.cfg.calibration, self.ctx
+        obj = setup.objective
+        ev = obj(setup.space.z_of(setup.space.base))
+        self._check(ev, 0, setup)
+        history.evaluations.append(ev)
+        stepper = make_steps(cal, ev.z)
+        with ctx.meter.phase("calibration", total=cal.steps, unit="steps") as bar:
+            bar.update(0, loss=ev.loss)
+            for k in range(1, cal.steps + 1):
+                if ctx.interrupt is not None:
+                    ctx.interrupt.raise_if_set()
+                new = stepper.step(ev, obj)
+                if new is None:
+                    return "converged (no step lowers the loss)"
+                self._check(new, k, setup)
+                history.evaluations.append(new)
+                bar.update(k, loss=new.loss)
+                if new.loss == 0.0:
+                    return "converged (zero loss)"
+                if 0.0 <= ev.loss - new.loss <= cal.tolerance * ev.loss:
+                    return f"converged (relative decrease below {cal.tolerance:g})"
+                ev = new
+        return "max steps"
+
+    # -- outputs -------------------------------------------------------------------------------
+    def _finish(self, setup: CalibrationSetup, history: FitHistory, status: str, t0) -> dict:
+        first, best = history.evaluations[0], history.best
+        result = analyse(setup, first, best)
+        result.update(status=status, steps=len(history.evaluations) - 1,
+                      evaluations=setup.objective.calls, wall_seconds=time.perf_counter() - t0)
+        folder = self.ctx.folder
+        write_calibration(folder.file(CALIBRATION), *calibration_content(setup, history, result))
+        write_fitted_toml(folder.file(FITTED), setup, best, result)
+        from ..io.calibration import read_calibration
+        from ..plots import plot_calibration
+        plot_calibration(read_calibration(folder.file(CALIBRATION)), folder.file(FIGURE))
+        if not self.ctx.quiet:
+            print(calibration_table(setup, result))
+            print(f"wall time {result['wall_seconds']:.1f} s; wrote {CALIBRATION}, {FITTED} and "
+                  f"{FIGURE} in {folder.path}")
+        return result
+
+
+def analyse(setup: CalibrationSetup, first, best) -> dict:
+    """Model curves, residuals and the Gauss-Newton analysis at the best parameters."""
+    J = setup.objective.jacobian(best.theta_full)
+    D = setup.data.pressure_drop
+    rel = (best.dp - D) / D
+    theta = np.array([best.theta_full[p.index] for p in setup.space.fitted])
+    gn = gauss_newton(J, D, setup.data.raw_weight, rel, theta,
+                      setup.data.uncertainty is not None)
+    return dict(gn, theta_initial=np.array([first.theta_full[p.index]
+                                            for p in setup.space.fitted]),
+                theta_final=theta, loss_initial=first.loss, loss_final=best.loss,
+                gradient_norm=float(np.max(np.abs(best.grad))) if len(best.grad) else 0.0,
+                rms_relative_initial=float(np.sqrt(np.mean(((first.dp - D) / D) ** 2))),
+                rms_relative_final=float(np.sqrt(np.mean(rel ** 2))),
+                model_initial=first.dp, model_final=best.dp,
+                gas_steps_initial=first.steps, gas_steps_final=best.steps)
+
+
+def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
+    """(root attributes, groups) of calibration.h5 (docs/calibration.md)."""
+    names = list(setup.space.fitted_names)
+    sp = setup.space
+    evs = history.evaluations
+    D, sigma = setup.data.pressure_drop, setup.data.uncertainty
+    w = setup.data.raw_weight
+    attrs = dict(config=to_toml(setup.cfg), status=r["status"], optimizer=setup.cfg.calibration.optimizer,
+                 steps=r["steps"], evaluations=r["evaluations"], loss_initial=r["loss_initial"],
+                 loss_final=r["loss_final"], gradient_norm=r["gradient_norm"],
+                 condition_number=r["condition_number"],
+                 residual_variance=r["residual_variance"],
+                 rms_relative_initial=r["rms_relative_initial"],
+                 rms_relative_final=r["rms_relative_final"], drag_law=sp.law,
+                 parameter_names=names, bed_source=setup.bed.source,
+                 data_source=setup.data.source, n_spheres=int(setup.bed.x.shape[0]),
+                 sphere_diameter=2 * setup.bed.radius, bed_height=setup.bed_height,
+                 bed_porosity=setup.bed_porosity, gas_head=setup.head,
+                 steady_tolerance=setup.steady_tolerance, grid_cells=np.asarray(setup.grid.shape),
+                 wall_seconds=r["wall_seconds"])
+    data = ({"U": setup.data.U, "pressure_drop": D,
+             "uncertainty": sigma if sigma is not None else np.full_like(D, np.nan),
+             "weight": w / np.sum(w), "model_initial": r["model_initial"],
+             "model_final": r["model_final"],
+             "relative_residual_initial": (r["model_initial"] - D) / D,
+             "relative_residual_final": (r["model_final"] - D) / D,
+             "gas_steps_initial": r["gas_steps_initial"], "gas_steps_final": r["gas_steps_final"],
+             "dt_gas": setup.dt},
+            dict(U="m/s", pressure_drop="Pa", uncertainty="Pa", weight="1", model_initial="Pa",
+                 model_final="Pa", relative_residual_initial="1", relative_residual_final="1",
+                 gas_steps_initial="1", gas_steps_final="1", dt_gas="s"), {})
+    hist = ({"step": np.arange(len(evs)), "loss": np.array([e.loss for e in evs]),
+             "gradient_norm": np.array([np.max(np.abs(e.grad)) for e in evs]),
+             "parameters": np.array([[e.theta_full[p.index] for p in sp.fitted] for e in evs])},
+            dict(step="1", loss="1", gradient_norm="1", parameters=PER_PARAMETER), {})
+    par = ({"name": np.array(names), "unit": np.array([p.unit for p in sp.fitted]),
+            "transform": np.array([p.transform for p in sp.fitted]),
+            "initial": r["theta_initial"], "final": r["theta_final"],
+            "standard_error": r["standard_error"],
+            "lower": np.array([p.lower for p in sp.fitted]),
+            "upper": np.array([p.upper for p in sp.fitted])},
+           dict(name="1", unit="1", transform="1", initial=PER_PARAMETER, final=PER_PARAMETER,
+                standard_error=PER_PARAMETER, lower=PER_PARAMETER, upper=PER_PARAMETER), {})
+    cov = ({k: r[k] for k in ("jacobian", "gauss_newton", "covariance", "correlation", "scales",
+                               "eigenvalues", "eigenvectors")},
+           dict(jacobian="Pa per parameter unit (columns: /parameters/unit)",
+                gauss_newton="1 / (parameter units, row x column)",
+                covariance="parameter units, row x column", correlation="1",
+                scales=PER_PARAMETER, eigenvalues="1", eigenvectors="1"),
+           dict(condition_number=r["condition_number"],
+                least_determined=describe_combination(r["eigenvectors"][:, 0], names)
+                if names else ""))
+    return attrs, {"data": data, "history": hist, "parameters": par, "covariance": cov}
+
+
+def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None:
+    """DIR/fitted.toml: the fitted values as the config keys ``fibrejax run`` reads
+    (``[drag] constants``, the [gas] porosity knobs), written atomically; values are
+    printed with repr, so reading the file back gives the same floats."""
+    cfg, sp = setup.cfg, setup.space
+    values = dict(zip(sp.names, (float(v) for v in best.theta_full)))
+    fitted = set(sp.fitted_names)
+    constants = dict(cfg.drag.constants)
+    constants.update({k: values[k] for k in sp.names[:sp.n_law] if k in fitted})
+    knobs = {k: values[k] for k in POROSITY_KNOBS if k in fitted}
+    lines = [f"# fitted by fibrejax calibrate ({r['status']}); loss {r['loss_initial']:.6g} -> "
+             f"{r['loss_final']:.6g}, rms relative error {r['rms_relative_initial']:.4g} -> "
+             f"{r['rms_relative_final']:.4g}",
+             f"# bed: {setup.bed.source}", f"# data: {setup.data.source}",
+             "[drag]", f"law = {toml_string(cfg.drag.law)}",
+             f"constants = {toml_value(dict(sorted(constants.items())))}"]
+    if knobs:
+        lines += ["", "[gas]"] + [f"{k} = {v!r}" for k, v in knobs.items()]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write("\n".join(lines) + "\n")
+
+
+def calibration_table(setup: CalibrationSetup, r: dict) -> str:
+    """The printed summary: parameters, errors, loss, conditioning."""
+    rows = [f"calibration: {r['status']}, {r['steps']} steps ({r['evaluations']} evaluations)",
+            f"  loss {r['loss_initial']:.4g} -> {r['loss_final']:.4g}; rms relative error "
+            f"{r['rms_relative_initial']:.4g} -> {r['rms_relative_final']:.4g}",
+            f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"]
+    for p, a, b, se in zip(setup.space.fitted, r["theta_initial"], r["theta_final"],
+                           r["standard_error"]):
+        rows.append(f"  {p.name:<20}{a:>12.6g}{b:>14.8g}{se:>12.3g}")
+    names = setup.space.fitted_names
+    if names:
+        rows.append(f"  condition number of the scaled J^T W J: {r['condition_number']:.3g}; "
+                    f"least determined: {describe_combination(r['eigenvectors'][:, 0], names)}")
+    rows.append(f"  gas steps to steady state: {int(np.min(r['gas_steps_final']))}-"
+                f"{int(np.max(r['gas_steps_final']))} per U")
+    return "\n".join(rows)
+
+
+__all__ = ["CALIBRATION", "FITTED", "FIGURE", "BED", "TargetData", "load_target_data",
+           "FrozenBed", "bed_from_file", "check_calibration", "CalibrationSetup",
+           "CalibrationJob", "analyse", "calibration_content", "write_fitted_toml",
+           "calibration_table", "default_steady_tolerance"]

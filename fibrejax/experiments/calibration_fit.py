@@ -1,0 +1,405 @@
+"""What a calibration computes: fitted parameters, the frozen-bed model, the loss, the
+optimizer steps and the Gauss-Newton analysis (docs/calibration.md).
+
+- :class:`ParameterSpace`: the fitted names among the drag law's constants and the porosity
+  knobs, each through a transform z -> theta that keeps it inside its bounds (logistic
+  between two bounds, theta = lo + e^z above a lower one, identity when unbounded).
+- :func:`evaluate`: ONE compiled program for every parameter vector, every fitted subset
+  and every optimizer: the pressure drop of the frozen bed at every target U (one vmapped
+  call of :func:`fibrejax.experiments.fixed_bed.steady_bed_pressure_drop`), the loss
+  L = sum_i w_i ((dp_i - D_i) / D_i)^2 (weights summing to 1) and a vector-Jacobian
+  product with the cotangent a dL/d(dp) + b, with respect to ALL constants of the law and
+  the three knobs. a = 1, b = 0 is the loss gradient; a = 0, b = e_i a row of the
+  Jacobian. Which parameters are fitted is decided on the host, so changing them
+  recompiles nothing.
+- :class:`Objective`: the loss and its gradient in the fitted coordinates z (host).
+- :class:`AdamSteps`, :class:`LbfgsSteps`: optax's Adam, and optax's L-BFGS direction
+  (scale_by_lbfgs) with a backtracking (Armijo) line search on the host, each trial one
+  call of the compiled program.
+- :func:`gauss_newton`: J^T W J, the covariance, standard errors, correlations and the
+  eigen-analysis that says which combinations the data determine.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .._pytree import pytree_dataclass
+from ..cfd.grid import Grid
+from ..cfd.projection import GasParams
+from ..config.choices import drag_law_constants
+from ..config.schema import POROSITY_KNOBS
+from ..coupling.drag import DRAG_LAWS
+from ..coupling.exchange import bed_geometry
+from ..coupling.mapping import PorosityKnobs
+from ..errors import ConfigError
+from .fixed_bed import steady_bed_pressure_drop
+
+KNOB_RANGES = {"solid_volume_scale": (0.0, math.inf), "porosity_scale": (0.0, math.inf),
+               "porosity_offset": (-1.0, 1.0)}
+"""Allowed open ranges of the porosity knobs (as the [gas] keys)."""
+
+
+# --------------------------------------------------------------------------------------------
+# parameters and their transforms
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One fitted parameter: its name, unit, bounds and place in the full vector.
+
+    ``transform`` follows from the bounds: "logistic" (both finite), "log" (theta = lower
+    + e^z), "log-upper" (theta = upper - e^z) or "identity".
+    """
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    index: int
+
+    @property
+    def transform(self) -> str:
+        lo, hi = math.isfinite(self.lower), math.isfinite(self.upper)
+        return "logistic" if lo and hi else "log" if lo else "log-upper" if hi else "identity"
+
+    def to_z(self, theta: float) -> float:
+        lo, hi, t = self.lower, self.upper, self.transform
+        if t == "logistic":
+            return math.log((theta - lo) / (hi - theta))
+        if t == "log":
+            return math.log(theta - lo)
+        if t == "log-upper":
+            return math.log(hi - theta)
+        return theta
+
+    def to_theta(self, z):
+        """theta(z) and d theta / d z (numpy, elementwise)."""
+        lo, hi, t = self.lower, self.upper, self.transform
+        if t == "logistic":
+            s = 1.0 / (1.0 + np.exp(-z))
+            return lo + (hi - lo) * s, (hi - lo) * s * (1.0 - s)
+        if t == "log":
+            e = np.exp(z)
+            return lo + e, e
+        if t == "log-upper":
+            e = np.exp(z)
+            return hi - e, -e
+        return z, np.ones_like(z)
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSpace:
+    """The full parameter vector (every constant of the law, then the three porosity knobs)
+    with its configured values, and the fitted subset."""
+
+    law: str
+    names: tuple            # every name of the full vector
+    units: tuple
+    base: tuple             # configured values of the full vector
+    fitted: tuple           # Parameter, in calibration.parameters order
+
+    @property
+    def n_law(self) -> int:
+        return len(self.names) - len(POROSITY_KNOBS)
+
+    @property
+    def fitted_names(self) -> tuple:
+        return tuple(p.name for p in self.fitted)
+
+    def z_of(self, theta_full) -> np.ndarray:
+        return np.array([p.to_z(float(theta_full[p.index])) for p in self.fitted])
+
+    def theta_full(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """(full vector with the fitted entries from z, d theta / d z of the fitted)."""
+        full = np.array(self.base, dtype=float)
+        slope = np.empty(len(self.fitted))
+        for j, p in enumerate(self.fitted):
+            full[p.index], slope[j] = p.to_theta(float(z[j]))
+        return full, slope
+
+    def values(self, theta_full) -> dict:
+        """{fitted name: value}."""
+        return {p.name: float(theta_full[p.index]) for p in self.fitted}
+
+
+def parameter_space(cfg) -> ParameterSpace:
+    """The fitted parameters of ``cfg``'s [calibration] (ConfigError, one line, when wrong)."""
+    cal = cfg.calibration
+    cal.check_with(cfg)
+    consts = drag_law_constants(cfg.drag.law)
+    given = dict(cfg.drag.constants)
+    names = tuple(consts) + POROSITY_KNOBS
+    units = tuple(c["unit"] for c in consts.values()) + ("1",) * len(POROSITY_KNOBS)
+    base = tuple(float(given.get(k, c["default"])) for k, c in consts.items()) + tuple(
+        float(getattr(cfg.gas, k)) for k in POROSITY_KNOBS)
+    ranges = {k: c["range"] for k, c in consts.items()} | KNOB_RANGES
+    lower, upper = dict(cal.lower), dict(cal.upper)
+    fitted = []
+    for name in cal.parameters:
+        i = names.index(name)
+        lo = max(ranges[name][0], lower.get(name, -math.inf))
+        hi = min(ranges[name][1], upper.get(name, math.inf))
+        if not lo < base[i] < hi:
+            where = (f"gas.{name}" if name in POROSITY_KNOBS else f"drag.constants.{name}")
+            raise ConfigError(where, f"the start value {base[i]:g} must lie strictly inside "
+                              f"the bounds ({lo:g}, {hi:g}) of the fit (calibration.lower/upper "
+                              "and the parameter's range)")
+        fitted.append(Parameter(name=name, unit=units[i], lower=lo, upper=hi, index=i))
+    return ParameterSpace(law=cfg.drag.law, names=names, units=units, base=base,
+                          fitted=tuple(fitted))
+
+
+# --------------------------------------------------------------------------------------------
+# the model: one compiled program
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class ModelSettings:
+    """What fixes the compiled program (hashable, static)."""
+
+    grid: Grid
+    law: str
+    kernel: str
+    eps_min: float
+    rtol: float                 # steady-state tolerance (and GMRES's, for the adjoint)
+    max_steps: int              # gas steps allowed per U
+    pressure_tol: float | None  # the pressure solver's (None = the precision's default)
+
+
+@pytree_dataclass
+class BedModel:
+    """The traced inputs of :func:`evaluate`: the frozen bed, the gas, the targets.
+
+    Attributes:
+      x: sphere centres [N, 3] (m); radius (m).
+      rho_g, mu_g, gravity: the gas (kg/m^3, Pa s, m/s^2 [3]).
+      U: superficial velocities [n] (m/s); dt: gas step per U [n] (s).
+      head: rho_g g L_y (Pa), subtracted from inlet minus outlet.
+      data: target pressure drops [n] (Pa); weight: w_i [n], summing to 1.
+    """
+
+    x: jnp.ndarray
+    radius: jnp.ndarray
+    rho_g: jnp.ndarray
+    mu_g: jnp.ndarray
+    gravity: jnp.ndarray
+    U: jnp.ndarray
+    dt: jnp.ndarray
+    head: jnp.ndarray
+    data: jnp.ndarray
+    weight: jnp.ndarray
+
+
+def bed_pressure_drops(settings: ModelSettings, model: BedModel, theta_full, n_law: int):
+    """The bed's steady pressure drop at every U (Pa, gas head excluded), one vmapped call;
+    returns (dp [n], gas steps [n], converged [n])."""
+    law = DRAG_LAWS.get(settings.law)
+    names = [f.name for f in dataclasses.fields(law.Params)]
+    params = law.Params.create(**{k: theta_full[i] for i, k in enumerate(names)})
+    knobs = PorosityKnobs.create(*(theta_full[n_law + i] for i in range(3)))
+    geom = bed_geometry(model.x, model.radius, settings.grid, settings.kernel, settings.eps_min,
+                        knobs=knobs)
+
+    def one(U, dt):
+        gp = GasParams(rho_g=model.rho_g, mu_g=model.mu_g, U_in=U, gravity=model.gravity)
+        s = steady_bed_pressure_drop(geom, model.radius, settings.grid, gp, params,
+                                     settings.law, dt, rtol=settings.rtol,
+                                     max_steps=settings.max_steps, tol=settings.pressure_tol)
+        return s.pressure_drop - model.head, s.steps, s.converged
+
+    return jax.vmap(one)(model.U, model.dt)
+
+
+def loss_of(dp, data, weight):
+    """L = sum_i w_i ((dp_i - D_i) / D_i)^2: the weighted squared relative error."""
+    rel = (dp - data) / data
+    return jnp.sum(weight * rel * rel)
+
+
+@functools.partial(jax.jit, static_argnames=("settings", "n_law"))
+def evaluate(settings: ModelSettings, n_law: int, model: BedModel, theta_full, a, b):
+    """(dp [n], L, J^T (a dL/d dp + b) [P_full], gas steps [n], converged [n])."""
+    def f(theta):
+        dp, steps, ok = bed_pressure_drops(settings, model, theta, n_law)
+        return dp, (steps, ok)
+
+    dp, vjp, (steps, ok) = jax.vjp(f, theta_full, has_aux=True)
+    loss, dloss = jax.value_and_grad(loss_of)(dp, model.data, model.weight)
+    (grad,) = vjp(a * dloss + b)
+    return dp, loss, grad, steps, ok
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """One evaluation at z: the loss, its gradient in z, the pressure drops, the gas steps."""
+
+    z: np.ndarray
+    theta_full: np.ndarray
+    loss: float
+    grad: np.ndarray
+    dp: np.ndarray
+    steps: np.ndarray
+    converged: np.ndarray
+
+    @property
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.loss) and np.all(np.isfinite(self.grad)))
+
+
+class Objective:
+    """The loss in the fitted coordinates z (host side of :func:`evaluate`)."""
+
+    def __init__(self, settings: ModelSettings, model: BedModel, space: ParameterSpace):
+        self.settings, self.model, self.space = settings, model, space
+        self.n = int(model.U.shape[0])
+        self.calls = 0
+
+    def _run(self, theta_full, a, b):
+        dtype = self.model.U.dtype
+        self.calls += 1
+        out = evaluate(self.settings, self.space.n_law, self.model,
+                       jnp.asarray(theta_full, dtype), jnp.asarray(a, dtype),
+                       jnp.asarray(b, dtype))
+        return [np.asarray(o) for o in out]
+
+    def __call__(self, z) -> Evaluation:
+        z = np.asarray(z, dtype=float)
+        full, slope = self.space.theta_full(z)
+        dp, loss, grad, steps, ok = self._run(full, 1.0, np.zeros(self.n))
+        gz = np.array([grad[p.index] for p in self.space.fitted]) * slope
+        return Evaluation(z=z, theta_full=full, loss=float(loss), grad=gz, dp=dp, steps=steps,
+                          converged=ok)
+
+    def jacobian(self, theta_full) -> np.ndarray:
+        """d dp_i / d theta_j of the fitted parameters (Pa per unit), [n, P]: one reverse
+        pass per target point."""
+        rows = []
+        for i in range(self.n):
+            grad = self._run(theta_full, 0.0, np.eye(self.n)[i])[2]
+            rows.append([grad[p.index] for p in self.space.fitted])
+        return np.array(rows)
+
+
+# --------------------------------------------------------------------------------------------
+# optimizer steps (host)
+# --------------------------------------------------------------------------------------------
+class AdamSteps:
+    """optax.adam in the fitted coordinates: one evaluation per step."""
+
+    name = "adam"
+
+    def __init__(self, learning_rate: float, z0):
+        self.opt = optax.adam(learning_rate)
+        self.state = self.opt.init(jnp.asarray(z0))
+
+    def step(self, ev: Evaluation, objective: Objective) -> Evaluation | None:
+        updates, self.state = self.opt.update(jnp.asarray(ev.grad), self.state,
+                                              jnp.asarray(ev.z))
+        return objective(ev.z + np.asarray(updates))
+
+
+class LbfgsSteps:
+    """optax's L-BFGS direction (scale_by_lbfgs, memory 10) with a backtracking line search:
+    the step 2^-k d, k = 0, 1, ..., MAX_HALVINGS - 1, that first satisfies Armijo's
+    condition L(z + s) <= L(z) + 1e-4 grad . s. The memory is fed only with accepted points.
+    ``step`` returns None when no trial step lowers the loss (converged to round-off)."""
+
+    name = "lbfgs"
+    MAX_HALVINGS = 30
+    ARMIJO = 1e-4
+
+    def __init__(self, z0):
+        self.opt = optax.scale_by_lbfgs(memory_size=10)
+        self.state = self.opt.init(jnp.asarray(z0))
+
+    def step(self, ev: Evaluation, objective: Objective) -> Evaluation | None:
+        direction, self.state = self.opt.update(jnp.asarray(ev.grad), self.state,
+                                                jnp.asarray(ev.z))
+        d = -np.asarray(direction)
+        slope = float(ev.grad @ d)
+        if not slope < 0:            # not a descent direction: fall back to the gradient
+            d, slope = -ev.grad, -float(ev.grad @ ev.grad)
+        alpha = 1.0
+        for _ in range(self.MAX_HALVINGS):
+            trial = objective(ev.z + alpha * d)
+            if not trial.finite:
+                return trial         # the caller stops and reports it
+            if trial.loss <= ev.loss + self.ARMIJO * alpha * slope:
+                return trial
+            alpha *= 0.5
+        return None
+
+
+def make_steps(cal, z0):
+    """The optimizer of [calibration] (``optimizer``, ``learning_rate``)."""
+    if cal.optimizer == "lbfgs":
+        return LbfgsSteps(z0)
+    return AdamSteps(cal.learning_rate, z0)
+
+
+# --------------------------------------------------------------------------------------------
+# Gauss-Newton analysis
+# --------------------------------------------------------------------------------------------
+SINGULAR = 1e-13
+"""Eigenvalues below this fraction of the largest count as zero (an undetermined direction)."""
+
+
+def gauss_newton(J, data, raw_weight, residual, theta, sigma_given: bool) -> dict:
+    """Covariance of the fit from the Jacobian J = d dp / d theta [n, P] (Pa per unit).
+
+    H = J^T W J with W = diag(w_i / D_i^2) (w_i = (D_i / sigma_i)^2 with uncertainties,
+    else 1), the Gauss-Newton matrix (= the Hessian of sum_i w_i r_i^2 / 2 at a zero
+    residual, r_i = (dp_i - D_i) / D_i). Covariance s^2 H^-1: s^2 = 1 when uncertainties
+    are given (chi^2), else the residual variance sum w r^2 / (n - P) (NaN for n <= P).
+    The eigen-analysis is of the scaled matrix A H A, A = diag(a_j), a_j = |theta_j| (1 where
+    theta_j = 0): its eigenvectors are combinations of relative changes; the smallest
+    eigenvalues belong to the combinations the data determine worst, and condition_number
+    = largest / smallest eigenvalue (inf if the smallest is not positive). Eigenvalues
+    below SINGULAR x the largest are undetermined directions: the covariance is then
+    infinite along them (standard errors inf, correlations NaN).
+    """
+    J = np.asarray(J, float)
+    n, P = J.shape
+    W = np.asarray(raw_weight, float) / np.asarray(data, float) ** 2
+    H = J.T @ (W[:, None] * J)
+    scale = np.where(np.asarray(theta) != 0, np.abs(theta), 1.0)
+    Hs = scale[:, None] * H * scale[None, :]
+    lam, vec = np.linalg.eigh(Hs)
+    lam_max = float(lam[-1]) if P else 0.0
+    cond = lam_max / float(lam[0]) if P and lam[0] > 0 else math.inf
+    rss = float(np.sum(raw_weight * np.asarray(residual) ** 2))
+    s2 = 1.0 if sigma_given else (rss / (n - P) if n > P else math.nan)
+    if P and lam[0] > SINGULAR * lam_max:
+        cov = s2 * (vec / lam) @ vec.T
+        cov = cov / scale[:, None] / scale[None, :]
+        se = np.sqrt(np.diag(cov))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / (se[:, None] * se[None, :])
+    else:
+        cov = np.full((P, P), math.inf)
+        se = np.full(P, math.inf)
+        corr = np.full((P, P), math.nan)
+    return dict(jacobian=J, gauss_newton=H, covariance=cov, standard_error=se,
+                correlation=corr, scales=scale, eigenvalues=lam, eigenvectors=vec,
+                condition_number=cond, residual_variance=s2)
+
+
+def describe_combination(vector, names, threshold=0.1) -> str:
+    """An eigenvector as text: "0.70 c0 + 0.70 c1 - 0.12 chi0" (relative changes; entries
+    below ``threshold`` in size left out), sign fixed so the largest entry is positive."""
+    v = np.asarray(vector, float)
+    v = v * np.sign(v[np.argmax(np.abs(v))])
+    text = " ".join(f"{'-' if c < 0 else '+'} {abs(c):.2f} {n}"
+                    for c, n in zip(v, names) if abs(c) >= threshold)
+    return text[2:] if text.startswith("+ ") else text
+
+
+__all__ = ["KNOB_RANGES", "Parameter", "ParameterSpace", "parameter_space", "ModelSettings",
+           "BedModel", "bed_pressure_drops", "loss_of", "evaluate", "Evaluation", "Objective",
+           "AdamSteps", "LbfgsSteps", "make_steps", "SINGULAR", "gauss_newton",
+           "describe_combination"]
