@@ -95,26 +95,27 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _job_parser(sub, name: str, help: str, overwrite_help: str):
+    """The sub-command ``name`` that runs a job of a config: CONFIG, --out, --set, --overwrite."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument("config")
+    p.add_argument("--out", default=None, help="output directory (default runs/<scene.name>)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a config key (repeatable)")
+    p.add_argument("--overwrite", action="store_true", help=overwrite_help)
+    return p
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="fibrejax", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="build, deposit (and later fluidize) a scene from a TOML config")
-    r.add_argument("config")
-    r.add_argument("--out", default=None, help="output directory (default runs/<scene.name>)")
-    r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="override a config key (repeatable)")
+    r = _job_parser(sub, "run", "build, deposit (and later fluidize) a scene from a TOML config",
+                    "replace the run in DIR (its results, checkpoint and plots)")
     r.add_argument("--resume", action="store_true",
                    help="continue a stopped run from DIR/checkpoint.h5")
-    r.add_argument("--overwrite", action="store_true",
-                   help="replace the run in DIR (its results, checkpoint and plots)")
-    c = sub.add_parser("calibrate", help="fit drag-law constants and porosity knobs to a "
-                       "frozen bed's pressure drops ([calibration])")
-    c.add_argument("config")
-    c.add_argument("--out", default=None, help="output directory (default runs/<scene.name>)")
-    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="override a config key (repeatable)")
-    c.add_argument("--overwrite", action="store_true",
-                   help="replace the calibration in DIR (calibration.h5, .png, fitted.toml)")
+    _job_parser(sub, "calibrate", "fit drag-law constants and porosity knobs to a frozen bed's "
+                "pressure drops ([calibration])",
+                "replace the calibration in DIR (calibration.h5, .png, fitted.toml)")
     a = sub.add_parser("analyze", help="print the summary table of a results.h5")
     a.add_argument("results")
     pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")

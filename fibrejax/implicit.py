@@ -7,11 +7,11 @@ one linear system with the transposed Jacobian at y*,
 
     lambda = (dG/dy)^T lambda + ybar,        pbar = (dG/dp)^T lambda,
 
-by GMRES (lineax), one vector-Jacobian product of G per iteration, and memory of one
-step (not of the iterations). :func:`fixed_point` is the forward iteration and that
-backward rule (a ``jax.custom_vjp``): the discrete map is iterated as it is (no
-pseudo-time ODE around it), so the derivative is exactly that of the fixed point of the
-scheme that is run.
+by GMRES (lineax), one vector-Jacobian product of G per iteration; the memory is that
+of one step's linearisation and GMRES's Krylov basis (restart 50), not of the
+iterations. :func:`fixed_point` is the forward iteration and that backward rule (a
+``jax.custom_vjp``): the discrete map is iterated as it is (no pseudo-time ODE around
+it), so the derivative is exactly that of the fixed point of the scheme that is run.
 """
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import lineax as lx
 
 
 def relative_change(new, old):
@@ -67,6 +66,7 @@ def _fixed_point_fwd(step, y0, params, rtol, max_steps, adjoint_rtol):
 
 
 def _fixed_point_bwd(step, rtol, max_steps, adjoint_rtol, residuals, cotangents):
+    import lineax as lx     # here, so importing fibrejax does not import lineax
     y, params, y0 = residuals
     ybar = cotangents[0]
     _, vjp_y = jax.vjp(lambda v: step(v, params), y)

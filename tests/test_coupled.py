@@ -32,7 +32,7 @@ from fibrejax.coupling.system import make_coupled_system
 from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps, drag_relaxation_time
 from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
-from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop
+from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop, steady_bed_pressure_drop
 from fibrejax.params import DEMModel, DEMParams, Domain
 from fibrejax.scene.build import build_scene
 
@@ -126,6 +126,31 @@ def test_lattice_column_pressure_drop_is_ergun():
         assert dp_g == pytest.approx(ergun, rel=1e-8)
         assert dp_f == pytest.approx(ratio * ergun, rel=1e-8)
         assert abs(float(hist[-1]) - float(hist[-5])) < 1e-10 * float(hist[-1])
+
+
+def test_steady_fixed_point_equals_a_long_march():
+    # The fixed-point solver (fibrejax.implicit: iterate until one step changes the scaled state
+    # by < 1e-10) against an independent path to the same steady state: 1500 plain gas steps
+    # of the checkpointed scan. On the disordered column the fixed point stops after 40-90
+    # steps; both must agree to the last 1e-9 of the approach (measured: ~2e-13).
+    x, r, grid = _lattice_column(jitter=0.3, seed=1)
+    dt = _bed_dt(grid, 0.5, 0.45)
+    geom = bed_geometry(x.reshape(-1, 3), r, grid)
+
+    @jax.jit
+    def both(U):
+        gp = GasParams.create(U_in=U)
+        p = DiFeliceParams.create()
+        s = steady_bed_pressure_drop(geom, r, grid, gp, p, "di_felice", dt, rtol=1e-10)
+        march = fixed_bed_pressure_drop(x, r, grid, gp, p, "di_felice", "cic", dt, 1500)
+        return s.pressure_drop, s.steps, s.converged, march
+
+    for U in (0.1, 0.5):
+        dp, steps, ok, march = both(U)
+        print(f"U = {U}: fixed point {float(dp):.12f} Pa after {int(steps)} steps, 1500-step "
+              f"march {float(march):.12f} Pa (rel {float(dp / march) - 1:.1e})")
+        assert bool(ok) and int(steps) < 1500
+        assert float(dp) == pytest.approx(float(march), rel=1e-9)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -4,18 +4,17 @@ reach the config.
 References: the uninterrupted run (a resumed one must equal it bit for bit), the box (a bed
 at the outlet is flagged, never reported as fluidized), and the registries themselves.
 """
-import contextlib
 import os
 import signal
 
 import numpy as np
 import pytest
+from _signals import SignalAt
 
 from fibrejax import config
 from fibrejax.experiments import JOBS, job_for, run_job
 from fibrejax.io.checkpoint import read_checkpoint_meta
 from fibrejax.io.results import read_results
-from fibrejax.progress import NullMeter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
@@ -24,23 +23,6 @@ DRY = ["gas.enabled=false", "fibres.n_fibres=30", "domain.size=[0.03, 0.05, 0.01
        'fidelity.precision="float64"']
 
 
-class SignalAt(NullMeter):
-    """A meter whose bar of phase ``label`` sends ``signum`` to this process at update ``at``."""
-
-    def __init__(self, label, signum, at):
-        self.label, self.signum, self.at, self.n = label, signum, at, 0
-
-    @contextlib.contextmanager
-    def phase(self, label, total, unit=""):
-        meter = self
-
-        class Bar:
-            def update(self, done, **fields):
-                if label == meter.label:
-                    meter.n += 1
-                    if meter.n == meter.at:
-                        os.kill(os.getpid(), meter.signum)
-        yield Bar()
 
 
 def test_a_stopped_dry_run_resumes_where_it_stopped(tmp_path):

@@ -196,9 +196,9 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
             meta = ckpt.read_checkpoint_meta(path)
             stored = loads(meta["config"])
             if meta.get("stage") == "sweep":
-                leaf = "['deposited'].spheres.x"
+                which, leaf = "deposited bed", "['deposited'].spheres.x"
             elif meta.get("job") == "deposition" and meta["deposition"]["stage"] >= 10 ** 6:
-                leaf = "['state'].spheres.x"
+                which, leaf = "final state", "['state'].spheres.x"
             else:
                 raise ConfigError("calibration.bed", f"{path} holds a deposition that has not "
                                   "finished (continue it with fibrejax run --resume)")
@@ -208,8 +208,7 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
         d = sphere_diameter(stored)
         _check_bed_box(cfg, path, stored.domain.size, d)
         return FrozenBed(x=np.asarray(x, float).reshape(-1, 3), radius=d / 2,
-                         source=f"{path} ({leaf[2:].split(chr(39))[0]} state of the "
-                         f"{meta['job']} checkpoint)")
+                         source=f"{path} ({which} of the {meta['job']} checkpoint)")
     try:
         res = read_results(path)
     except ValueError as e:
@@ -359,17 +358,18 @@ class CalibrationJob(Job):
     def _check(self, ev, k: int, setup: CalibrationSetup) -> None:
         """Stop on a non-finite loss or gradient, or a gas that did not reach steady state."""
         values = ", ".join(f"{n} = {v:.8g}" for n, v in setup.space.values(ev.theta_full).items())
+        kept = (f"; the best parameters so far are in {self.ctx.folder.file(CALIBRATION)}"
+                if k else "")
         if not ev.finite:
             what = "loss" if not np.isfinite(ev.loss) else "gradient"
             raise SimulationError(f"calibration step {k}: non-finite {what} (loss = "
-                                  f"{ev.loss:.6g}) at {values}; the best parameters so far "
-                                  f"are in {self.ctx.folder.file(CALIBRATION)}")
+                                  f"{ev.loss:.6g}) at {values}{kept}")
         if not np.all(ev.converged):
             U = [float(u) for u, ok in zip(setup.data.U, ev.converged) if not ok]
             raise SimulationError(f"calibration step {k}: the gas did not reach its steady "
                                   f"state within calibration.max_gas_steps = "
-                                  f"{setup.settings.max_steps} steps at U = {U} m/s ({values});"
-                                  " raise calibration.max_gas_steps or calibration.cfl")
+                                  f"{setup.settings.max_steps} steps at U = {U} m/s ({values}): "
+                                  f"raise calibration.max_gas_steps or calibration.cfl{kept}")
 
     def _fit(self, setup: CalibrationSetup, history: FitHistory) -> str:
         cal, ctx = self.cfg.calibration, self.ctx

@@ -28,7 +28,6 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from .._pytree import pytree_dataclass
 from ..cfd.grid import Grid
@@ -294,6 +293,7 @@ class AdamSteps:
     name = "adam"
 
     def __init__(self, learning_rate: float, z0):
+        import optax
         self.opt = optax.adam(learning_rate)
         self.state = self.opt.init(jnp.asarray(z0))
 
@@ -314,6 +314,7 @@ class LbfgsSteps:
     ARMIJO = 1e-4
 
     def __init__(self, z0):
+        import optax
         self.opt = optax.scale_by_lbfgs(memory_size=10)
         self.state = self.opt.init(jnp.asarray(z0))
 

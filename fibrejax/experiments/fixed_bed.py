@@ -10,7 +10,8 @@ one implicit-drag gas step of eqs 2.14-2.15 with the spheres at rest):
   iterated until the change of one step is below a tolerance
   (:func:`fibrejax.implicit.fixed_point`); its derivatives come from the implicit
   function theorem: one linear solve with the Jacobian of G at g* (GMRES, ``lineax``),
-  so no iteration is stored and the memory of the backward pass is that of one step.
+  so no iteration is stored: the backward pass holds one step's linearisation and the
+  GMRES Krylov basis (restart 50), whatever the number of steps.
   docs/calibration.md compares the two (and diffrax's and optimistix's steady-state
   solvers).
 
@@ -102,7 +103,7 @@ class SteadyBed:
     Attributes:
       gas: the steady :class:`GasState`.
       pressure_drop: inlet minus outlet (Pa), gas head included.
-      steps: gas steps taken (the first one from plug flow included), int.
+      steps: gas steps taken, int.
       converged: whether the change of one step fell below the tolerance within max_steps.
     """
 
@@ -119,13 +120,36 @@ def _rescale(gas: GasState, velocity, pressure) -> GasState:
                        p_in=None if gas.p_in is None else gas.p_in * pressure)
 
 
-def _scaled_step(y: GasState, args) -> GasState:
-    """G in units of the velocity and pressure scales (the map that is iterated)."""
-    (geom, radius, gas_params, drag_params, dt_gas, vs, ps), statics = args
+def scaled_step(y: GasState, params, statics) -> GasState:
+    """G in units of the velocity and pressure scales (the map that is iterated).
+
+    ``params`` = (geom, radius, gas_params, drag_params, dt_gas, velocity scale, pressure
+    scale), traced; ``statics`` = (grid, drag law, pressure-solver tol, maxiter).
+    """
+    geom, radius, gas_params, drag_params, dt_gas, vs, ps = params
     grid, drag, tol, maxiter = statics
     g = frozen_bed_step(_rescale(y, vs, ps), geom, radius, grid, gas_params, drag, drag_params,
                         dt_gas, tol=tol, maxiter=maxiter)
     return _rescale(g, 1.0 / vs, 1.0 / ps)
+
+
+def scaled_problem(geom: BedGeometry, radius, grid: Grid, gas_params: GasParams, drag_params,
+                   drag: str, dt_gas, *, tol=None, maxiter: int = 200,
+                   gas0: GasState | None = None):
+    """The steady state as a fixed-point problem in units of order one.
+
+    Velocities are measured in U_in, pressures in P, the mean inlet pressure of the start
+    (``gas0``, default plug flow with hydrostatic pressure); both scales are held constant
+    (stop_gradient: a choice of units, no derivative flows through them). Returns
+    (step, y0, params, unscale): ``step(y, params)`` is :func:`scaled_step`, y0 the scaled
+    start, ``unscale(y)`` the GasState in SI units. Needs U_in > 0.
+    """
+    gas = initial_gas_state(grid, gas_params, geom.eps_f) if gas0 is None else gas0
+    vs = jax.lax.stop_gradient(gas_params.U_in)
+    ps = jax.lax.stop_gradient(jnp.abs(pressure_drop(gas, grid)))
+    step = functools.partial(scaled_step, statics=(grid, drag, tol, maxiter))
+    params = (geom, radius, gas_params, drag_params, dt_gas, vs, ps)
+    return step, _rescale(gas, 1.0 / vs, 1.0 / ps), params, lambda y: _rescale(y, vs, ps)
 
 
 def steady_bed_pressure_drop(geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
@@ -158,21 +182,13 @@ def steady_bed_pressure_drop(geom: BedGeometry, radius, grid: Grid, gas_params: 
     if not 0.0 < rtol < 1.0:
         raise ValueError(f"rtol must be in (0, 1), got {rtol!r}")
     adjoint_rtol = rtol if adjoint_rtol is None else adjoint_rtol
-    gas = initial_gas_state(grid, gas_params, geom.eps_f) if gas0 is None else gas0
-    # units of the fixed-point unknowns (a choice of units only: no derivative flows here)
-    vs = jax.lax.stop_gradient(gas_params.U_in)
-    ps = jax.lax.stop_gradient(jnp.abs(pressure_drop(gas, grid)))
-    args = ((geom, radius, gas_params, drag_params, dt_gas, vs, ps), (grid, drag, tol, maxiter))
-    step = functools.partial(_split_args, statics=args[1])
-    y, steps, ok = fixed_point(step, _rescale(gas, 1.0 / vs, 1.0 / ps), args[0], rtol,
-                               max_steps, adjoint_rtol)
-    steady = _rescale(y, vs, ps)
+    step, y0, params, unscale = scaled_problem(geom, radius, grid, gas_params, drag_params, drag,
+                                               dt_gas, tol=tol, maxiter=maxiter, gas0=gas0)
+    y, steps, ok = fixed_point(step, y0, params, rtol, max_steps, adjoint_rtol)
+    steady = unscale(y)
     return SteadyBed(gas=steady, pressure_drop=pressure_drop(steady, grid), steps=steps,
                      converged=ok)
 
 
-def _split_args(y, traced, statics):
-    return _scaled_step(y, (traced, statics))
-
-
-__all__ = ["frozen_bed_step", "fixed_bed_pressure_drop", "SteadyBed", "steady_bed_pressure_drop"]
+__all__ = ["frozen_bed_step", "fixed_bed_pressure_drop", "SteadyBed", "scaled_step",
+           "scaled_problem", "steady_bed_pressure_drop"]
