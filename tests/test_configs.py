@@ -243,10 +243,11 @@ MODEL_REF = re.compile(r"`(fibrejax(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`")
 TEST_REF = re.compile(r"`(tests/test_[a-z0-9_]+\.py)::([A-Za-z0-9_]+)`")
 
 
-def test_model_doc_names_functions_that_exist():
-    text = _doc("model.md")
+@pytest.mark.parametrize("doc,at_least", [("model.md", 40), ("calibration.md", 10)])
+def test_model_doc_names_functions_that_exist(doc, at_least):
+    text = _doc(doc)
     refs = sorted(set(MODEL_REF.findall(text)))
-    assert len(refs) > 40  # the doc maps every equation; a handful would mean it lost its tables
+    assert len(refs) > at_least  # model.md maps every equation; a handful would mean it lost its tables
     missing = []
     for ref in refs:
         parts = ref.split(".")
@@ -262,13 +263,14 @@ def test_model_doc_names_functions_that_exist():
                 obj = getattr(obj, attr)
         except AttributeError:
             missing.append(ref)
-    assert not missing, f"docs/model.md names what does not exist: {missing}"
+    assert not missing, f"docs/{doc} names what does not exist: {missing}"
 
 
-def test_model_doc_names_tests_that_exist():
-    text = _doc("model.md")
+@pytest.mark.parametrize("doc,at_least", [("model.md", 20), ("calibration.md", 2)])
+def test_model_doc_names_tests_that_exist(doc, at_least):
+    text = _doc(doc)
     refs = sorted(set(TEST_REF.findall(text)))
-    assert len(refs) > 20
+    assert len(refs) > at_least
     missing = []
     for path, name in refs:
         full = os.path.join(ROOT, path)
@@ -278,7 +280,7 @@ def test_model_doc_names_tests_that_exist():
         with open(full, encoding="utf-8") as f:
             if not re.search(rf"^\s*def {re.escape(name)}\(", f.read(), flags=re.M):
                 missing.append(f"{path}::{name}")
-    assert not missing, f"docs/model.md names tests that do not exist: {missing}"
+    assert not missing, f"docs/{doc} names tests that do not exist: {missing}"
 
 
 def test_model_doc_covers_every_paper_equation():
