@@ -7,16 +7,18 @@ central finite differences of the loss, a second identical run (bit for bit). On
 all (configs/calibrate.toml, deposited by a calibration once per session: conftest.py),
 six target velocities, so every fit shares one compiled program. float64 (conftest.py).
 """
-import contextlib
+import dataclasses
 import os
 import shutil
 import signal
 
 import h5py
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from _beds import CALIBRATE
+from _signals import SignalAt
 
 from fibrejax import analysis, config
 from fibrejax._pytree import pytree_dataclass
@@ -29,7 +31,6 @@ from fibrejax.experiments.calibration import (CalibrationSetup, bed_from_file,
 from fibrejax.experiments.calibration_fit import gauss_newton
 from fibrejax.io.calibration import read_calibration
 from fibrejax.io.checkpoint import save_checkpoint
-from fibrejax.progress import NullMeter
 from fibrejax.scene.gasbuild import porosity_from_config
 
 U = [0.05, 0.1, 0.2, 0.3, 0.4, 0.5]
@@ -148,11 +149,14 @@ def test_fit_to_ergun_at_the_beds_own_porosity(bed, tmp_path):
 
 
 def test_loss_gradient_matches_central_differences(synthetic):
-    # Every transform at once: log (c0, c1), identity (chi0), logistic (porosity_offset in
-    # (-1, 1)). Central differences with h = 1e-4 in the fitted coordinates: truncation
-    # ~h^2 L'''/L' ~ 1e-8; the forward dp is converged to ~1e-11 (steady tolerance 1e-7), a
-    # change of the step count between z +- h moves L by at most ~1e-12 L, i.e. ~1e-8 of the
-    # quotient. The implicit gradient (GMRES to 1e-7 of the adjoint residual) must agree to 1e-6.
+    # The job's gradient (implicit VJP at the default steady tolerance 1e-7, GMRES to 1e-7)
+    # against central differences of the loss of the steady state converged 10^4 times
+    # tighter (1e-11 per step, pressure solves to 1e-13: dp to ~1e-14, so the two forward
+    # evaluations of a quotient add < ~1e-9 of it even at this small h). Every transform at
+    # once: log (c0, c1), identity (chi0), logistic (porosity_offset in (-1, 1)). h = 1e-5 in
+    # the fitted coordinates: the truncation error of the quotient, ~h^2, was measured at
+    # 1e-5 (h = 1e-3), 1e-7 (h = 1e-4) and 1e-9 (h = 1e-5) of the gradient, the same at
+    # steady tolerances 1e-7 and 1e-11 of the implicit gradient. Bound 1e-6 (the issue's).
     dp, truth, setup = synthetic
     cfg = config.replace(setup.cfg, "calibration.parameters",
                          ["c0", "c1", "chi0", "porosity_offset"])
@@ -161,10 +165,19 @@ def test_loss_gradient_matches_central_differences(synthetic):
     s = CalibrationSetup(cfg, setup.bed)
     z0 = s.space.z_of(s.space.base)
     ev = s.objective(z0)
-    h = 1e-4
+    tight = dataclasses.replace(s.settings, rtol=1e-11, max_steps=20000, pressure_tol=1e-13)
+    forward = jax.jit(lambda th: calibration_fit.bed_pressure_drops(tight, s.model, th,
+                                                                    s.space.n_law))
+
+    def loss(z):
+        dp_z, _, ok = forward(jnp.asarray(s.space.theta_full(z)[0]))
+        assert np.all(np.asarray(ok))
+        return float(calibration_fit.loss_of(dp_z, s.model.data, s.model.weight))
+
+    h = 1e-5
     for j, name in enumerate(s.space.fitted_names):
         e = np.eye(len(z0))[j] * h
-        fd = (s.objective(z0 + e).loss - s.objective(z0 - e).loss) / (2 * h)
+        fd = (loss(z0 + e) - loss(z0 - e)) / (2 * h)
         print(f"dL/dz[{name}]: implicit {ev.grad[j]:.12e}, central differences {fd:.12e}, "
               f"relative {ev.grad[j] / fd - 1:.2e}")
         assert ev.grad[j] == pytest.approx(fd, rel=1e-6)
@@ -341,31 +354,13 @@ def test_non_finite_loss_stops_with_exit_3_naming_step_and_parameters(bed, tmp_p
     assert r["attrs"]["status"] == "non-finite" and len(r["history"]["loss"]) == 2
 
 
-class SignalAt(NullMeter):
-    """A meter whose bar of phase ``label`` sends ``signum`` to this process at update ``at``."""
-
-    def __init__(self, label="calibration", signum=signal.SIGINT, at=3):
-        self.label, self.signum, self.at, self.n = label, signum, at, 0
-
-    @contextlib.contextmanager
-    def phase(self, label, total, unit=""):
-        meter = self
-
-        class Bar:
-            def update(self, done, **fields):
-                if label == meter.label:
-                    meter.n += 1
-                    if meter.n == meter.at:
-                        os.kill(os.getpid(), meter.signum)
-        yield Bar()
-
-
 def test_ctrl_c_keeps_the_best_parameters_so_far(bed, synthetic, tmp_path, capsys, monkeypatch):
     # a real SIGINT during the fit (at the bar's third update, after step 2): the fit stops after
     # the evaluation in flight, writes calibration.h5 and fitted.toml with the best parameters
     # so far, exit 130
     import fibrejax.progress
-    monkeypatch.setattr(fibrejax.progress, "TqdmMeter", SignalAt)
+    monkeypatch.setattr(fibrejax.progress, "TqdmMeter",
+                        lambda: SignalAt("calibration", signal.SIGINT, 3))
     dp, _, _ = synthetic
     out = tmp_path / "stop"
     rc = main(["calibrate", CALIBRATE, "--out", str(out), "--set", f'calibration.bed="{bed}"',
