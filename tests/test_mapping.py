@@ -16,8 +16,9 @@ from fibrejax.coupling.kernels import KERNELS
 from fibrejax.registry import UnknownName
 from fibrejax.coupling.mapping import (
     cell_volume, coupling_weights, face_control_volumes, interpolate_cells_to_spheres,
-    interpolate_faces_to_spheres, porosity_cells, porosity_faces, solid_fraction_cells,
-    solid_fraction_faces, sphere_gas_forces, sphere_volume, spread_spheres_to_faces,
+    PorosityKnobs, interpolate_faces_to_spheres, porosity_cells, porosity_faces,
+    solid_fraction_cells, solid_fraction_faces, sphere_gas_forces, sphere_volume,
+    spread_spheres_to_faces,
 )
 
 
@@ -97,6 +98,45 @@ def test_uniform_lattice_bed_has_uniform_porosity_up_to_the_walls(kernel):
     np.testing.assert_allclose(np.asarray(solid_fraction_cells(x, R, GRID, kernel)), phi, rtol=1e-12)
     for f in solid_fraction_faces(x, R, GRID, kernel):
         np.testing.assert_allclose(np.asarray(f), phi, rtol=1e-12)
+
+
+def test_porosity_knobs_act_as_documented_and_are_the_identity_by_default():
+    # References: the exact solid fraction of the lattice of the test above (8 V_s / V_cell on
+    # every cell and face) and the documented formulas, by hand: the volume scale k gives
+    # max(1 - k phi, 0.2) on cells and faces (s and d leave them alone), s and d give the
+    # porosity the drag sees at each sphere, min(max(s eps_s + d, 0.2), 1); the identity
+    # knobs reproduce the unadjusted porosity bit for bit.
+    h = np.array(GRID.lengths) / np.array(GRID.shape)
+    axes = [(np.arange(2 * m) + 0.5) * hh / 2 for m, hh in zip(GRID.shape, h)]
+    lattice = jnp.asarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3))
+    phi = 8 * float(sphere_volume(R)) / cell_volume(GRID)
+    w = coupling_weights(lattice, GRID)
+    zeros = tuple(jnp.zeros(sh) for sh in GRID.face_shapes)
+    v0 = jnp.zeros_like(lattice)
+    for k, s, d in ((1.1, 1.0, 0.0), (1.0, 0.95, 0.0), (1.0, 1.0, -0.03), (0.9, 1.05, 0.02)):
+        knobs = PorosityKnobs.create(k, s, d)
+        eps = max(1 - k * phi, 0.2)
+        eps_c = porosity_cells(lattice, R, GRID, knobs=knobs)
+        np.testing.assert_allclose(np.asarray(eps_c), eps, rtol=1e-12)
+        for f in porosity_faces(lattice, R, GRID, knobs=knobs):
+            np.testing.assert_allclose(np.asarray(f), eps, rtol=1e-12)
+        out = sphere_gas_forces(zeros, zeros, zeros, eps_c, v0, R, 1.2, 1.8e-5, w, GRID,
+                                knobs=knobs)
+        np.testing.assert_allclose(np.asarray(out.eps), min(max(s * eps + d, 0.2), 1.0),
+                                   rtol=1e-12)
+    # a non-uniform bed: every cell follows the formula, empty cells (phi = 0) stay at 1,
+    # piles at the floor 0.2
+    x = _scattered_spheres()
+    pile = jnp.concatenate([x[:12], jnp.zeros((60, 3)) + jnp.array([0.01, 0.01, 0.008])])
+    phi = np.asarray(solid_fraction_cells(pile, R, GRID))
+    assert phi.min() == 0.0 and phi.max() > 1.0
+    eps = np.asarray(porosity_cells(pile, R, GRID, knobs=PorosityKnobs.create(1.1, 1.2, 0.05)))
+    np.testing.assert_allclose(eps, np.maximum(1 - 1.1 * phi, 0.2), rtol=1e-14)
+    ident = PorosityKnobs.create()
+    np.testing.assert_array_equal(np.asarray(porosity_cells(x, R, GRID, knobs=ident)),
+                                  np.asarray(porosity_cells(x, R, GRID)))
+    for a, b in zip(porosity_faces(x, R, GRID, knobs=ident), porosity_faces(x, R, GRID)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 @pytest.mark.parametrize("kernel", KERNELS.names())

@@ -272,27 +272,77 @@ def solid_fraction_faces(x_flat, radius, grid, kernel="cic", weights=None):
     return spread_scalar_to_faces(vs, w, grid)
 
 
-def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None):
+@pytree_dataclass
+class PorosityKnobs:
+    """Adjustments of the porosity model, traced (a calibration fits them; docs/calibration.md).
+
+    - ``volume_scale`` k_V acts on the mapping: each sphere deposits k_V V_s of solid, so
+      eps = max(1 - k_V phi, eps_min) on every cell and face (phi the unclipped solid
+      fraction of :func:`solid_fraction_cells`); empty cells keep eps = 1.
+    - ``scale`` s and ``offset`` delta act on the porosity the drag sees at each sphere
+      (eqs 2.13 and 2.17-2.20): eps_s = min(max(s eps_s + delta, eps_min), 1), eps_s
+      interpolated from the cells as before (:func:`sphere_gas_forces`). The gas's own
+      volume fraction (continuity, the model-A split) is not changed by them, so they have
+      no effect where there are no spheres, and the drag is still exchanged exactly.
+
+    At (1, 1, 0) both formulas give the unadjusted values (1 x = x, x + 0 = x) up to the
+    cap at 1, which a sphere's eps_s can exceed only by round-off; the coupled model
+    passes no knobs at all then (:attr:`fibrejax.coupling.system.CoupledSystem.porosity_knobs`),
+    so the default path is bit for bit the unadjusted one.
+
+    Attributes:
+      volume_scale: k_V > 0 (dimensionless); scale: s > 0; offset: delta.
+    """
+
+    volume_scale: jnp.ndarray
+    scale: jnp.ndarray
+    offset: jnp.ndarray
+
+    @staticmethod
+    def create(volume_scale=1.0, scale=1.0, offset=0.0) -> "PorosityKnobs":
+        f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
+        return PorosityKnobs(volume_scale=f(volume_scale), scale=f(scale), offset=f(offset))
+
+    def porosity(self, phi, eps_min):
+        """Mapped porosity max(1 - k_V phi, eps_min) from the unclipped solid fraction phi."""
+        return jnp.maximum(1.0 - self.volume_scale * phi, eps_min)
+
+    def drag_porosity(self, eps_s, eps_min=EPS_MIN):
+        """The porosity the drag law sees at the spheres, min(max(s eps_s + delta, eps_min), 1)."""
+        return jnp.minimum(jnp.maximum(self.scale * eps_s + self.offset, eps_min), 1.0)
+
+
+def _porosity(phi, eps_min, knobs: PorosityKnobs | None):
+    if knobs is None:
+        return jnp.maximum(1.0 - phi, eps_min)
+    return knobs.porosity(phi, eps_min)
+
+
+def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
+                   knobs: PorosityKnobs | None = None):
     """Cell porosity eps_c = max(1 - sum_s W_sc V_s / V_cell, eps_min), shape (nx, ny, nz).
 
     Args:
       x_flat: sphere centres [N, 3] (m); radius: sphere radius r_s (m).
       grid: ``.shape``/``.lengths`` grid; kernel: "cic"/"tsc"; eps_min: floor (see EPS_MIN).
       weights: precomputed :func:`coupling_weights` (else computed from x_flat).
+      knobs: :class:`PorosityKnobs` applied to the porosity (None: none).
     Raises ValueError for cells smaller than a sphere diameter.
     """
     _check_eps_min(eps_min)
-    return jnp.maximum(1.0 - solid_fraction_cells(x_flat, radius, grid, kernel, weights), eps_min)
+    return _porosity(solid_fraction_cells(x_flat, radius, grid, kernel, weights), eps_min, knobs)
 
 
-def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None):
+def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
+                   knobs: PorosityKnobs | None = None):
     """Face porosity tuple eps_f = max(1 - sum_s W_sf V_s / V_f, eps_min), MAC face shapes.
 
     Same kernel as the spreading of forces, which makes the model-A split of the
-    pressure and viscous terms conserve momentum (see docs/coupling.md).
+    pressure and viscous terms conserve momentum (see docs/coupling.md). ``knobs`` as in
+    :func:`porosity_cells`.
     """
     _check_eps_min(eps_min)
-    return tuple(jnp.maximum(1.0 - phi, eps_min)
+    return tuple(_porosity(phi, eps_min, knobs)
                  for phi in solid_fraction_faces(x_flat, radius, grid, kernel, weights))
 
 
@@ -341,7 +391,8 @@ def implicit_drag_fields(eps_c_s, sphere_velocity, weights: CouplingWeights, gri
 
 def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells,
                       sphere_velocity, radius, rho_g, mu_g, weights: CouplingWeights, grid,
-                      law: str = "di_felice", law_params=None) -> SphereGasCoupling:
+                      law: str = "di_felice", law_params=None,
+                      knobs: PorosityKnobs | None = None) -> SphereGasCoupling:
     """Gas force on every sphere, eq 2.13, and the implicit drag fields for the gas.
 
         F_gs = -V_s grad p + V_s div tau + eps_s C_s (u_s - v_s)            (eq 2.13)
@@ -359,6 +410,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
       weights: :func:`coupling_weights` of the current positions.
       law: drag-law name (static), registered in :data:`fibrejax.coupling.drag.DRAG_LAWS`.
       law_params: that law's traced parameter pytree (default constants if None).
+      knobs: :class:`PorosityKnobs` whose scale and offset adjust eps_s (None: none).
     """
     drag_law = DRAG_LAWS.get(law)
     params = drag_law.default_params() if law_params is None else law_params
@@ -367,6 +419,8 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
     gp_s = interpolate_faces_to_spheres(grad_p_faces, weights)
     dt_s = interpolate_faces_to_spheres(div_tau_faces, weights)
     eps_s = interpolate_cells_to_spheres(eps_cells, weights)
+    if knobs is not None:
+        eps_s = knobs.drag_porosity(eps_s)
     slip = u_s - sphere_velocity
     c = drag_law.coefficient(params, slip, eps_s, 2.0 * radius, rho_g, mu_g)
     ec = eps_s * c
@@ -378,7 +432,7 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
 
 
 __all__ = [
-    "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling",
+    "EPS_MIN", "NodeWeights", "CouplingWeights", "SphereGasCoupling", "PorosityKnobs",
     "grid_spacing", "cell_volume", "face_control_volumes", "wrap_positions",
     "coupling_weights", "interpolate", "deposit", "interpolate_faces_to_spheres",
     "interpolate_cells_to_spheres", "spread_spheres_to_faces", "spread_scalar_to_faces",
