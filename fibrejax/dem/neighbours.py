@@ -288,13 +288,25 @@ def carry_history(old_idx, old_hist, new_idx, empty):
     tables of different capacity (regrowth). ``old_hist`` and ``empty`` are pytrees
     whose leaves have leading shape [N, K_old] and [N, K_new].
     """
-    N = old_idx.shape[0]
     if old_idx.shape[1] == 0 or new_idx.shape[1] == 0:
         return empty
-    match = (new_idx[:, :, None] == old_idx[:, None, :]) & (new_idx[:, :, None] < N)
-    found = jnp.any(match, axis=-1)
-    src = jnp.argmax(match, axis=-1)  # [N, K_new]
+    return move_history(old_hist, *history_sources(old_idx, new_idx), empty)
 
+
+def history_sources(old_idx, new_idx):
+    """(src, found) [N, K_new]: the old slot of each new slot's pair, and whether it had one.
+
+    Integers and flags only (the part of :func:`carry_history` that reads the tables).
+    """
+    N = old_idx.shape[0]
+    if old_idx.shape[1] == 0 or new_idx.shape[1] == 0:
+        return jnp.zeros(new_idx.shape, jnp.int32), jnp.zeros(new_idx.shape, bool)
+    match = (new_idx[:, :, None] == old_idx[:, None, :]) & (new_idx[:, :, None] < N)
+    return jnp.argmax(match, axis=-1).astype(jnp.int32), jnp.any(match, axis=-1)
+
+
+def move_history(old_hist, src, found, empty):
+    """The history of the new slots: old slot ``src`` where ``found``, else ``empty``."""
     def take(old_leaf, empty_leaf):
         gathered = jnp.take_along_axis(
             old_leaf, src.reshape(src.shape + (1,) * (old_leaf.ndim - 2)), axis=1)

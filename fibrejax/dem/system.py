@@ -18,6 +18,7 @@ checks states with :func:`check_finite`).
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
@@ -25,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass, static
+from ..batching import batch_max, member_cond, shared_cond
 from ..errors import SimulationError
 from ..params import DEMModel, DEMParams
 from . import bonds as bonds_mod
@@ -137,8 +139,10 @@ def fibre_mass(params: DEMParams, n_per_fibre: int):
 # and empty history the law gives for delta <= 0. The chunks run in a two-level lax.scan
 # whose chunks beyond the number of active slots are skipped by lax.cond, so any number of
 # contacts is handled with static shapes, the cost follows the contact count, and the step
-# stays differentiable (scan and cond, no while loop). Under vmap the conds become selects
-# and every chunk is computed (the cost of the plain all-slot evaluation).
+# stays differentiable (scan and cond, no while loop). Under vmap (an ensemble) the conds
+# test the largest count of the batch (fibrejax.batching.batch_max), so they stay conds:
+# the batch runs the chunks its fullest member needs, and a chunk beyond a member's own
+# count evaluates none of its slots (no change to its forces or history).
 ACTIVE_CHUNKS = 64     # the table is cut into at most this many chunks
 MIN_CHUNK = 256        # ... of at least this many slots
 # Slots closer than 2 r (1 + TOUCH_MARGIN) are selected: the selection uses a cheaper
@@ -187,7 +191,9 @@ def _chunked(carry, count, size, n_chunks, compute):
     """carry = compute(carry, k) for the chunks k = 0, 1, ... that hold active slots.
 
     Two-level scan (groups of chunks) so that skipping costs ~2 sqrt(n_chunks) conds.
+    Under vmap the skip tests the batch's largest count (unbatched, so the conds stay conds).
     """
+    count = batch_max(count)
     if n_chunks == 1:
         return compute(carry, jnp.int32(0))
     skip = lambda c, _: c
@@ -431,17 +437,36 @@ def _empty_table(hist, shape):
 
 
 def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
-    """Rebuild the neighbour list if needed, carrying history to the new slots."""
+    """Rebuild the neighbour list if needed, carrying history to the new slots.
+
+    In two conds: the new table (integers: partner indices, overflow bits, the old slot
+    of each new pair) and then the state moved onto it. Under vmap (an ensemble) each
+    member builds its own table only when it needs one (fibrejax.batching.member_cond),
+    and the cheap move runs once for the batch, each member keeping its own choice.
+    """
     x_flat = state.spheres.x.reshape(-1, 3)
+    need = nb.needs_rebuild(x_flat, state.x_ref, system.spec)
+    N, K = state.nbrs.idx.shape
+
+    def table(operand):
+        x, nbrs = operand
+        new = nb.rebuild(x, nbrs, system.spec)
+        return (new.idx, new.error) + tuple(nb.history_sources(nbrs.idx, new.idx))
+
+    def same(operand):
+        nbrs = operand[1]
+        return (nbrs.idx, nbrs.error, jnp.zeros((N, K), jnp.int32), jnp.zeros((N, K), bool))
+
+    idx, error, src, found = member_cond(need, table, same, (x_flat, state.nbrs))
 
     def rebuild(s):
-        nbrs = nb.rebuild(x_flat, s.nbrs, system.spec)
-        empty = _empty_table(s.contacts, nbrs.idx.shape)
-        hist = nb.carry_history(s.nbrs.idx, s.contacts, nbrs.idx, empty)
+        nbrs = dataclasses.replace(s.nbrs, idx=idx, error=error,
+                                   reference_position=nb.hash_positions(x_flat, system.spec))
+        hist = nb.move_history(s.contacts, src, found, _empty_table(s.contacts, idx.shape))
         return s.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat, n_rebuilds=s.n_rebuilds + 1)
 
-    return jax.lax.cond(nb.needs_rebuild(x_flat, state.x_ref, system.spec),
-                        rebuild, lambda s: s, state)
+    # under vmap: the move runs when any member rebuilds; each member keeps its own choice
+    return shared_cond(need, rebuild, lambda s: s, state)
 
 
 def step_with_aux(state: DEMState, system: DEMSystem, params: DEMParams, dt,
@@ -504,6 +529,26 @@ def with_table_capacity(state: DEMState, slots: int, cell_capacity) -> DEMState:
     nbrs = dataclasses.replace(state.nbrs, idx=jnp.full((N, slots), N, state.nbrs.idx.dtype),
                                max_occupancy=slots, cell_list_capacity=cell_capacity)
     hist = _empty_table(state.contacts, (N, slots))
+    return state.replace(nbrs=nbrs, contacts=hist)
+
+
+def pad_table(state: DEMState, slots: int, cell_capacity) -> DEMState:
+    """A copy of ``state`` whose neighbour table has ``slots`` slots per sphere (>= its own;
+    the new slots empty, the pairs and their history kept) and the given cell-list
+    capacity (the rebuilds' cell size, >= its own), on the host.
+
+    Gives states of different members one static shape (an ensemble's common table).
+    """
+    N, K = state.nbrs.idx.shape
+    if slots < K:
+        raise ValueError(f"pad_table: {slots} slots is fewer than the table's {K}")
+    extra = slots - K
+    idx = jnp.concatenate([state.nbrs.idx, jnp.full((N, extra), N, state.nbrs.idx.dtype)], 1)
+    hist = jax.tree_util.tree_map(
+        lambda a: jnp.concatenate([a, jnp.zeros((N, extra) + a.shape[2:], a.dtype)], 1),
+        state.contacts)
+    nbrs = dataclasses.replace(state.nbrs, idx=idx, max_occupancy=slots,
+                               cell_list_capacity=cell_capacity)
     return state.replace(nbrs=nbrs, contacts=hist)
 
 
