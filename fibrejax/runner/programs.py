@@ -6,7 +6,8 @@ sweep or a gradient gives them. Besides ``prepare``/``step`` (used inside jit,
 :mod:`.scan`) a program answers the host loop's questions between chunks:
 did the neighbour table overflow (``overflowed``), give me a state with a
 larger one (``regrow``), is this state sane (``check``, raising
-:class:`fibrejax.errors.SimulationError` with what and where).
+:class:`fibrejax.errors.SimulationError` with what and where; ``sane`` is the same test
+inside jit, for the members of an ensemble, :mod:`.ensemble`).
 """
 from __future__ import annotations
 
@@ -21,6 +22,17 @@ from ..coupling.step import coupled_step_with_aux
 from ..coupling.system import CoupledState, CoupledSystem
 from ..dem import system as dem
 from ..errors import SimulationError
+
+
+def _finite(*arrays):
+    ok = jnp.bool_(True)
+    for a in arrays:
+        ok = ok & jnp.all(jnp.isfinite(a))
+    return ok
+
+
+def _below(ke, limit: float):
+    return ke < limit if math.isfinite(limit) else jnp.bool_(True)
 
 
 def _check_kinetic_energy(ke: float, limit: float, time: float) -> None:
@@ -72,6 +84,13 @@ class DEMProgram:
 
     def regrow(self, state):
         return dem.regrow(state, self.system)
+
+    def sane(self, state):
+        """Traced: True where :meth:`check` passes (finite spheres, kinetic energy below the limit)."""
+        e = dem.energies(state, self.system, self.params)
+        return (_finite(state.spheres.x, state.spheres.v)
+                & _below(e["kinetic_translational"] + e["kinetic_rotational"],
+                         self.max_kinetic_energy))
 
     def check(self, state, step_index: int) -> None:
         dem.check_finite(state, step_index)
@@ -132,6 +151,19 @@ class CoupledProgram:
 
     def regrow(self, state: CoupledState) -> CoupledState:
         return state.replace(dem=dem.regrow(state.dem, self.csys.dem))
+
+    def sane(self, state: CoupledState):
+        """Traced: True where :meth:`check` passes (finite spheres and gas, kinetic energy below
+        the limit)."""
+        ok = jnp.bool_(True)
+        if state.gas is not None:
+            ok = _finite(state.gas.u, state.gas.v, state.gas.w, state.gas.p)
+        if not self.csys.frozen_bed:
+            d = state.dem
+            e = dem.energies(d, self.csys.dem, self.dem_params)
+            ok = ok & _finite(d.spheres.x, d.spheres.v) & _below(
+                e["kinetic_translational"] + e["kinetic_rotational"], self.max_kinetic_energy)
+        return ok
 
     def check(self, state: CoupledState, step_index: int) -> None:
         if not self.csys.frozen_bed:
