@@ -51,7 +51,7 @@ def test_a_stopped_dry_run_resumes_where_it_stopped(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_job(cfg, b, quiet=True, meter=SignalAt("deposition", signal.SIGTERM, 3))
     meta = read_checkpoint_meta(os.path.join(b, "checkpoint.h5"))
-    assert meta["deposition"]["stage"] == -1 and meta["deposition"]["steps"] == 300
+    assert meta["deposition"][0]["stage"] == -1 and meta["deposition"][0]["steps"] == 300
     run_job(cfg, b, quiet=True, resume=True)
     ra, rb = (read_results(os.path.join(d, "results.h5")) for d in (str(tmp_path / "a"), b))
     for k in ("time", "kinetic_energy", "bed_height"):

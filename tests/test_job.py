@@ -26,6 +26,8 @@ from fibrejax.experiments import fluidization, run_job
 from fibrejax.io.checkpoint import read_checkpoint_meta
 from fibrejax.io.results import read_results
 from fibrejax.progress import NullMeter
+from fibrejax.runner import CoupledProgram
+from fibrejax.runner import ensemble
 
 SPHERES = [
     "scene.seed=4", "fibres.n_fibres=300", "fibres.spheres_per_fibre=1", "fibres.d_eq=4.0e-3",
@@ -227,17 +229,19 @@ def test_nan_stops_the_run_and_keeps_the_checkpoint(tmp_path, monkeypatch, capsy
     # A state that turns non-finite (forced here at the start of the second hold) stops the
     # run with a message naming what and where, exit status 3 from the command line, and the
     # checkpoint of the first hold stays loadable.
-    real = fluidization.advance
+    real = ensemble.advance
     calls = {"n": 0}
 
     def poisoned(program, state, *a, **k):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            x = state.dem.spheres.x.at[0, 0, 1].set(np.nan)
-            state = state.replace(dem=state.dem.replace(spheres=state.dem.spheres.replace(x=x)))
+        if isinstance(program, CoupledProgram):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                x = state.dem.spheres.x.at[0, 0, 1].set(np.nan)
+                state = state.replace(
+                    dem=state.dem.replace(spheres=state.dem.spheres.replace(x=x)))
         return real(program, state, *a, **k)
 
-    monkeypatch.setattr(fluidization, "advance", poisoned)
+    monkeypatch.setattr(ensemble, "advance", poisoned)   # the one run's loop (runner.Single)
     out = tmp_path / "nan"
     args = ["run", QUICK, "--out", str(out)] + sum((["--set", t] for t in TINY), [])
     rc = main(args)

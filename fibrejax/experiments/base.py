@@ -33,7 +33,7 @@ CHECKPOINT = "checkpoint.h5"
 # Files a job writes into its folder (removed by --overwrite, nothing else is touched).
 OUTPUTS = (RESULTS, "results.xdmf", CHECKPOINT, "calibration.h5", "pressure_drop.png",
            "bed_expansion.png", "orientation.png", "mixing.png", "deposition.png",
-           "calibration.png", "fitted.toml")
+           "calibration.png", "fitted.toml", "deformation.png", "umf.png")
 
 
 class RunFolder:
@@ -198,11 +198,32 @@ class Job:
     def run(self) -> dict:
         raise NotImplementedError
 
+    # -- what an ensemble (fibrejax/experiments/ensemble.py) does per member ------------------
+    def write_results(self, recorders: list) -> None:
+        """Write the run's results.h5 from its recorders (one; an ensemble: one per member)."""
+        recorders[0].write(self.ctx.folder.results)
+
+    def summary(self, members: list[dict]) -> dict:
+        """The dict run() returns from the per-member summaries (one: that member's)."""
+        return members[0]
+
 
 def table_capacities(**states) -> dict:
     """{name: [slots per sphere, cell capacity]} of DEM states (a checkpoint's meta)."""
     from ..dem import system as dem
     return {k: list(dem.table_capacity(s)) for k, s in states.items()}
+
+
+def member_failures(members) -> dict:
+    """{member index (str): message} of the failed members (a checkpoint's meta)."""
+    return {str(m): msg for m, msg in members.failed.items()}
+
+
+def restore_failures(members, failed: dict) -> None:
+    """Mark the members a checkpoint's meta names failed (see :func:`member_failures`)."""
+    for m, msg in failed.items():
+        members.failed[int(m)] = msg
+        members.live[int(m)] = False
 
 
 def finite_or_nan(value) -> float:

@@ -37,9 +37,9 @@ from .. import analysis
 from ..config import to_toml
 from ..dem import system as dem
 from ..io.results import ResultsRecorder
-from ..runner import DEMProgram, Interrupted, SaveAt, advance, observers
+from ..runner import DEMProgram, Interrupted, SaveAt, Single, observers
 from ..scene.build import build_scene, time_step
-from .base import Job, table_capacities
+from .base import Job, member_failures, restore_failures
 
 STIFFEN_FACTOR = math.sqrt(10.0)   # modulus ratio between stiffening stages
 RECORDS_PER_CHUNK = 10             # energy/height records per chunk of the fall
@@ -160,76 +160,164 @@ def settle_rule(scene, dep) -> SettleRule:
                       height_change=dep.height_tolerance * d)
 
 
-def _fall(progress: DepositionProgress, scene, dep, chunk_steps: int, meter, interrupt,
+@dataclasses.dataclass(frozen=True)
+class Beds:
+    """What a deposition deposits: the scenes of its members and what runs them.
+
+    A plain run has one scene and :class:`fibrejax.runner.Single`; an ensemble
+    (fibrejax/experiments/ensemble.py) one scene per member (equal static systems,
+    different traced values) and a :class:`fibrejax.runner.Ensemble`, which runs them as
+    one batched program. ``labels`` prefix a member's messages ("" for a plain run).
+    """
+
+    scenes: list
+    members: object
+    labels: tuple = ("",)
+
+    @staticmethod
+    def one(scene) -> "Beds":
+        return Beds(scenes=[scene], members=Single())
+
+    @property
+    def size(self) -> int:
+        return len(self.scenes)
+
+
+def _fall(progress: list, beds: Beds, dep, chunk_steps: int, meter, interrupt,
           on_chunk: Callable) -> None:
-    params = softened(scene.params, dep.modulus)
-    dt = time_step(scene.cfg, params)
-    rule = settle_rule(scene, dep)
+    members = beds.members
+    params = [softened(sc.params, dep.modulus) for sc in beds.scenes]
+    # one step for all members: the smallest (the stiffest member's)
+    dt = min(time_step(sc.cfg, p) for sc, p in zip(beds.scenes, params))
+    rules = [settle_rule(sc, dep) for sc in beds.scenes]
     every = max(1, chunk_steps // RECORDS_PER_CHUNK)
     save = SaveAt.of(every, time=observers.time, energies=observers.energies,
                      bed_height=observers.bed_height, rms_speed=observers.rms_speed)
-    program = DEMProgram.create(scene.system, params, dt)
+    programs = [DEMProgram.create(sc.system, p, dt) for sc, p in zip(beds.scenes, params)]
     # whole chunks (one compilation): the fall may run up to one chunk past deposition.time
     total = int(math.ceil(dep.time / dt / chunk_steps)) * chunk_steps
-    t0 = time.perf_counter() - progress.wall_seconds
-    series = {k: [v] for k, v in progress.series.items()}
+    t0 = time.perf_counter() - progress[0].wall_seconds
+    series = [{k: [v] for k, v in p.series.items()} for p in progress]
+    members.set_live([not p.settled for p in progress])
+    running = members.live_members()
+    if not running:
+        return
+    done0 = progress[running[0]].steps     # the members still falling have run alike
 
     with meter.phase("deposition", total=dep.time, unit="s") as bar:
         def record(report):
-            rec = report.records
-            e = rec["energies"]
-            new = dict(time=rec["time"], bed_height=rec["bed_height"],
-                       rms_speed=rec["rms_speed"],
-                       kinetic_energy=e["kinetic_translational"] + e["kinetic_rotational"],
-                       potential_energy=e["potential"], bond_elastic_energy=e["bond_elastic"])
-            for k, v in new.items():
-                series.setdefault(k, []).append(np.asarray(v))
-            progress.state = report.state
-            progress.steps = done0 + report.steps_done
-            progress.wall_seconds = time.perf_counter() - t0
-            progress.series = {k: np.concatenate(v) for k, v in series.items()}
-            bar.update(float(report.state.time), rms=_rms(report.state))
+            wall = time.perf_counter() - t0
+            for m in members.live_members():
+                rec = members.records(report.records, m)
+                e = rec["energies"]
+                new = dict(time=rec["time"], bed_height=rec["bed_height"],
+                           rms_speed=rec["rms_speed"],
+                           kinetic_energy=e["kinetic_translational"] + e["kinetic_rotational"],
+                           potential_energy=e["potential"], bond_elastic_energy=e["bond_elastic"])
+                for k, v in new.items():
+                    series[m].setdefault(k, []).append(np.asarray(v))
+                p = progress[m]
+                p.state = members.member(report.state, m)
+                p.steps = done0 + report.steps_done
+                p.series = {k: np.concatenate(v) for k, v in series[m].items()}
+            for p in progress:
+                p.wall_seconds = wall
+            live = [progress[m].state for m in members.live_members()]
+            if live:
+                bar.update(float(live[0].time), rms=max(_rms(s) for s in live))
 
         def stop(report):
-            H = _height(report.state)
-            settled = rule.settled(float(report.state.time), _rms(report.state), H,
-                                   progress.last_height)
-            progress.last_height = H
-            progress.settled = settled
+            for m in members.live_members():
+                p = progress[m]
+                H = _height(p.state)
+                p.settled = rules[m].settled(float(p.state.time), _rms(p.state), H,
+                                             p.last_height)
+                p.last_height = H
+                if p.settled:
+                    members.pause(m)         # frozen: it waits for the others
             on_chunk(progress)
-            return settled
+            return not members.live.any()
 
-        done0 = progress.steps
-        advance(program, progress.state, max(total - done0, 0), chunk=chunk_steps, save=save,
-                hooks=(record,), stop=stop, interrupt=interrupt, keep_records=False)
-    if not progress.settled:
-        meter.message(f"deposition: not settled after {dep.time:g} s (rms speed "
-                      f"{_rms(progress.state):.3g} m/s, settle_velocity {dep.settle_velocity:g}"
-                      " m/s): raise deposition.time")
+        state = members.stack([p.state for p in progress])
+        members.advance(programs, state, max(total - done0, 0), chunk=chunk_steps, save=save,
+                        hooks=(record,), stop=stop, interrupt=interrupt, keep_records=False)
+    for m, p in enumerate(progress):
+        if not p.settled and m not in members.failed:
+            meter.message(f"{beds.labels[m]}deposition: not settled after {dep.time:g} s (rms "
+                          f"speed {_rms(p.state):.3g} m/s, settle_velocity "
+                          f"{dep.settle_velocity:g} m/s): raise deposition.time")
 
 
-def _stiffen(progress: DepositionProgress, scene, dep, meter, interrupt, on_chunk) -> None:
-    target = float(max(scene.params.E_c, scene.params.E_b))
-    moduli = stiffening_moduli(min(dep.modulus, target), target) if dep.modulus else []
-    for k in range(max(progress.stage, 0), len(moduli)):
-        params = softened(scene.params, moduli[k])
-        dt = time_step(scene.cfg, params)
-        program = DEMProgram.create(scene.system, params, dt)
-        cycles = dep.quench_cycles * (2 if k == len(moduli) - 1 else 1)
-        state = progress.state
-        for _ in range(cycles):
+def _stiffen(progress: list, beds: Beds, dep, meter, interrupt, on_chunk) -> None:
+    members = beds.members
+    schedules = []
+    for sc in beds.scenes:
+        target = float(max(sc.params.E_c, sc.params.E_b))
+        schedules.append(stiffening_moduli(min(dep.modulus, target), target)
+                         if dep.modulus else [])
+    for k in range(max(progress[0].stage, 0), max(len(s) for s in schedules)):
+        # members whose schedule is done wait (frozen); the others take stage k together
+        staged = [k < len(s) and m not in members.failed for m, s in enumerate(schedules)]
+        params = [softened(sc.params, s[min(k, len(s) - 1)]) if s else sc.params
+                  for sc, s in zip(beds.scenes, schedules)]
+        if not any(staged):
+            continue
+        dt = min(time_step(sc.cfg, p) for sc, p, on in zip(beds.scenes, params, staged) if on)
+        programs = [DEMProgram.create(sc.system, p, dt) for sc, p in zip(beds.scenes, params)]
+        cycles = [dep.quench_cycles * (2 if k == len(s) - 1 else 1) if on else 0
+                  for s, on in zip(schedules, staged)]
+        for c in range(max(cycles)):
+            members.set_live([n > c for n in cycles])
+            state = members.stack([p.state for p in progress])
             sph = state.spheres
             state = state.replace(spheres=sph.replace(v=jnp.zeros_like(sph.v),
                                                       w=jnp.zeros_like(sph.w)))
-            state = advance(program, state, dep.quench_steps, chunk=dep.quench_steps,
-                            interrupt=None).state
-        progress.state, progress.stage = state, k + 1
-        progress.steps += cycles * dep.quench_steps
-        meter.message(f"deposition: stiffened to {moduli[k]:.3g} Pa (dt {dt:.3g} s), rms speed "
-                      f"{_rms(state):.3g} m/s")
+            state = members.advance(programs, state, dep.quench_steps, chunk=dep.quench_steps,
+                                    interrupt=None).state
+            for m in members.live_members():
+                progress[m].state = members.member(state, m)
+                progress[m].steps += dep.quench_steps
+        for m, p in enumerate(progress):
+            p.stage = k + 1
+            if staged[m]:
+                meter.message(f"{beds.labels[m]}deposition: stiffened to {schedules[m][k]:.3g} "
+                              f"Pa (dt {dt:.3g} s), rms speed {_rms(p.state):.3g} m/s")
         on_chunk(progress)
         if interrupt is not None:
             interrupt.raise_if_set()
+
+
+def deposit_beds(beds: Beds, dep, chunk_steps: int, *, meter, interrupt=None,
+                 progress: list | None = None,
+                 on_chunk: Callable[[list], None] = lambda p: None) -> list:
+    """Deposit every member's bed of ``beds`` (fall, then stiffening if softened).
+
+    The members run together (one program, ``beds.members``) at one DEM step, the
+    smallest of the members' own (the stiffest member's) at each stage; a member whose
+    bed has settled waits, frozen, until the others have. Returns one
+    :class:`DepositedBed` per member; ``progress`` and ``on_chunk`` take one
+    :class:`DepositionProgress` per member (see :func:`deposit_bed`).
+    """
+    if progress is None:
+        progress = [DepositionProgress(state=sc.state) for sc in beds.scenes]
+    if progress[0].stage < 0:
+        _fall(progress, beds, dep, chunk_steps, meter, interrupt, on_chunk)
+        for p in progress:
+            p.stage = 0
+        on_chunk(progress)
+    _stiffen(progress, beds, dep, meter, interrupt, on_chunk)
+    out = []
+    for sc, p in zip(beds.scenes, progress):
+        st = p.state
+        x = np.asarray(st.spheres.x)
+        Lx, _, Lz = sc.model.domain.lengths
+        H = _height(st)
+        eps = float(analysis.bed_porosity(x, float(sc.params.radius), Lx * Lz, H))
+        out.append(DepositedBed(state=st, bed_height=H, porosity=eps, settled=p.settled,
+                                time=float(p.series["time"][-1]) if p.series else 0.0,
+                                steps=p.steps, wall_seconds=p.wall_seconds,
+                                series=dict(p.series), rms_speed=_rms(st)))
+    return out
 
 
 def deposit_bed(scene, dep, chunk_steps: int, *, meter, interrupt=None,
@@ -247,22 +335,9 @@ def deposit_bed(scene, dep, chunk_steps: int, *, meter, interrupt=None,
       progress: where a resumed deposition stands (None: from the scene's state).
       on_chunk: called with the :class:`DepositionProgress` after every chunk/stage.
     """
-    if progress is None:
-        progress = DepositionProgress(state=scene.state)
-    if progress.stage < 0:
-        _fall(progress, scene, dep, chunk_steps, meter, interrupt, on_chunk)
-        progress.stage = 0
-        on_chunk(progress)
-    _stiffen(progress, scene, dep, meter, interrupt, on_chunk)
-    st = progress.state
-    x = np.asarray(st.spheres.x)
-    Lx, _, Lz = scene.model.domain.lengths
-    H = _height(st)
-    eps = float(analysis.bed_porosity(x, float(scene.params.radius), Lx * Lz, H))
-    return DepositedBed(state=st, bed_height=H, porosity=eps, settled=progress.settled,
-                        time=float(progress.series["time"][-1]) if progress.series else 0.0,
-                        steps=progress.steps, wall_seconds=progress.wall_seconds,
-                        series=dict(progress.series), rms_speed=_rms(st))
+    return deposit_beds(Beds.one(scene), dep, chunk_steps, meter=meter, interrupt=interrupt,
+                        progress=None if progress is None else [progress],
+                        on_chunk=lambda ps: on_chunk(ps[0]))[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -278,45 +353,75 @@ def static_attrs(cfg, scene) -> dict:
 
 
 class DepositionPhase:
-    """:func:`deposit_bed` inside a job: particle snapshots into ``recorder`` at the
+    """:func:`deposit_beds` inside a job: particle snapshots into the recorders at the
     ``output.snapshots`` cadence, and ``save(progress)`` (the job's checkpoint) every
-    ``output.checkpoint_interval`` and when interrupted."""
+    ``output.checkpoint_interval`` and when interrupted.
 
-    def __init__(self, job, scene, recorder, save: Callable[[DepositionProgress], None]):
-        self.job, self.scene, self.recorder, self.save = job, scene, recorder, save
+    Given a scene and a recorder, it deposits that one bed: ``save`` gets its
+    :class:`DepositionProgress` and :meth:`run` returns its :class:`DepositedBed`. Given
+    :class:`Beds` and one recorder per member, ``save`` and :meth:`run` take and give
+    lists, one entry per member.
+    """
+
+    def __init__(self, job, scene, recorder, save: Callable):
+        self.one = not isinstance(scene, Beds)
+        self.job, self.save_fn = job, save
+        self.beds = Beds.one(scene) if self.one else scene
+        self.recorders = [recorder] if self.one else list(recorder)
         cfg = job.cfg
         n = cfg.output.snapshots
         self.every = cfg.deposition.time / n if n else math.inf
         self.next_snapshot = 0.0
 
-    def _snapshot(self, state) -> None:
-        self.recorder.add_particle_snapshot(float(state.time), 0.0, "deposition", state,
-                                            self.scene.params)
+    @property
+    def recorder(self):
+        return self.recorders[0]
 
-    def on_chunk(self, progress: DepositionProgress) -> None:
-        t = float(progress.state.time)
-        if progress.stage < 0 and t >= self.next_snapshot - 1e-12:
-            self._snapshot(progress.state)
-            self.next_snapshot += self.every
+    @recorder.setter
+    def recorder(self, rec):
+        self.recorders = [rec]
+
+    def save(self, progress: list) -> None:
+        self.save_fn(progress[0] if self.one else progress)
+
+    def _snapshot(self, m: int, state) -> None:
+        self.recorders[m].add_particle_snapshot(float(state.time), 0.0, "deposition", state,
+                                                self.beds.scenes[m].params)
+
+    def on_chunk(self, progress: list) -> None:
+        if progress[0].stage < 0:
+            taken = False
+            for m, p in enumerate(progress):
+                if float(p.state.time) >= self.next_snapshot - 1e-12 \
+                        and m not in self.beds.members.failed:
+                    self._snapshot(m, p.state)
+                    taken = True
+            if taken:
+                self.next_snapshot += self.every
         if self.job.checkpointer.due():
             self.save(progress)
 
-    def run(self, progress: DepositionProgress | None = None) -> DepositedBed:
+    def run(self, progress=None):
         if progress is None:
-            progress = DepositionProgress(state=self.scene.state)
-            self._snapshot(progress.state)
+            progress = [DepositionProgress(state=sc.state) for sc in self.beds.scenes]
+            for m, p in enumerate(progress):
+                self._snapshot(m, p.state)
             self.next_snapshot = self.every
+        elif self.one:
+            progress = [progress]
         try:
-            bed = deposit_bed(self.scene, self.job.cfg.deposition, self.job.cfg.dem.chunk_steps,
-                              meter=self.job.ctx.meter, interrupt=self.job.ctx.interrupt,
-                              progress=progress, on_chunk=self.on_chunk)
+            beds = deposit_beds(self.beds, self.job.cfg.deposition, self.job.cfg.dem.chunk_steps,
+                                meter=self.job.ctx.meter, interrupt=self.job.ctx.interrupt,
+                                progress=progress, on_chunk=self.on_chunk)
         except Interrupted:
             self.save(progress)
             raise
-        self._snapshot(bed.state)
-        self.recorder.set_group("deposition", {k: np.asarray(v) for k, v in bed.series.items()},
-                                attrs=bed.summary())
-        return bed
+        for m, bed in enumerate(beds):
+            self._snapshot(m, bed.state)
+            self.recorders[m].set_group("deposition",
+                                        {k: np.asarray(v) for k, v in bed.series.items()},
+                                        attrs=bed.summary())
+        return beds[0] if self.one else beds
 
     def meta(self) -> dict:
         return dict(next_snapshot=self.next_snapshot)
@@ -335,41 +440,49 @@ class DepositionJob(Job):
     def applies(cfg) -> bool:
         return not cfg.gas.enabled
 
-    def _save(self, progress: DepositionProgress, phase, recorder) -> None:
-        self.checkpointer.save({"state": progress.state},
-                               dict(deposition=progress.meta(), phase=phase.meta(),
-                                    capacity=table_capacities(state=progress.state),
-                                    recorder=recorder.to_state_dict()))
+    def beds(self) -> Beds:
+        """The beds to deposit: this config's one scene (an ensemble: its members')."""
+        return Beds.one(build_scene(self.cfg))
+
+    def _save(self, progress: list, phase) -> None:
+        self.checkpointer.save({"state": [p.state for p in progress]},
+                               dict(deposition=[p.meta() for p in progress], phase=phase.meta(),
+                                    capacity=[dem.table_capacity(p.state) for p in progress],
+                                    recorders=[r.to_state_dict() for r in phase.recorders],
+                                    failed=member_failures(phase.beds.members)))
 
     def run(self) -> dict:
         t0 = time.perf_counter()
-        scene = build_scene(self.cfg)
-        recorder = ResultsRecorder()
-        recorder.set_attrs(static_attrs(self.cfg, scene))
-        phase = DepositionPhase(self, scene, recorder,
-                                lambda p: self._save(p, phase, recorder))
+        beds = self.beds()
+        recorders = [ResultsRecorder() for _ in beds.scenes]
+        for rec, sc in zip(recorders, beds.scenes):
+            rec.set_attrs(static_attrs(sc.cfg, sc))
+        phase = DepositionPhase(self, beds, recorders, lambda ps: self._save(ps, phase))
         progress = None
         if self.ctx.resume:
             def template(meta):
-                return {"state": dem.with_table_capacity(scene.state, *meta["capacity"]["state"])}
+                return {"state": [dem.with_table_capacity(sc.state, *cap)
+                                  for sc, cap in zip(beds.scenes, meta["capacity"])]}
             tree, meta = self.checkpointer.load(template)
-            progress = DepositionProgress.from_meta(tree["state"], meta["deposition"])
+            progress = [DepositionProgress.from_meta(st, m)
+                        for st, m in zip(tree["state"], meta["deposition"])]
             phase.restore(meta["phase"])
-            recorder = ResultsRecorder.from_state_dict(meta["recorder"])
-            phase.recorder = recorder
-        bed = phase.run(progress)
-        recorder.write(self.ctx.folder.results)
-        final = DepositionProgress(state=bed.state, stage=10 ** 6, settled=bed.settled,
-                                   steps=bed.steps, wall_seconds=bed.wall_seconds,
-                                   series=bed.series)
-        self._save(final, phase, recorder)
-        summary = dict(bed.summary(), n_fibres=scene.model.n_fibres,
-                       spheres_per_fibre=scene.model.n_per_fibre,
-                       sphere_diameter=2 * float(scene.params.radius), dt=scene.dt,
-                       sphere_steps_per_second=scene.model.n_spheres * bed.steps
-                       / max(bed.wall_seconds, 1e-9))
+            phase.recorders = [ResultsRecorder.from_state_dict(r) for r in meta["recorders"]]
+            restore_failures(beds.members, meta["failed"])
+        deposited = phase.run(progress)
+        self.write_results(phase.recorders)
+        final = [DepositionProgress(state=bed.state, stage=10 ** 6, settled=bed.settled,
+                                    steps=bed.steps, wall_seconds=bed.wall_seconds,
+                                    series=bed.series) for bed in deposited]
+        self._save(final, phase)
+        summaries = [dict(bed.summary(), n_fibres=sc.model.n_fibres,
+                          spheres_per_fibre=sc.model.n_per_fibre,
+                          sphere_diameter=2 * float(sc.params.radius), dt=sc.dt,
+                          sphere_steps_per_second=sc.model.n_spheres * bed.steps
+                          / max(bed.wall_seconds, 1e-9))
+                     for sc, bed in zip(beds.scenes, deposited)]
         if not self.ctx.quiet:
             from ..plots import summary_table
             print(summary_table(self.ctx.folder.results))
             print(f"wall time {time.perf_counter() - t0:.1f} s; wrote {self.ctx.folder.results}")
-        return summary
+        return self.summary(summaries)

@@ -33,13 +33,13 @@ from ..coupling.step import init_coupled
 from ..coupling.system import make_coupled_system
 from ..dem import system as dem
 from ..io.results import ResultsRecorder
-from ..runner import CoupledProgram, Interrupted, advance
+from ..runner import CoupledProgram, Interrupted, Single
 from ..scene.build import build_scene
 from ..scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,
                               gas_params_from_config, grid_from_config)
 from ..scene.sizes import sphere_diameter
-from .base import Job, as_arrays, table_capacities
-from .deposition import DepositedBed, DepositionPhase, DepositionProgress, static_attrs
+from .base import Job, as_arrays, member_failures, restore_failures
+from .deposition import Beds, DepositionPhase, DepositionProgress, static_attrs
 
 # A bed whose kinetic energy exceeds this many times N m_s g L_y has blown up (the whole
 # bed falling the full box height has 1 x).
@@ -50,17 +50,26 @@ SERIES = ("time", "U", "pressure_drop", "bed_height", "kinetic_energy", "potenti
 
 class FluidizationSetup:
     """Everything a sweep needs, built once from the config: the scene, the gas grid and
-    parameters, the two clocks (dt_gas = n_sub dt_dem), the coupled system."""
+    parameters, the two clocks (dt_gas = n_sub dt_dem), the coupled system.
 
-    def __init__(self, cfg):
+    ``scene`` (default: built from ``cfg``) and ``clocks`` = (dt_dem, n_sub) (default: the
+    config's own) are given by an ensemble, whose members share one pair of clocks.
+    """
+
+    def __init__(self, cfg, scene=None, clocks=None):
         self.cfg = cfg
-        self.scene = build_scene(cfg)
+        self.scene = build_scene(cfg) if scene is None else scene
         d = sphere_diameter(cfg)
         self.grid = grid_from_config(cfg, d)
         self.gas_params = gas_params_from_config(cfg)
         self.drag_params = drag_params_from_config(cfg)
-        self.dt_gas, self.n_sub = gas_dt_and_substeps(cfg, self.grid, self.gas_params,
-                                                      self.scene.dt)
+        if clocks is None:
+            self.dt_dem = self.scene.dt
+            self.dt_gas, self.n_sub = gas_dt_and_substeps(cfg, self.grid, self.gas_params,
+                                                          self.dt_dem)
+        else:
+            self.dt_dem, self.n_sub = clocks
+            self.dt_gas = self.n_sub * self.dt_dem
         self.csys = make_coupled_system(self.scene.system, self.grid, drag=cfg.drag.law,
                                         kernel=cfg.gas.kernel, n_sub=self.n_sub,
                                         frozen_bed=cfg.gas.frozen_bed)
@@ -96,38 +105,63 @@ class FluidizationSetup:
                           radius=float(self.scene.params.radius), box_height=self.Ly)
 
 
+def _samples_meta(samples: list) -> dict:
+    keys = [f.name for f in dataclasses.fields(Sample)]
+    return ({k: np.stack([np.asarray(getattr(s, k)) for s in samples]) for k in keys}
+            if samples else {})
+
+
+def _samples_from_meta(arrs: dict) -> list:
+    n = len(arrs["time"]) if arrs else 0
+    return [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i])) for k in arrs})
+            for i in range(n)]
+
+
 @dataclasses.dataclass
 class SweepProgress:
-    """Where a sweep stands (what a checkpoint stores besides the states)."""
+    """Where a sweep stands (what a checkpoint stores besides the states): the members go
+    through the velocities together; each has its own samples and rows."""
 
     k: int = 0                   # index of the current U
     chunks_done: int = 0         # chunks done in the current hold
     next_snapshot: float = 0.0   # simulated time of the next snapshot (s)
-    samples: list = dataclasses.field(default_factory=list)   # Samples of the current hold
-    rows: list = dataclasses.field(default_factory=list)      # finished summary rows
+    samples: list = dataclasses.field(default_factory=lambda: [[]])  # per member: this hold's
+    rows: list = dataclasses.field(default_factory=lambda: [[]])     # per member: finished rows
+
+    @staticmethod
+    def start(members: int, next_snapshot: float) -> "SweepProgress":
+        return SweepProgress(next_snapshot=next_snapshot, samples=[[] for _ in range(members)],
+                             rows=[[] for _ in range(members)])
 
     def meta(self) -> dict:
-        keys = [f.name for f in dataclasses.fields(Sample)]
-        samples = ({k: np.stack([np.asarray(getattr(s, k)) for s in self.samples]) for k in keys}
-                   if self.samples else {})
         return dict(k=self.k, chunks_done=self.chunks_done, next_snapshot=self.next_snapshot,
-                    samples=samples, rows=[{k: np.asarray(v) for k, v in r.items()}
-                                           for r in self.rows])
+                    samples=[_samples_meta(s) for s in self.samples],
+                    rows=[[{k: np.asarray(v) for k, v in r.items()} for r in rows]
+                          for rows in self.rows])
 
     @staticmethod
     def from_meta(meta: dict) -> "SweepProgress":
-        arrs = meta["samples"]
-        n = len(arrs["time"]) if arrs else 0
-        samples = [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i]))
-                             for k in arrs}) for i in range(n)]
-        rows = [{k: (v if np.ndim(v) else float(v)) for k, v in r.items()} for r in meta["rows"]]
+        rows = [[{k: (v if np.ndim(v) else float(v)) for k, v in r.items()} for r in member]
+                for member in meta["rows"]]
         return SweepProgress(k=int(meta["k"]), chunks_done=int(meta["chunks_done"]),
-                             next_snapshot=float(meta["next_snapshot"]), samples=samples,
-                             rows=rows)
+                             next_snapshot=float(meta["next_snapshot"]),
+                             samples=[_samples_from_meta(a) for a in meta["samples"]], rows=rows)
+
+
+def failed_row(like: dict, U: float) -> dict:
+    """A summary row of NaN (arrays of NaN) with the columns of ``like``: a member that
+    failed before the end of the hold."""
+    row = {k: (np.full(np.shape(v), np.nan) if np.ndim(v) else math.nan) for k, v in like.items()}
+    row["U"] = U
+    return row
 
 
 class FluidizationJob(Job):
-    """Deposition, then the velocity sweep (or a frozen bed's gas-only sweep)."""
+    """Deposition, then the velocity sweep (or a frozen bed's gas-only sweep).
+
+    Written for the members of a run: one here (:meth:`members`), several in the
+    ensemble job (fibrejax/experiments/ensemble.py), which runs them as one program.
+    """
 
     name = "fluidization"
 
@@ -135,66 +169,81 @@ class FluidizationJob(Job):
     def applies(cfg) -> bool:
         return cfg.gas.enabled
 
-    # -- checkpoints ---------------------------------------------------------------------------
-    def _save_deposition(self, progress: DepositionProgress) -> None:
-        self.checkpointer.save({"state": progress.state},
-                               dict(stage="deposition", deposition=progress.meta(),
-                                    phase=self.phase.meta(), recorder=self.recorder.to_state_dict(),
-                                    capacity=table_capacities(state=progress.state)))
+    def members(self):
+        """(setups, members, labels): one FluidizationSetup per member, what runs them
+        (fibrejax.runner.Single here), and the prefix of each member's messages."""
+        return [FluidizationSetup(self.cfg)], Single(), ("",)
 
-    def _save_sweep(self, deposited, state, prog: SweepProgress) -> None:
-        self.checkpointer.save({"deposited": deposited, "state": state},
+    # -- checkpoints ---------------------------------------------------------------------------
+    def _save_deposition(self, progress: list) -> None:
+        self.checkpointer.save({"state": [p.state for p in progress]},
+                               dict(stage="deposition", deposition=[p.meta() for p in progress],
+                                    phase=self.phase.meta(), failed=member_failures(self.runner),
+                                    recorders=[r.to_state_dict() for r in self.recorders],
+                                    capacity=[dem.table_capacity(p.state) for p in progress]))
+
+    def _save_sweep(self, deposited: list, states: list, prog: SweepProgress) -> None:
+        self.checkpointer.save({"deposited": deposited, "state": states},
                                dict(stage="sweep", sweep=prog.meta(), bed=self.bed_info,
-                                    recorder=self.recorder.to_state_dict(),
-                                    capacity=table_capacities(deposited=deposited,
-                                                              state=state.dem)))
+                                    failed=member_failures(self.runner),
+                                    recorders=[r.to_state_dict() for r in self.recorders],
+                                    capacity=dict(
+                                        deposited=[dem.table_capacity(d) for d in deposited],
+                                        state=[dem.table_capacity(s.dem) for s in states])))
 
     def _resume(self):
-        setup = self.setup
-        base = setup.scene.state
+        setups = self.setups
 
         def template(meta):
             cap = meta["capacity"]
             if meta["stage"] == "deposition":
-                return {"state": dem.with_table_capacity(base, *cap["state"])}
-            st = setup.start_state(dem.with_table_capacity(base, *cap["state"]),
-                                   setup.velocities[0])
-            return {"deposited": dem.with_table_capacity(base, *cap["deposited"]), "state": st}
+                return {"state": [dem.with_table_capacity(s.scene.state, *c)
+                                  for s, c in zip(setups, cap)]}
+            return {"deposited": [dem.with_table_capacity(s.scene.state, *c)
+                                  for s, c in zip(setups, cap["deposited"])],
+                    "state": [s.start_state(dem.with_table_capacity(s.scene.state, *c),
+                                            s.velocities[0])
+                              for s, c in zip(setups, cap["state"])]}
 
         tree, meta = self.checkpointer.load(template)
-        self.recorder = ResultsRecorder.from_state_dict(meta["recorder"])
-        self.phase.recorder = self.recorder
+        self.recorders = [ResultsRecorder.from_state_dict(r) for r in meta["recorders"]]
+        self.phase.recorders = self.recorders
+        restore_failures(self.runner, meta["failed"])
         return tree, meta
 
     # -- the run -------------------------------------------------------------------------------
     def run(self) -> dict:
         t_wall = time.perf_counter()
-        self.setup = setup = FluidizationSetup(self.cfg)
-        self.recorder = ResultsRecorder()
-        self.recorder.set_attrs(self._static_attrs())
-        self.phase = DepositionPhase(self, setup.scene, self.recorder, self._save_deposition)
-        dep_progress, state, prog = None, None, None
+        self.setups, self.runner, self.labels = self.members()
+        self.recorders = [ResultsRecorder() for _ in self.setups]
+        for m, rec in enumerate(self.recorders):
+            rec.set_attrs(self._static_attrs(m))
+        beds = Beds(scenes=[s.scene for s in self.setups], members=self.runner,
+                    labels=tuple(self.labels))
+        self.phase = DepositionPhase(self, beds, self.recorders, self._save_deposition)
+        dep_progress, states, prog = None, None, None
         if self.ctx.resume:
             tree, meta = self._resume()
             if meta["stage"] == "deposition":
-                dep_progress = DepositionProgress.from_meta(tree["state"], meta["deposition"])
+                dep_progress = [DepositionProgress.from_meta(st, m)
+                                for st, m in zip(tree["state"], meta["deposition"])]
                 self.phase.restore(meta["phase"])
             else:
-                deposited, state = tree["deposited"], tree["state"]
+                deposited, states = tree["deposited"], tree["state"]
                 prog = SweepProgress.from_meta(meta["sweep"])
                 self.bed_info = meta["bed"]
         if prog is None:
-            bed = self.phase.run(dep_progress)
-            deposited = bed.state
-            self.bed_info = dict(bed_height=bed.bed_height, porosity=bed.porosity,
-                                 settled=int(bed.settled))
-            state = setup.start_state(deposited, setup.velocities[0])
-            prog = SweepProgress(next_snapshot=float(state.time))
-            self._save_sweep(deposited, state, prog)          # the first good state
-        state, prog = self._sweep(deposited, state, prog)
-        summary = self._finish(prog)
-        self.recorder.write(self.ctx.folder.results)
-        self._save_sweep(deposited, state, prog)
+            beds_out = self.phase.run(dep_progress)
+            deposited = [b.state for b in beds_out]
+            self.bed_info = [dict(bed_height=b.bed_height, porosity=b.porosity,
+                                  settled=int(b.settled)) for b in beds_out]
+            states = [s.start_state(d, s.velocities[0]) for s, d in zip(self.setups, deposited)]
+            prog = SweepProgress.start(len(self.setups), float(states[0].time))
+            self._save_sweep(deposited, states, prog)          # the first good state
+        states, prog = self._sweep(deposited, states, prog)
+        summaries = [self._finish(m, prog) for m in range(len(self.setups))]
+        self.write_results(self.recorders)
+        self._save_sweep(deposited, states, prog)
         if not self.ctx.quiet:
             from ..plots import plot_all, summary_table
             pngs = plot_all(self.ctx.folder.results, self.ctx.folder.path)
@@ -202,72 +251,98 @@ class FluidizationJob(Job):
             print(f"wall time {time.perf_counter() - t_wall:.1f} s; wrote "
                   f"{self.ctx.folder.results}, results.xdmf and {len(pngs)} plots in "
                   f"{self.ctx.folder.path}")
-        return summary
+        return self.summary(summaries)
 
-    def _sweep(self, deposited, state, prog: SweepProgress):
-        setup, cfg = self.setup, self.cfg
-        n_chunks = len(setup.velocities) * setup.chunks_per_hold
+    def _sweep(self, deposited: list, states: list, prog: SweepProgress):
+        setups, cfg, runner = self.setups, self.cfg, self.runner
+        s0 = setups[0]
+        n_U = len(s0.velocities)
+        K = len(setups)
+        n_chunks = n_U * s0.chunks_per_hold
         with self.ctx.meter.phase("fluidization", total=n_chunks, unit="chunks") as bar:
-            while prog.k < len(setup.velocities):
-                U = setup.velocities[prog.k]
-                current = {"state": state}
+            while prog.k < n_U:
+                U = [s.velocities[prog.k] for s in setups]
+                runner.set_live([True] * K)            # failed members stay out
+                current = {"states": list(states)}
 
                 def after_chunk(report, U=U):
-                    current["state"] = report.state
-                    s = setup.sample(report.state, U)
-                    prog.samples.append(s)
-                    data = {k: np.array([getattr(s, k)]) for k in SERIES}
-                    data["fibre_height"] = np.asarray(s.fibre_height)[None, :]
-                    self.recorder.add_timeseries(data)
+                    snap = False
+                    for m in runner.live_members():
+                        st = runner.member(report.state, m)
+                        current["states"][m] = st
+                        s = setups[m].sample(st, U[m])
+                        prog.samples[m].append(s)
+                        data = {k: np.array([getattr(s, k)]) for k in SERIES}
+                        data["fibre_height"] = np.asarray(s.fibre_height)[None, :]
+                        self.recorders[m].add_timeseries(data)
+                        if s.time >= prog.next_snapshot - 1e-12:
+                            self._snapshot(m, st, U[m])
+                            snap = True
                     prog.chunks_done += 1
-                    if s.time >= prog.next_snapshot - 1e-12:
-                        self._snapshot(report.state, U)
+                    if snap:
                         prog.next_snapshot += cfg.output.snapshot_interval
-                    bar.update(prog.k * setup.chunks_per_hold + prog.chunks_done,
-                               U=U, dp=s.pressure_drop)
+                    last = prog.samples[runner.live_members()[0]][-1]
+                    bar.update(prog.k * s0.chunks_per_hold + prog.chunks_done,
+                               U=last.U, dp=last.pressure_drop)
                     if self.checkpointer.due():
-                        self._save_sweep(deposited, report.state, prog)
+                        self._save_sweep(deposited, current["states"], prog)
 
-                todo = (setup.chunks_per_hold - prog.chunks_done) * setup.steps_per_chunk
+                todo = (s0.chunks_per_hold - prog.chunks_done) * s0.steps_per_chunk
                 try:
-                    state = advance(setup.program(U), state, todo, chunk=setup.steps_per_chunk,
-                                    hooks=[after_chunk], interrupt=self.ctx.interrupt,
-                                    keep_records=False).state
+                    runner.advance([s.program(u) for s, u in zip(setups, U)],
+                                   runner.stack(states), todo, chunk=s0.steps_per_chunk,
+                                   hooks=[after_chunk], interrupt=self.ctx.interrupt,
+                                   keep_records=False)
                 except Interrupted:
-                    self._save_sweep(deposited, current["state"], prog)
+                    self._save_sweep(deposited, current["states"], prog)
                     self.ctx.say(f"interrupted; checkpoint saved to {self.checkpointer.path} "
                                  "(continue with --resume)")
                     raise
-                t_end = prog.samples[-1].time
-                row = summarize_window(prog.samples, t_end - cfg.protocol.average_time, t_end)
-                row["U"] = U
-                prog.rows.append(row)
-                prog.samples, prog.chunks_done = [], 0
+                states = current["states"]
+                self._end_hold(prog, U)
+                prog.samples, prog.chunks_done = [[] for _ in range(K)], 0
                 prog.k += 1
-                if prog.k < len(setup.velocities) and cfg.protocol.mode == "independent":
-                    state = setup.start_state(deposited, setup.velocities[prog.k])
-                self.recorder.set_summary(as_arrays(prog.rows))
-                self.recorder.write(self.ctx.folder.results)    # a stop loses no finished U
-                self._save_sweep(deposited, state, prog)
-        return state, prog
+                if prog.k < n_U and cfg.protocol.mode == "independent":
+                    states = [s.start_state(d, s.velocities[prog.k])
+                              for s, d in zip(setups, deposited)]
+                for rec, rows in zip(self.recorders, prog.rows):
+                    rec.set_summary(as_arrays(rows))
+                self.write_results(self.recorders)    # a stop loses no finished U
+                self._save_sweep(deposited, states, prog)
+        return states, prog
 
-    def _snapshot(self, state, U) -> None:
-        sc = self.setup.scene
-        self.recorder.add_particle_snapshot(float(state.time), U, "fluidization", state.dem,
-                                            sc.params, gas_force=np.asarray(state.gas_force))
-        self.recorder.add_gas_snapshot(float(state.time), U, np.asarray(state.eps_c), state.gas,
-                                       self.setup.grid)
+    def _end_hold(self, prog: SweepProgress, U: list) -> None:
+        """Each member's summary row of the hold just finished (NaN for a failed member)."""
+        avg = self.cfg.protocol.average_time
+        rows = {}
+        for m, samples in enumerate(prog.samples):
+            if m not in self.runner.failed:
+                t_end = samples[-1].time
+                rows[m] = dict(summarize_window(samples, t_end - avg, t_end), U=U[m])
+        like = next(iter(rows.values()))
+        for m in range(len(prog.rows)):
+            prog.rows[m].append(rows.get(m) or failed_row(like, U[m]))
 
-    def _static_attrs(self) -> dict:
-        s, cfg = self.setup, self.cfg
+    def _snapshot(self, m: int, state, U) -> None:
+        s = self.setups[m]
+        self.recorders[m].add_particle_snapshot(float(state.time), U, "fluidization", state.dem,
+                                                s.scene.params,
+                                                gas_force=np.asarray(state.gas_force))
+        self.recorders[m].add_gas_snapshot(float(state.time), U, np.asarray(state.eps_c),
+                                           state.gas, s.grid)
+
+    def _static_attrs(self, m: int) -> dict:
+        s = self.setups[m]
+        cfg = s.cfg
         return dict(static_attrs(cfg, s.scene), rho_g=cfg.gas.rho_g, mu_g=cfg.gas.mu_g,
-                    dt_gas=s.dt_gas, n_sub=s.n_sub, grid_cells=np.asarray(s.grid.shape),
-                    gas_head=s.gas_head)
+                    dt_dem=s.dt_dem, dt_gas=s.dt_gas, n_sub=s.n_sub,
+                    grid_cells=np.asarray(s.grid.shape), gas_head=s.gas_head)
 
-    def _finish(self, prog: SweepProgress) -> dict:
-        """Summary over the sweep: U_mf, plateau, dP*, H/H_mf, Ergun line, warnings."""
-        s, cfg, rec = self.setup, self.cfg, self.recorder
-        summ = as_arrays(prog.rows)
+    def _finish(self, m: int, prog: SweepProgress) -> dict:
+        """Member m's summary over the sweep: U_mf, plateau, dP*, H/H_mf, Ergun line, warnings."""
+        s, rec = self.setups[m], self.recorders[m]
+        cfg = s.cfg
+        summ = as_arrays(prog.rows[m])
         U, dp = summ["U"], summ["pressure_drop"]
         Lx, Ly, Lz = s.scene.model.domain.lengths
         n_s = s.scene.model.n_spheres
@@ -275,20 +350,21 @@ class FluidizationJob(Job):
                                                rho_f=cfg.material.rho))
         U_mf, plateau, method = find_umf(U, dp, W)
         d = sphere_diameter(cfg)
-        eps0, H0 = self.bed_info["porosity"], self.bed_info["bed_height"]
+        eps0, H0 = self.bed_info[m]["porosity"], self.bed_info[m]["bed_height"]
         ergun = packed_bed_ergun(U, eps0, H0, d, s.scene.model.n_per_fibre, cfg.gas.rho_g,
                                  cfg.gas.mu_g)
         cols, H_mf = sweep_columns(summ, U_mf=U_mf, plateau=plateau, n_spheres=n_s,
                                    sphere_diameter=d, area_xz=Lx * Lz, ergun=ergun)
         summ.update(cols)
         rec.set_summary(summ)
-        rec.set_group("forces", {"Fgf_over_Gf": np.stack([r["fgf_per_fibre"] for r in prog.rows])})
+        rec.set_group("forces", {"Fgf_over_Gf": np.stack([r["fgf_per_fibre"]
+                                                          for r in prog.rows[m]])})
         rec.set_group("orientation", {
-            "theta_pdf": np.stack([r["theta_pdf"] for r in prog.rows]),
+            "theta_pdf": np.stack([r["theta_pdf"] for r in prog.rows[m]]),
             "theta_edges": np.linspace(0.0, 90.0, THETA_BINS + 1)})
         warnings = outlet_warnings(U, summ["outlet_fraction"], summ["bed_height"], Ly)
         for w in warnings:
-            self.ctx.say(f"warning: {w}")
+            self.ctx.say(f"{self.labels[m]}warning: {w}")
         rec.set_attrs(dict(U_mf=U_mf, U_mf_method=method, dP_plateau=plateau, H_mf=H_mf,
                            bed_weight_per_area=W, porosity_initial=eps0,
                            warnings="\n".join(warnings)))
