@@ -1,5 +1,9 @@
 """Command line: ``fibrejax run CONFIG [--out DIR] [--set key=value ...] [--resume | --overwrite]``.
 
+``fibrejax sweep CONFIG --vary KEY=v1,v2,... [--out DIR] [--set ...] [--resume | --overwrite]``
+runs the members (the config with KEY at each value) as one batched program (the ensemble
+job, docs/ensembles.md); ``fibrejax analyze`` and ``fibrejax plot`` read either file.
+
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
 a time step above the limit, a scene larger than the memory, a folder that holds a
 run) prints one line, ``fibrejax: config error: <key>: <message>``, naming the key and
@@ -20,14 +24,64 @@ from .errors import ConfigError, SimulationError
 
 def cmd_run(args) -> int:
     from . import config as config_mod
+    return _run(config_mod.load(args.config, args.set or []), args)
+
+
+def parse_vary(text: str) -> tuple[str, list[float]]:
+    """``KEY=v1,v2,...`` -> (KEY, [v1, v2, ...]); the key must be one an ensemble can vary."""
+    import tomllib
+
+    from .config.schema import ensemble_key_problem
+    if "=" not in text:
+        raise ConfigError("--vary", f"expected KEY=v1,v2,..., got {text!r}")
+    key, _, rest = (t.strip() for t in text.partition("="))
+    if not key or "." not in key:
+        raise ConfigError("--vary", f"expected section.key=v1,v2,..., got {text!r}")
+    problem = ensemble_key_problem(key)
+    if problem:
+        raise ConfigError(key, problem)
+    values = []
+    for item in (v.strip() for v in rest.split(",")):
+        try:
+            v = tomllib.loads(f"v = {item}")["v"]
+        except tomllib.TOMLDecodeError:
+            v = None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError("--vary", f"the values of {key} must be numbers separated by "
+                                        f"commas, got {item!r}")
+        values.append(v)
+    return key, values
+
+
+def cmd_sweep(args) -> int:
+    from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
+    if args.vary:
+        if len(args.vary) > 1:
+            raise ConfigError("--vary", "one key per sweep (give --vary once)")
+        key, values = parse_vary(args.vary[0])
+        cfg = config_mod.replace_keys(cfg, {"ensemble.vary": key, "ensemble.values": values})
+    elif not cfg.ensemble.vary:
+        raise ConfigError("--vary", "give --vary KEY=v1,v2,... (or an [ensemble] section with "
+                                    "vary and values in the config)")
+    cfg = config_mod.replace(cfg, "scene.job", "ensemble")
+    return _run(cfg, args, members=len(cfg.ensemble.values))
+
+
+def _run(cfg, args, members: int = 1) -> int:
+    from . import config as config_mod
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
-    check_memory(cfg)  # before the engine is imported: a scene too big is refused at once
+    check_memory(cfg, members)  # before the engine is imported: a scene too big is refused at once
     from .precision import set_precision
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
-    check_scene(cfg)  # every static check before anything is written
+    if members > 1 or cfg.ensemble.vary:
+        from .experiments.ensemble import member_configs
+        for member in member_configs(cfg):
+            check_scene(member)
+    else:
+        check_scene(cfg)  # every static check before anything is written
     from .experiments import RunFolder, run_job
     RunFolder(out).check(resume=args.resume, overwrite=args.overwrite)
     from .progress import TqdmMeter
@@ -83,6 +137,19 @@ def main(argv=None) -> int:
                    help="continue a stopped run from DIR/checkpoint.h5")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the run in DIR (its results, checkpoint and plots)")
+    w = sub.add_parser("sweep", help="run the members of a sweep (KEY at each value) as one "
+                                     "batched program (the ensemble job)")
+    w.add_argument("config")
+    w.add_argument("--vary", action="append", metavar="SECTION.KEY=V1,V2,...",
+                   help="the traced key varied over the members and its values (default: the "
+                        "config's [ensemble] section)")
+    w.add_argument("--out", default=None, help="output directory (default runs/<scene.name>)")
+    w.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a config key (repeatable)")
+    w.add_argument("--resume", action="store_true",
+                   help="continue a stopped sweep from DIR/checkpoint.h5")
+    w.add_argument("--overwrite", action="store_true",
+                   help="replace the run in DIR (its results, checkpoint and plots)")
     a = sub.add_parser("analyze", help="print the summary table of a results.h5")
     a.add_argument("results")
     pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")
@@ -92,6 +159,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "run":
             return cmd_run(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         if args.command == "analyze":
             return cmd_analyze(args)
         if args.command == "plot":

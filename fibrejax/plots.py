@@ -14,6 +14,11 @@ Figures follow the seed paper's:
   fraction of fibres with theta in [0, 45] deg (fig 8c, d);
 * :func:`plot_mixing`: mean mixing rate of eq 4.2 against U / U_mf (figs 14b, 21b).
 
+An ensemble's file (``/members``, docs/ensembles.md) is drawn the way the paper's
+flexibility figures compare cases 10-16: one curve per member, labelled with its value of
+the varied key (:func:`plot_ensemble`: dP*-U, H/H_mf-U/U_mf, the fraction of vertical
+fibres, R_mix and S_mean against U/U_mf, and U_mf against the varied value).
+
 Figures are drawn with matplotlib's object-oriented API on an Agg canvas, so no
 window opens and the global pyplot backend of the caller is left alone.
 """
@@ -317,10 +322,13 @@ def plot_all(h5_path: str, out_dir: str) -> list[str]:
 
     A sweep: pressure_drop.png, bed_expansion.png, orientation.png (left out when the
     file has no orientation pdf: no /orientation group, or an all-NaN pdf, a bed of
-    spheres) and mixing.png. A dry deposition: deposition.png.
+    spheres) and mixing.png. A dry deposition: deposition.png. An ensemble: the
+    overlays of :func:`plot_ensemble`.
     """
     res = load_results(h5_path)
     os.makedirs(out_dir, exist_ok=True)
+    if "members" in res:
+        return plot_ensemble(res, out_dir)
     if not _summary(res) and "bed_height" in (res.get("deposition") or {}):
         return [plot_deposition(res, os.path.join(out_dir, "deposition.png"))]
     paths = [plot_pressure_drop(res, os.path.join(out_dir, "pressure_drop.png")),
@@ -328,6 +336,132 @@ def plot_all(h5_path: str, out_dir: str) -> list[str]:
     if _has_orientation(res):
         paths.append(plot_orientation(res, os.path.join(out_dir, "orientation.png")))
     paths.append(plot_mixing(res, os.path.join(out_dir, "mixing.png")))
+    return paths
+
+
+# --------------------------------------------------------------------------- ensembles
+
+def member_labels(res: dict) -> list[str]:
+    """``KEY = value unit`` of every member of an ensemble's results."""
+    ens = res.get("ensemble") or {}
+    key = str(ens.get("attrs", {}).get("vary", "value"))
+    unit = (res.get("units") or {}).get("ensemble/values", "")
+    unit = "" if unit in ("", "1", None) else f" {unit}"
+    short = key.split(".")[-1]
+    return [f"{short} = {float(v):.3g}{unit}" for v in np.atleast_1d(ens.get("values", []))]
+
+
+def _member_axis(member: dict):
+    """x values of a member over U / U_mf (or U where its U_mf was not found)."""
+    U_mf = _float_attr(member, "U_mf")
+    U = _col(member, "U")
+    return (U / U_mf, True) if math.isfinite(U_mf) and U_mf > 0 else (U, False)
+
+
+def _overlay(res: dict, path: str, what: str, column: str, ylabel: str, scaled_x: bool,
+             scale: float = 1.0, ylim=None) -> str:
+    members = res["members"]
+    labels = member_labels(res)
+    failed = np.atleast_1d((res.get("ensemble") or {}).get("failed", np.zeros(len(members))))
+    import matplotlib as mpl
+
+    cmap = mpl.colormaps["viridis"]
+    fig, (ax,) = _figure()
+    all_scaled = True
+    for k, member in enumerate(members):
+        if not _summary(member) or column not in member["summary"]:
+            continue
+        if scaled_x:
+            x, ok = _member_axis(member)
+            all_scaled &= ok
+        else:
+            x = _col(member, "U")
+        y = _col(member, column) * scale
+        label = labels[k] if k < len(labels) else f"member {k}"
+        if k < len(failed) and failed[k]:
+            label += " (failed)"
+        ax.plot(x, y, "o-", ms=4, lw=1.2, color=cmap(k / max(len(members) - 1, 1)), label=label)
+    if scaled_x:
+        ax.set_xlabel(r"$U/U_{mf}$" if all_scaled else r"$U/U_{mf}$ (U in m/s where $U_{mf}$ "
+                      "was not found)")
+        if all_scaled:
+            ax.axvline(1.0, color="0.5", lw=0.8, ls="--")
+    else:
+        ax.set_xlabel(r"superficial gas velocity $U$ (m/s)")
+    ax.set_ylabel(ylabel)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(_title(res, what))
+    return _save(fig, path)
+
+
+def plot_umf(res: dict, path: str) -> str:
+    """U_mf and the plateau pressure drop of every member against its value of the varied
+    key (log axis for a key spanning more than a decade)."""
+    ens = res["ensemble"]
+    v = np.asarray(ens["values"], float)
+    key = str(ens.get("attrs", {}).get("vary", "value"))
+    unit = (res.get("units") or {}).get("ensemble/values", "")
+    fig, (a, b) = _figure(2, width=9.6, height=4.0)
+    for ax, name, lab in ((a, "U_mf", r"$U_{mf}$ (m/s)"), (b, "dP_plateau", "plateau dP (Pa)")):
+        ax.plot(v, np.asarray(ens[name], float), "o-", color="C0")
+        if np.all(v > 0) and v.max() > 10 * v.min():
+            ax.set_xscale("log")
+        ax.set_xlabel(f"{key} ({unit})" if unit not in ("", "1") else key)
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    fig.suptitle(_title(res, "minimum fluidization per member"))
+    return _save(fig, path)
+
+
+def plot_ensemble_deposition(res: dict, path: str) -> str:
+    """Kinetic energy and bed height against time during every member's deposition."""
+    fig, (a, b) = _figure(2, width=9.6, height=4.0)
+    for k, (member, label) in enumerate(zip(res["members"], member_labels(res))):
+        dep = member.get("deposition") or {}
+        if "time" not in dep:
+            continue
+        t = np.asarray(dep["time"], float)
+        a.semilogy(t, np.maximum(np.asarray(dep["kinetic_energy"], float), 1e-300), label=label)
+        b.plot(t, 1e3 * np.asarray(dep["bed_height"], float), label=label)
+    a.set_xlabel("t (s)")
+    a.set_ylabel("kinetic energy (J)")
+    b.set_xlabel("t (s)")
+    b.set_ylabel("bed height, eq 4.1 (mm)")
+    b.legend(fontsize=8)
+    fig.suptitle(_title(res, "deposition of every member"))
+    return _save(fig, path)
+
+
+def plot_ensemble(res: dict, out_dir: str) -> list[str]:
+    """The overlays of an ensemble's results (one curve per member); returns the paths.
+
+    A sweep: pressure_drop.png (dP* against U, fig 16a), bed_expansion.png (H/H_mf
+    against U/U_mf, fig 20), orientation.png (fraction of fibres with theta in [0, 45]
+    deg, figs 17-18), mixing.png (R_mix, fig 21b), deformation.png (S_mean, eq 5.2,
+    fig 19) and umf.png (U_mf and the plateau against the varied value, fig 16b). A dry
+    ensemble: deposition.png.
+    """
+    members = res["members"]
+    if not any(_summary(m) for m in members):
+        return [plot_ensemble_deposition(res, os.path.join(out_dir, "deposition.png"))]
+    j = lambda name: os.path.join(out_dir, name)
+    paths = [
+        _overlay(res, j("pressure_drop.png"), "pressure drop", "dP_star",
+                 r"$\Delta P^* = \Delta P / \Delta P_{plateau}$", False),
+        _overlay(res, j("bed_expansion.png"), "bed expansion", "H_over_Hmf",
+                 r"bed expansion $H/H_{mf}$", True),
+        _overlay(res, j("orientation.png"), "vertically aligned fibres", "vertical_fraction",
+                 r"fraction with $0 \leq \theta \leq 45°$", True, ylim=(0.0, 1.0)),
+        _overlay(res, j("mixing.png"), "solids mixing rate", "mixing_rate",
+                 r"mean mixing rate $R_{mix}$ (%/s, eq 4.2)", True),
+        _overlay(res, j("deformation.png"), "fibre deformation", "S_mean",
+                 r"mean deformation $S_{mean}$ (eq 5.2)", True),
+    ]
+    if "U_mf" in (res.get("ensemble") or {}):
+        paths.append(plot_umf(res, j("umf.png")))
     return paths
 
 
@@ -406,6 +540,40 @@ def format_summary_table(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def format_ensemble_table(res: dict) -> str:
+    """The text of :func:`summary_table` for an ensemble's results: what the members
+    share, one line per member (value, U_mf, plateau, H_mf, failed or not), then each
+    member's own table."""
+    ens = res.get("ensemble") or {}
+    attrs = res.get("attrs") or {}
+    key = str(ens.get("attrs", {}).get("vary", attrs.get("ensemble_vary", "")))
+    labels = member_labels(res)
+    lines = []
+    name = scene_name(res)
+    lines.append(f"ensemble{' ' + name if name else ''}: {len(res['members'])} members "
+                 f"varying {key}")
+    if attrs.get("clocks"):
+        lines.append(str(attrs["clocks"]))
+    failed = np.atleast_1d(ens.get("failed", np.zeros(len(res["members"]))))
+    col = lambda n: np.atleast_1d(ens.get(n, np.full(len(res["members"]), math.nan)))
+    lines.append("  member  " + "value".rjust(18) + "  U_mf (m/s)  plateau (Pa)  H_mf (mm)  status")
+    for k, label in enumerate(labels):
+        status = "FAILED" if k < len(failed) and failed[k] else "ok"
+        lines.append(f"  {k:6d}  {label.split('= ', 1)[-1]:>18}  {_num(float(col('U_mf')[k])):>10}"
+                     f"  {_num(float(col('dP_plateau')[k])):>12}"
+                     f"  {_num(1e3 * float(col('H_mf')[k])):>9}  {status}")
+    for w in str(ens.get("attrs", {}).get("failures", "") or "").splitlines():
+        lines.append(f"failed: {w}")
+    for k, member in enumerate(res["members"]):
+        lines.append("")
+        lines.append(f"member {k}: {labels[k] if k < len(labels) else ''}")
+        try:
+            lines.append(format_summary_table(member).rstrip("\n"))
+        except ValueError as e:
+            lines.append(f"  ({e})")
+    return "\n".join(lines) + "\n"
+
+
 def summary_table(h5_path: str) -> str:
     """What ``fibrejax analyze`` prints of a results.h5 of any job, finished or partial.
 
@@ -413,13 +581,16 @@ def summary_table(h5_path: str) -> str:
     header lines: U_mf (and how it was found), the plateau pressure drop, the bed
     weight per area, H_mf and the initial porosity. One row per U: U (m/s),
     dP (Pa), dP*, H (mm, eq 4.1), H/H_mf, fraction of fibres with theta in
-    [0, 45] deg, mixing rate (%/s, eq 4.2), S_mean (eqs 5.1-5.2); window means,
+    [0, 45] deg, mixing rate (%/s, eq 4.2), S_mean (eqs 5.2); window means,
     4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
-    A partial sweep (a stopped run) shows its finished velocities and says so.
+    A partial sweep (a stopped run) shows its finished velocities and says so. An
+    ensemble's file: :func:`format_ensemble_table`.
     """
-    return format_summary_table(load_results(h5_path))
+    res = load_results(h5_path)
+    return format_ensemble_table(res) if "members" in res else format_summary_table(res)
 
 
 __all__ = ["load_results", "scene_name", "plot_pressure_drop", "plot_bed_expansion",
            "plot_orientation", "plot_mixing", "plot_deposition", "plot_all", "format_summary_table",
-           "summary_table", "SUMMARY_KEYS", "TABLE_COLUMNS"]
+           "summary_table", "SUMMARY_KEYS", "TABLE_COLUMNS", "plot_ensemble", "plot_umf",
+           "plot_ensemble_deposition", "member_labels", "format_ensemble_table"]

@@ -14,18 +14,19 @@ the command line prints it and exits with status 2. The key tables of
 (``python -m fibrejax.config.docs``).
 """
 from ..errors import ConfigError
-from .build import from_dict, parse_override, replace, to_dict
+from .build import from_dict, parse_override, replace, replace_keys, to_dict
 from .fields import Meta, Section, setting
 from .paths import output_dir
-from .schema import (SECTIONS, Config, DemSection, DepositionSection, DomainSection,
-                     DragSection, FibresSection, FidelitySection, GasSection, GridSection,
-                     MaterialSection, OutputSection, ProtocolSection, SceneSection)
+from .schema import (ENSEMBLE_KEYS, SECTIONS, Config, DemSection, DepositionSection,
+                     DomainSection, DragSection, EnsembleSection, FibresSection,
+                     FidelitySection, GasSection, GridSection, MaterialSection, OutputSection,
+                     ProtocolSection, SceneSection)
 from .tomlfile import load, loads, to_toml
 
 __all__ = [
     "ConfigError", "Config", "SECTIONS", "Meta", "Section", "setting", "load", "loads",
-    "from_dict", "to_dict", "to_toml", "replace", "parse_override", "output_dir",
+    "from_dict", "to_dict", "to_toml", "replace", "replace_keys", "parse_override", "output_dir",
     "SceneSection", "FibresSection", "MaterialSection", "DomainSection", "DemSection",
     "DepositionSection", "GasSection", "DragSection", "GridSection", "ProtocolSection",
-    "FidelitySection", "OutputSection",
+    "FidelitySection", "OutputSection", "EnsembleSection", "ENSEMBLE_KEYS",
 ]

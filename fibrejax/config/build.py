@@ -67,8 +67,15 @@ def set_key(raw: dict, key: str, value) -> None:
 
 def replace(cfg: Config, key: str, value) -> Config:
     """A copy of ``cfg`` with ``key`` ("section.key") set to ``value``, validated."""
+    return replace_keys(cfg, {key: value})
+
+
+def replace_keys(cfg: Config, values: dict) -> Config:
+    """A copy of ``cfg`` with every ``key: value`` of ``values`` set, validated together
+    (for keys that are checked together, e.g. ``ensemble.vary`` and ``ensemble.values``)."""
     raw = to_dict(cfg)
-    set_key(raw, key, value)
+    for key, value in values.items():
+        set_key(raw, key, value)
     return from_dict(raw)
 
 

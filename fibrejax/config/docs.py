@@ -54,7 +54,8 @@ def allowed(kind: str, meta: Meta) -> str:
         c = meta.allowed_choices()
         return " / ".join(f'`"{x}"`' for x in c) if c else "any text"
     if kind == "list":
-        count = str(meta.length) if meta.length else "one or more"
+        count = (str(meta.length) if meta.length else "one or more" if meta.length is None
+                 else "any number of")
         return f"{count} entries in {interval(meta)}"
     if kind == "table":
         return "numbers named by the law's constants"

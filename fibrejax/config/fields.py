@@ -34,7 +34,8 @@ class Meta:
       doc: one line for the documentation.
       choices: allowed strings: a tuple, or a zero-argument callable evaluated
         when a value is checked (so registries filled later are seen).
-      length: required number of list entries (None: one or more).
+      length: required number of list entries (None: one or more; 0: any number, none
+        included).
       rule: extra check of the normalised value: returns a message or None.
     """
 
@@ -160,7 +161,8 @@ def _list(entry_kind: str, entry_ok: Callable[[Any], bool], convert):
     def coerce(key: str, meta: Meta, v):
         count = f"{meta.length} " if meta.length else ""
         unit = f" ({meta.unit})" if meta.unit else ""
-        if not isinstance(v, (list, tuple)) or not v or (meta.length and len(v) != meta.length) \
+        if not isinstance(v, (list, tuple)) or (not v and meta.length != 0) \
+                or (meta.length and len(v) != meta.length) \
                 or not all(entry_ok(x) for x in v):
             shown = list(v) if isinstance(v, tuple) else v
             raise ConfigError(key, f"must be a list of {count}{entry_kind}{unit}, got {shown!r}")

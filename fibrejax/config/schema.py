@@ -235,6 +235,50 @@ class OutputSection(Section):
                                            "checkpoints (`--resume` continues from the last)")
 
 
+ENSEMBLE_KEYS = ("material.rho", "material.E_c", "material.nu_c", "material.zeta", "material.mu",
+                 "material.mu_wall", "material.beta_c", "material.E_b", "material.beta_b",
+                 "domain.gravity", "gas.rho_g", "gas.mu_g", "protocol.velocities", "scene.seed")
+"""Keys an ensemble may vary (besides ``drag.constants.<name>``): the traced parameters
+(DEMParams, GasParams, the inlet velocity) and the insertion seed (the initial state).
+Everything else fixes the compiled program or the shapes, which the members share."""
+
+
+def ensemble_key_problem(key: str) -> str | None:
+    """Why ``key`` cannot be an ensemble's ``vary`` (None if it can)."""
+    if key and key not in ENSEMBLE_KEYS and not key.startswith("drag.constants."):
+        return (f"not a traced parameter an ensemble can vary; allowed: "
+                f"{', '.join(ENSEMBLE_KEYS)}, drag.constants.<name>")
+    return None
+
+
+def _ensemble_key(key: str):
+    problem = ensemble_key_problem(key)
+    return f"{key!r}: {problem}" if problem else None
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleSection(Section):
+    NAME: ClassVar[str] = "ensemble"
+    vary: str = setting("", rule=_ensemble_key,
+                        doc="the key that differs between the members of an ensemble "
+                        "(`fibrejax sweep`, job `ensemble`): a [material] key, "
+                        "`domain.gravity`, `gas.rho_g`, `gas.mu_g`, `drag.constants.<name>`, "
+                        "`protocol.velocities` (one U per member: independent runs) or "
+                        "`scene.seed` (the initial state); \"\" = no ensemble")
+    values: tuple[float, ...] = setting((), length=0,
+                                        doc="its value in each member, one member per entry, "
+                                        "in the key's own unit and range")
+    devices: int = setting(0, lo=0, doc="devices the members are spread over (the member "
+                           "axis sharded with jax.sharding); 0 = every device")
+
+    def check(self) -> None:
+        if self.vary and not self.values:
+            raise ConfigError("ensemble.values", f"give the values of {self.vary} in the "
+                              "members (one per member)")
+        if self.values and not self.vary:
+            raise ConfigError("ensemble.vary", "name the key the values are for")
+
+
 def _section(cls):
     return dataclasses.field(default_factory=cls)
 
@@ -255,6 +299,7 @@ class Config:
     protocol: ProtocolSection = _section(ProtocolSection)
     fidelity: FidelitySection = _section(FidelitySection)
     output: OutputSection = _section(OutputSection)
+    ensemble: EnsembleSection = _section(EnsembleSection)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -269,4 +314,4 @@ SECTIONS: dict[str, type[Section]] = {f.name: f.type for f in dataclasses.fields
 MOVED = {"material.nu": "material.nu_c", "gas.drag": "drag.law"}
 """Keys of earlier versions and where they live now (named in the unknown-key message)."""
 
-__all__ = ["Config", "SECTIONS", "MOVED", "INF"] + [c.__name__ for c in SECTIONS.values()]
+__all__ = ["Config", "SECTIONS", "MOVED", "INF", "ENSEMBLE_KEYS"] + [c.__name__ for c in SECTIONS.values()]

@@ -1,4 +1,4 @@
-"""The jobs a user runs, above the engine: deposition, fluidization, fixed bed, ...
+"""The jobs a user runs, above the engine: deposition, fluidization, ensembles, fixed bed, ...
 
 :data:`JOBS` is the registry of jobs (``scene.job``); :func:`run_job` runs the job a
 config asks for in an output folder. A new job is a :class:`~fibrejax.experiments.base.Job`
@@ -10,8 +10,10 @@ from .base import Job, JobContext, RunFolder
 JOBS: Registry = Registry("job")
 
 from .deposition import DepositionJob  # noqa: E402
+from .ensemble import EnsembleJob  # noqa: E402
 from .fluidization import FluidizationJob  # noqa: E402
 
+JOBS.register(EnsembleJob.name, EnsembleJob)       # first: "auto" picks it for an [ensemble]
 JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 

@@ -48,13 +48,17 @@ DATASET_UNITS = {
     "gas": dict(porosity="1", pressure="Pa", velocity="m/s"),
     "orientation": dict(theta_pdf="1/deg", theta_edges="deg"),
     "forces": dict(Fgf_over_Gf="1"),
+    # an ensemble's file (fibrejax.io.results.write_ensemble): one entry per member;
+    # `values` takes the unit of the varied key (given by the writer)
+    "ensemble": dict(failed="1", dt_dem_own="s", U_mf="m/s", dP_plateau="Pa", H_mf="m"),
 }
 ATTR_UNITS = {
     "/": dict(
         box="m", gravity="m/s^2", U_mf="m/s", dP_plateau="Pa", H_mf="m",
         bed_weight_per_area="Pa", porosity_initial="1", sphere_diameter="m", n_fibres="1",
         spheres_per_fibre="1", rho_g="kg/m^3", mu_g="Pa s", rho_f="kg/m^3", gas_head="Pa",
-        dt_dem="s", dt_gas="s", n_sub="1", grid_cells="1"),
+        dt_dem="s", dt_gas="s", n_sub="1", grid_cells="1", n_members="1",
+        dt_dem_member="1", devices="1", lanes="1"),
     "deposition": dict(porosity="1", bed_height="m", settled="1", simulated_time="s",
                        steps="1", rms_speed="m/s", wall_seconds="s"),
     "particles": dict(time="s", U="m/s", run_time="s"),

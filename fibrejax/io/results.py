@@ -12,6 +12,9 @@ given its units explicitly (``units={"name": "m"}``), otherwise ValueError. Know
 attributes get a sibling ``<attr>_units`` attribute (:data:`fibrejax.io.hdf5.ATTR_UNITS`).
 
 :func:`read_results` reads a file back into plain dicts and lists of numpy arrays.
+An ensemble's file (:func:`write_ensemble`) holds one such run per member in
+``/members/NNNNN`` and the ensemble's own ``/ensemble`` group; the reader returns the
+members as ``"members"``, each read like a run's file.
 """
 from __future__ import annotations
 
@@ -25,7 +28,9 @@ from .atomic import atomic_path
 from .hdf5 import ATTR_UNITS, DATASET_UNITS, sphere_snapshot_arrays
 
 PHASES = ("deposition", "fluidization")
-RESERVED_GROUPS = ("summary", "timeseries", "particles", "gas")
+RESERVED_GROUPS = ("summary", "timeseries", "particles", "gas", "members", "ensemble")
+MEMBERS = "members"
+"""The group of an ensemble's file that holds one run-like group per member."""
 COMPRESSIONS = (None, "gzip")
 MIN_COMPRESSED_SIZE = 1024  # elements; smaller datasets are stored contiguous
 
@@ -322,7 +327,8 @@ class ResultsRecorder:
             from .xdmf import write_xdmf
             write_xdmf(path)
 
-    def _write_into(self, f: h5py.File, compression) -> None:
+    def _write_into(self, f, compression) -> None:
+        """Write the content into an open file or group ``f`` (its attributes are the root's)."""
         from .. import __version__
 
         attrs = dict(self.attrs)
@@ -419,6 +425,42 @@ def _dataset(group, name, arr, unit: str, compression) -> None:
     ds.attrs["units"] = unit
 
 
+# --------------------------------------------------------------------------- ensembles
+def write_ensemble(path: str, recorders: list, attrs: dict, ensemble: dict,
+                   compression: str | None = None, xdmf: bool = True) -> None:
+    """Write an ensemble's results file to ``path`` atomically (layout: docs/ensembles.md).
+
+    Args:
+      recorders: one :class:`ResultsRecorder` per member, written as the run-like group
+        ``/members/NNNNN`` (everything a run's file holds, its root attributes on the group).
+      attrs: root attributes of the ensemble (its config, the varied key, the shared steps).
+      ensemble: the ``/ensemble`` group: ``data`` (1-D arrays over the members, e.g. the
+        varied values), ``units`` for those not in the units table, ``attrs``.
+      compression, xdmf: as :meth:`ResultsRecorder.write` (the sidecar shows every member).
+    """
+    from .. import __version__
+
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+    data = {k: _host(v) for k, v in ensemble.get("data", {}).items()}
+    explicit = {f"ensemble/{k}": u for k, u in _check_units_arg(ensemble.get("units"), data,
+                                                                "write_ensemble").items()}
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            _write_attrs(f, dict(attrs, fibrejax_version=__version__), ATTR_UNITS["/"])
+            g = f.create_group("ensemble")
+            _write_attrs(g, {k: _check_attr_value(k, v)
+                             for k, v in ensemble.get("attrs", {}).items()}, {})
+            for k, a in data.items():
+                _dataset(g, k, a, _unit_for("ensemble", k, explicit), compression)
+            members = f.create_group(MEMBERS)
+            for m, rec in enumerate(recorders):
+                rec._write_into(members.create_group(_snapshot_name(m)), compression)
+    if xdmf:
+        from .xdmf import write_xdmf
+        write_xdmf(path)
+
+
 # --------------------------------------------------------------------------- reader
 def read_results(path: str, snapshots: bool = True) -> dict:
     """Read a results.h5 (of any job, finished or partial) into plain Python containers.
@@ -430,27 +472,39 @@ def read_results(path: str, snapshots: bool = True) -> dict:
       "particles", "gas": lists of snapshots in index order, each
         {dataset: array, "attrs": {...}} (empty lists with ``snapshots=False``);
       "units": {"group/dataset": unit} for every dataset read (snapshots as
-        "particles/00000/position").
+        "particles/00000/position");
+      "members" (an ensemble's file only): one such dict per member, in member order
+        (their units keyed without the "members/NNNNN/" prefix), beside the file's own
+        "ensemble" group.
     Raises FileNotFoundError for a missing file and ValueError naming the file when
     HDF5 cannot read it.
     """
     if not os.path.isfile(path):
         raise FileNotFoundError(f"results file not found: {path}")
-    out: dict = {"units": {}, "particles": [], "gas": []}
     try:
         with h5py.File(path, "r") as f:
-            out["attrs"] = {k: _attr(v) for k, v in f.attrs.items()}
-            for gname, g in f.items():
-                if not isinstance(g, h5py.Group):
-                    raise ValueError(f"{path}: unexpected top-level dataset {gname!r}")
-                if gname in ("particles", "gas"):
-                    if snapshots:
-                        out[gname] = [_read_group(g[s], f"{gname}/{s}", out["units"])
-                                      for s in sorted(g)]
-                else:
-                    out[gname] = _read_group(g, gname, out["units"])
+            out = _read_run(f, snapshots)
+            if MEMBERS in f:
+                out["members"] = [_read_run(f[MEMBERS][k], snapshots) for k in sorted(f[MEMBERS])]
     except OSError as e:
         raise ValueError(f"{path} is not a readable results file (HDF5: {e})") from None
+    return out
+
+
+def _read_run(f, snapshots: bool) -> dict:
+    """One run's content from an open file or group (the root, or a member's group)."""
+    out: dict = {"units": {}, "particles": [], "gas": []}
+    out["attrs"] = {k: _attr(v) for k, v in f.attrs.items()}
+    for gname, g in f.items():
+        if gname == MEMBERS:
+            continue
+        if not isinstance(g, h5py.Group):
+            raise ValueError(f"{f.file.filename}: unexpected dataset {g.name!r}")
+        if gname in ("particles", "gas"):
+            if snapshots:
+                out[gname] = [_read_group(g[s], f"{gname}/{s}", out["units"]) for s in sorted(g)]
+        else:
+            out[gname] = _read_group(g, gname, out["units"])
     return out
 
 

@@ -157,14 +157,17 @@ def xdmf_text(h5_path: str, xdmf_path: str) -> str:
     root = ET.Element("Xdmf", Version="3.0")
     domain = ET.SubElement(root, "Domain")
     with h5py.File(h5_path, "r") as f:
-        for gname, build in (("particles", _particle_grid), ("gas", _gas_grid)):
-            snaps = f.get(gname)
-            if snaps is None or len(snaps) == 0:
-                continue
-            coll = ET.SubElement(domain, "Grid", Name=gname, GridType="Collection",
-                                 CollectionType="Temporal")
-            for name in sorted(snaps):
-                build(coll, name, snaps[name], href)
+        # a run's snapshots at the root; an ensemble's in each member's group
+        roots = [("", f)] + [(f"member_{k}_", f["members"][k]) for k in sorted(f.get("members", {}))]
+        for prefix, top in roots:
+            for gname, build in (("particles", _particle_grid), ("gas", _gas_grid)):
+                snaps = top.get(gname)
+                if snaps is None or len(snaps) == 0:
+                    continue
+                coll = ET.SubElement(domain, "Grid", Name=prefix + gname, GridType="Collection",
+                                     CollectionType="Temporal")
+                for name in sorted(snaps):
+                    build(coll, name, snaps[name], href)
     ET.indent(root, space="  ")
     return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -179,7 +182,8 @@ def write_xdmf(h5_path: str, xdmf_path: str | None = None) -> str:
     velocity, angular_velocity, gas_force as Vector; radius, fibre_id, element,
     mass as Scalar) and a temporal collection "gas" of 3DCoRectMesh grids of the
     cell centres (porosity, pressure Scalar; velocity Vector), all Node-centred.
-    A collection without snapshots is left out. Each grid's Time is the snapshot's
+    A collection without snapshots is left out. An ensemble's file gets the two
+    collections of every member, named ``member_NNNNN_particles`` and ``member_NNNNN_gas``. Each grid's Time is the snapshot's
     ``run_time`` attribute (monotone across the job's clock restarts, shared by a
     particle and a gas snapshot of the same state), or ``time`` where absent.
     """

@@ -126,17 +126,21 @@ def _gib(b: float) -> str:
     return f"{b / 2**30:.3g} GiB"
 
 
-def check_memory(cfg: Config) -> None:
+def check_memory(cfg: Config, members: int = 1) -> None:
     """Refuse a scene whose estimated peak memory exceeds :func:`available_bytes`.
 
+    ``members``: the scene's copies held at once (an ensemble's lanes on this host).
     The message names the estimate, the limit, and the keys by their share.
     """
     total, terms = estimate_bytes(cfg)
+    terms = {k: v * members for k, v in terms.items()}
+    total = BASE_BYTES + sum(terms.values())
     limit = available_bytes()
     if total <= limit:
         return
     order = sorted(terms, key=terms.get, reverse=True)
     share = ", ".join(f"{k} {_gib(terms[k])}" for k in order if terms[k] > 0)
-    raise ConfigError(order[0], f"the scene needs about {_gib(total)} of memory ({share}, "
+    copies = f" for {members} ensemble members" if members > 1 else ""
+    raise ConfigError(order[0], f"the scene needs about {_gib(total)} of memory{copies} ({share}, "
                       f"{_gib(BASE_BYTES)} base) but {_gib(limit)} are available; make it "
                       f"smaller, or set {ENV} to allow more")

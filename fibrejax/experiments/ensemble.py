@@ -1,0 +1,207 @@
+"""The ensemble job: the members of a sweep, one config with one key varied, as one program.
+
+``fibrejax sweep configs/paper/case10.toml --vary material.E_b=4.4e9,4.4e8,...,4.4e2`` is
+the seed paper's section 5 (cases 10-16 differ only in E_b) in one run. Member k is the
+config with ``ensemble.vary`` set to ``ensemble.values[k]`` (:func:`member_configs`: the
+config a serial ``fibrejax run`` of that member would use); the members run the same job
+as that run would (the deposition, then the velocity sweep or the frozen bed's gas sweep;
+a dry config: the deposition alone), written once for both in
+fibrejax/experiments/fluidization.py and deposition.py, as one batched program
+(:class:`fibrejax.runner.Ensemble`: vmapped, the member axis sharded over the devices).
+
+What the members share, so that they are one program:
+
+- **Static shapes**: the key must be a traced parameter (or the insertion seed,
+  fibrejax.config.ENSEMBLE_KEYS); the neighbour table has one size for all, regrown for
+  all when any member's overflows.
+- **The time step** at every stage: the smallest of the members' own, the stiffest
+  member's (the deposition's fall and stiffening stages, the DEM step of the sweep and
+  its sub-step count n_sub). The job says which member sets it and stores it
+  (``dt_dem``, ``dt_dem_member``, ``/ensemble/dt_dem_own``). A member whose own step is
+  larger runs exactly as a serial run with ``--set dem.dt=<that step>`` would.
+
+A member that fails (non-finite state, runaway energy) is reported and masked: its last
+good state is kept and written, its rows are NaN from the hold in which it failed, and the
+others go on, computing exactly what they would without it (fibrejax/runner/ensemble.py).
+
+Output (docs/ensembles.md): one results.h5 whose ``/members/NNNNN`` groups each hold
+everything a run's file holds, the ensemble's attributes at the root and
+``/ensemble`` (the varied values, which members failed, U_mf and the plateau per member).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+
+from ..config import Config, choices, replace, replace_keys
+from ..config.fields import meta_of
+from ..config.schema import SECTIONS
+from ..errors import ConfigError
+from ..io.results import write_ensemble
+from ..runner import Ensemble
+from ..scene.build import build_scene, check_scene, params_from_config, time_step
+from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
+from ..scene.sizes import sphere_diameter
+from .deposition import Beds, DepositionJob
+from .fluidization import FluidizationJob, FluidizationSetup
+
+
+def member_value(key: str, value: float):
+    """The config value of ``key`` in a member whose ensemble value is ``value``."""
+    if key == "protocol.velocities":
+        return [value]                      # one superficial velocity per member
+    if key == "scene.seed":
+        if not float(value).is_integer():
+            raise ConfigError("ensemble.values", f"scene.seed takes integers, got {value!r}")
+        return int(value)
+    return value
+
+
+def member_configs(cfg: Config) -> list[Config]:
+    """The config of each member: ``cfg`` with ``ensemble.vary`` set to its value, its
+    [ensemble] section cleared and ``scene.job`` "auto" (what a serial run would use).
+
+    Raises ConfigError naming the key: an unknown or non-traced key, a drag constant the
+    law lacks, a value outside the key's range.
+    """
+    key, values = cfg.ensemble.vary, cfg.ensemble.values
+    if not key:
+        raise ConfigError("ensemble.vary", "no key to vary: give --vary KEY=v1,v2,... or an "
+                                           "[ensemble] section with vary and values")
+    if key.startswith("drag.constants."):
+        name = key[len("drag.constants."):]
+        allowed = choices.drag_law_constants(cfg.drag.law)
+        if name not in allowed:
+            raise ConfigError(key, f"not a constant of drag law {cfg.drag.law!r}; allowed: "
+                                   f"{', '.join(allowed)}")
+    if key == "protocol.velocities" and not cfg.gas.enabled:
+        raise ConfigError(key, "a dry config (gas.enabled = false) has no velocities to vary")
+    base = replace_keys(cfg, {"ensemble.vary": "", "ensemble.values": [], "scene.job": "auto"})
+    return [replace(base, key, member_value(key, v)) for v in values]
+
+
+def key_unit(cfg: Config, key: str) -> str:
+    """The unit of an ensemble key (its setting's, or the drag constant's)."""
+    if key.startswith("drag.constants."):
+        return choices.drag_law_constants(cfg.drag.law)[key.split(".", 2)[2]]["unit"] or "1"
+    section, name = key.split(".", 1)
+    field = next(f for f in dataclasses.fields(SECTIONS[section]) if f.name == name)
+    return meta_of(field).unit or "1"
+
+
+def member_scenes(cfgs: list[Config], key: str) -> list:
+    """One built scene per member, each with the members' common DEM step (the smallest
+    of their own); the fibres are inserted once unless the seed is what varies.
+
+    Returns (scenes, own steps).
+    """
+    for c in cfgs:
+        check_scene(c)
+    if key == "scene.seed":
+        scenes = [build_scene(c) for c in cfgs]
+    else:
+        base = build_scene(cfgs[0])
+        scenes = [dataclasses.replace(base, cfg=c, params=params_from_config(c),
+                                      dt=time_step(c, params_from_config(c))) for c in cfgs]
+    own = [sc.dt for sc in scenes]
+    dt = min(own)
+    return [dataclasses.replace(sc, dt=dt) for sc in scenes], own
+
+
+class EnsembleJob(FluidizationJob, DepositionJob):
+    """The members of ``[ensemble]`` (``vary``, ``values``) as one batched program: each
+    runs what ``fibrejax run`` of its config would (fluidization, or a dry deposition)."""
+
+    name = "ensemble"
+
+    @staticmethod
+    def applies(cfg) -> bool:
+        return bool(cfg.ensemble.vary)
+
+    def __init__(self, cfg: Config, ctx):
+        super().__init__(cfg, ctx)
+        self.cfgs = member_configs(cfg)
+        e = cfg.ensemble
+        self.key, self.values = e.vary, list(e.values)
+        self.labels = tuple(f"member {m} ({self.key} = {v:g}): " for m, v in enumerate(self.values))
+        devices = jax.devices()[:e.devices] if e.devices else None
+        self.runner = Ensemble(len(self.cfgs), devices)
+        self.runner.on_failure = self._failed
+        self._scenes = None
+
+    def _failed(self, m: int, message: str) -> None:
+        self.ctx.say(f"{self.labels[m]}failed and is masked (the other members go on): "
+                     f"{message}")
+
+    def scenes(self) -> list:
+        if self._scenes is None:
+            self._scenes, self.own_dt = member_scenes(self.cfgs, self.key)
+        return self._scenes
+
+    def beds(self) -> Beds:
+        return Beds(scenes=self.scenes(), members=self.runner, labels=self.labels)
+
+    def own_substeps(self) -> list[int]:
+        """Each member's own DEM steps per gas step at the common DEM step."""
+        dt, d = self.scenes()[0].dt, sphere_diameter(self.cfgs[0])
+        return [gas_dt_and_substeps(c, grid_from_config(c, d), gas_params_from_config(c), dt)[1]
+                for c in self.cfgs]
+
+    def members(self):
+        scenes = self.scenes()
+        clocks = (scenes[0].dt, min(self.own_substeps()))
+        setups = [FluidizationSetup(c, sc, clocks) for c, sc in zip(self.cfgs, scenes)]
+        return setups, self.runner, self.labels
+
+    def clocks_line(self) -> str:
+        """What the members share, in words (printed at the start, stored in results.h5)."""
+        scenes = self.scenes()
+        k = int(np.argmin(self.own_dt))
+        line = (f"ensemble of {len(self.cfgs)} members varying {self.key} on "
+                f"{len(self.runner.devices)} device(s): one DEM step for all, the stiffest "
+                f"member's, dt_dem = {scenes[0].dt:.4g} s (member {k}, {self.key} = "
+                f"{self.values[k]:g}; the members' own: "
+                + ", ".join(f"{t:.3g}" for t in self.own_dt) + " s)")
+        if self.cfg.gas.enabled:
+            own = self.own_substeps()
+            n = min(own)
+            line += (f"; dt_gas = {n} x dt_dem = {n * scenes[0].dt:.4g} s (member "
+                     f"{int(np.argmin(own))}); the deposition's stages likewise take the "
+                     "smallest of the members' steps")
+        return line
+
+    def run(self) -> dict:
+        self.ctx.say(self.clocks_line())
+        return FluidizationJob.run(self) if self.cfg.gas.enabled else DepositionJob.run(self)
+
+    def write_results(self, recorders: list) -> None:
+        n = len(recorders)
+        attr = lambda name: np.array([float(r.attrs.get(name, math.nan)) for r in recorders])
+        failed = np.array([m in self.runner.failed for m in range(n)], np.int64)
+        scenes = self.scenes()
+        info = dict(
+            data=dict(values=np.asarray(self.values, float), failed=failed,
+                      dt_dem_own=np.asarray(self.own_dt, float), U_mf=attr("U_mf"),
+                      dP_plateau=attr("dP_plateau"), H_mf=attr("H_mf")),
+            units=dict(values=key_unit(self.cfg, self.key)),
+            attrs=dict(vary=self.key, failures="\n".join(
+                f"{self.labels[m]}{msg}" for m, msg in sorted(self.runner.failed.items()))))
+        from ..config import to_toml
+        root = dict(config=to_toml(self.cfg), ensemble_vary=self.key, n_members=n,
+                    dt_dem=scenes[0].dt, dt_dem_member=int(np.argmin(self.own_dt)),
+                    devices=len(self.runner.devices), lanes=self.runner.lanes,
+                    clocks=self.clocks_line())
+        if self.cfg.gas.enabled:
+            root.update(dt_gas=recorders[0].attrs["dt_gas"], n_sub=recorders[0].attrs["n_sub"])
+        write_ensemble(self.ctx.folder.results, recorders, root, info)
+
+    def summary(self, members: list[dict]) -> dict:
+        return dict(vary=self.key, values=self.values, members=members,
+                    failed=dict(self.runner.failed), dt_dem=self.scenes()[0].dt,
+                    dt_dem_member=int(np.argmin(self.own_dt)))
+
+
+__all__ = ["EnsembleJob", "member_configs", "member_scenes", "member_value", "key_unit"]
