@@ -27,6 +27,7 @@ plain sums instead of XLA's slow short-axis cumsum, no scatter).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -113,8 +114,14 @@ def _upper_unbonded_mask(n_per_fibre: int):
     return mask
 
 
+@functools.lru_cache(maxsize=64)
 def neighbour_fns(spec: NeighbourSpec):
-    """jax-md neighbour-list functions for this spec (always rebuild when called)."""
+    """jax-md neighbour-list functions for this spec (always rebuild when called).
+
+    One set per spec (cached): the lists it allocates carry these functions as static
+    metadata, so scenes of one spec share their compiled programs (a sweep's members,
+    repeated runs in one process).
+    """
     disp = slab_displacement(spec.lengths)
     box = spec.hash_box
     use_cells = bool(jnp.all(spec.cutoff < box / 3.0))
@@ -126,10 +133,22 @@ def neighbour_fns(spec: NeighbourSpec):
         format=partition.Dense)
 
 
+_CELL_LIST_FNS: dict = {}
+
+
 def allocate(x_flat, spec: NeighbourSpec, extra_capacity: int = 0):
-    """Allocate a neighbour list on the host (shapes depend on the data)."""
+    """Allocate a neighbour list on the host (shapes depend on the data).
+
+    Lists of one spec carry the same functions as static metadata (jax-md makes a new
+    cell-list function at every allocation; the rebuilds here never call it, see
+    :func:`rebuild`), so equal-sized lists share their compiled programs.
+    """
     fns = neighbour_fns(spec)
-    return fns.allocate(hash_positions(x_flat, spec), extra_capacity=extra_capacity)
+    nbrs = fns.allocate(hash_positions(x_flat, spec), extra_capacity=extra_capacity)
+    if nbrs.cell_list_fn is not None:
+        nbrs = dataclasses.replace(
+            nbrs, cell_list_fn=_CELL_LIST_FNS.setdefault(spec, nbrs.cell_list_fn))
+    return nbrs
 
 
 def rebuild(x_flat, nbrs, spec: NeighbourSpec):
