@@ -73,15 +73,15 @@ def _run(cfg, args, members: int = 1) -> int:
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
     check_memory(cfg, members)  # before the engine is imported: a scene too big is refused at once
+    configs = [cfg]
+    if cfg.ensemble.vary:
+        from .experiments.ensemble import member_configs
+        configs = member_configs(cfg)   # refuses a key or value the members cannot take
     from .precision import set_precision
     set_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
-    if members > 1 or cfg.ensemble.vary:
-        from .experiments.ensemble import member_configs
-        for member in member_configs(cfg):
-            check_scene(member)
-    else:
-        check_scene(cfg)  # every static check before anything is written
+    for member in configs:
+        check_scene(member)  # every static check before anything is written
     from .experiments import RunFolder, run_job
     RunFolder(out).check(resume=args.resume, overwrite=args.overwrite)
     from .progress import TqdmMeter

@@ -353,10 +353,11 @@ class Ensemble(Members):
         """
         hooks = tuple(hooks)
         kept: list[dict] = []
-        track = {"state": state, "done": 0, "stop": False}
+        # the last good chunk's state and step count; "base": steps before this attempt
+        track = {"state": state, "done": 0, "base": 0, "stop": False}
 
         def hook(report: ChunkReport):
-            report = dataclasses.replace(report, steps_done=track["done"] + report.steps_done,
+            report = dataclasses.replace(report, steps_done=track["base"] + report.steps_done,
                                          steps_total=n_steps)
             for h in hooks:
                 h(report)
@@ -368,6 +369,7 @@ class Ensemble(Members):
 
         while True:
             start, done = self.view(track["state"]), track["done"]
+            track["base"] = done
             try:
                 res = advance(self.program(programs), start, n_steps - done, chunk=chunk,
                               save=self.observe(save), hooks=(hook,),
