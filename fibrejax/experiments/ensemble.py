@@ -14,6 +14,9 @@ What the members share, so that they are one program:
 - **Static shapes**: the key must be a traced parameter (or the insertion seed,
   fibrejax.config.ENSEMBLE_KEYS); the neighbour table has one size for all, regrown for
   all when any member's overflows.
+- **One deposition** when the varied key cannot change it (the gas, the drag constants,
+  the velocities: :data:`DEPOSITION_FREE`): the bed is deposited once and every member
+  starts its sweep from it.
 - **The time step** at every stage: the smallest of the members' own, the stiffest
   member's (the deposition's fall and stiffening stages, the DEM step of the sweep and
   its sub-step count n_sub). The job says which member sets it and stores it
@@ -47,6 +50,11 @@ from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_f
 from ..scene.sizes import sphere_diameter
 from .deposition import Beds, DepositionJob
 from .fluidization import FluidizationJob, FluidizationSetup
+
+
+DEPOSITION_FREE = ("gas.rho_g", "gas.mu_g", "protocol.velocities")
+"""Keys (besides ``drag.constants.<name>``) the deposition does not depend on: members that
+differ in them deposit one bed (:meth:`EnsembleJob.shared_deposition`)."""
 
 
 def member_value(key: str, value: float):
@@ -143,6 +151,11 @@ class EnsembleJob(FluidizationJob, DepositionJob):
 
     def beds(self) -> Beds:
         return Beds(scenes=self.scenes(), members=self.runner, labels=self.labels)
+
+    def shared_deposition(self) -> bool:
+        """The gas, the drag law and the velocities do not touch the dry deposition: then
+        the members' beds are one bed, deposited once (the fibres are inserted once too)."""
+        return self.key in DEPOSITION_FREE or self.key.startswith("drag.constants.")
 
     def own_substeps(self) -> list[int]:
         """Each member's own DEM steps per gas step at the common DEM step."""

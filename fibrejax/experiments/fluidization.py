@@ -174,6 +174,10 @@ class FluidizationJob(Job):
         (fibrejax.runner.Single here), and the prefix of each member's messages."""
         return [FluidizationSetup(self.cfg)], Single(), ("",)
 
+    def shared_deposition(self) -> bool:
+        """Whether all members deposit the same bed (then it is deposited once)."""
+        return False
+
     # -- checkpoints ---------------------------------------------------------------------------
     def _save_deposition(self, progress: list) -> None:
         self.checkpointer.save({"state": [p.state for p in progress]},
@@ -207,7 +211,7 @@ class FluidizationJob(Job):
 
         tree, meta = self.checkpointer.load(template)
         self.recorders = [ResultsRecorder.from_state_dict(r) for r in meta["recorders"]]
-        self.phase.recorders = self.recorders
+        self.phase.recorders = self.recorders[:len(self.phase.recorders)]
         restore_failures(self.runner, meta["failed"])
         return tree, meta
 
@@ -218,9 +222,12 @@ class FluidizationJob(Job):
         self.recorders = [ResultsRecorder() for _ in self.setups]
         for m, rec in enumerate(self.recorders):
             rec.set_attrs(self._static_attrs(m))
-        beds = Beds(scenes=[s.scene for s in self.setups], members=self.runner,
-                    labels=tuple(self.labels))
-        self.phase = DepositionPhase(self, beds, self.recorders, self._save_deposition)
+        # members whose beds cannot differ deposit one bed for all (copied after the phase)
+        n_dep = 1 if self.shared_deposition() else len(self.setups)
+        beds = Beds(scenes=[s.scene for s in self.setups[:n_dep]],
+                    members=self.runner if n_dep > 1 else Single(),
+                    labels=tuple(self.labels) if n_dep > 1 else ("",))
+        self.phase = DepositionPhase(self, beds, self.recorders[:n_dep], self._save_deposition)
         dep_progress, states, prog = None, None, None
         if self.ctx.resume:
             tree, meta = self._resume()
@@ -234,6 +241,10 @@ class FluidizationJob(Job):
                 self.bed_info = meta["bed"]
         if prog is None:
             beds_out = self.phase.run(dep_progress)
+            if n_dep < len(self.setups):
+                beds_out = beds_out * len(self.setups)
+                for rec in self.recorders[1:]:
+                    rec.copy_from(self.recorders[0], groups=("deposition",))
             deposited = [b.state for b in beds_out]
             self.bed_info = [dict(bed_height=b.bed_height, porosity=b.porosity,
                                   settled=int(b.settled)) for b in beds_out]

@@ -308,6 +308,20 @@ class ResultsRecorder:
         self.groups[name] = dict(data=arrays,
                                  attrs={k: _check_attr_value(k, v) for k, v in (attrs or {}).items()})
 
+    def copy_from(self, other: "ResultsRecorder", groups=()) -> None:
+        """Take ``other``'s snapshots (particles, gas), its snapshot clock and its ``groups``
+        (copies): a phase that several members share (an ensemble's one deposition)."""
+        self.particles = [_copy_snapshot(s) for s in other.particles]
+        self.gas = [_copy_snapshot(s) for s in other.gas]
+        self.clock = dict(other.clock)
+        for name in groups:
+            if name in other.groups:
+                c = other.groups[name]
+                self.groups[name] = dict(data={k: np.array(v) for k, v in c["data"].items()},
+                                         attrs=dict(c["attrs"]))
+                self.units.update({k: u for k, u in other.units.items()
+                                   if k.startswith(f"{name}/")})
+
     # ----------------------------------------------------------------- write
     def write(self, path: str, compression: str | None = None, xdmf: bool = True) -> None:
         """Write the whole results file to ``path`` atomically.
