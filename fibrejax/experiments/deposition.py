@@ -167,12 +167,18 @@ class Beds:
     A plain run has one scene and :class:`fibrejax.runner.Single`; an ensemble
     (fibrejax/experiments/ensemble.py) one scene per member (equal static systems,
     different traced values) and a :class:`fibrejax.runner.Ensemble`, which runs them as
-    one batched program. ``labels`` prefix a member's messages ("" for a plain run).
+    one batched program. ``labels`` prefix a member's messages (default: none for one
+    scene, "member k: " for several).
     """
 
     scenes: list
     members: object
-    labels: tuple = ("",)
+    labels: tuple = ()
+
+    def label(self, m: int) -> str:
+        if m < len(self.labels):
+            return self.labels[m]
+        return f"member {m}: " if self.size > 1 else ""
 
     @staticmethod
     def one(scene) -> "Beds":
@@ -243,7 +249,7 @@ def _fall(progress: list, beds: Beds, dep, chunk_steps: int, meter, interrupt,
                         hooks=(record,), stop=stop, interrupt=interrupt, keep_records=False)
     for m, p in enumerate(progress):
         if not p.settled and m not in members.failed:
-            meter.message(f"{beds.labels[m]}deposition: not settled after {dep.time:g} s (rms "
+            meter.message(f"{beds.label(m)}deposition: not settled after {dep.time:g} s (rms "
                           f"speed {_rms(p.state):.3g} m/s, settle_velocity "
                           f"{dep.settle_velocity:g} m/s): raise deposition.time")
 
@@ -280,7 +286,7 @@ def _stiffen(progress: list, beds: Beds, dep, meter, interrupt, on_chunk) -> Non
         for m, p in enumerate(progress):
             p.stage = k + 1
             if staged[m]:
-                meter.message(f"{beds.labels[m]}deposition: stiffened to {schedules[m][k]:.3g} "
+                meter.message(f"{beds.label(m)}deposition: stiffened to {schedules[m][k]:.3g} "
                               f"Pa (dt {dt:.3g} s), rms speed {_rms(p.state):.3g} m/s")
         on_chunk(progress)
         if interrupt is not None:
