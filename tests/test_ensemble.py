@@ -60,6 +60,7 @@ def sweep(tmp_path_factory):
     return out, ens, serial
 
 
+@pytest.mark.slow
 def test_members_equal_the_serial_runs(sweep):
     out, ens, serial = sweep
     assert len(ens["members"]) == len(E_B)
@@ -85,6 +86,7 @@ def test_members_equal_the_serial_runs(sweep):
     assert np.max(np.abs(a["position"] - b["position"])) > 1e-6
 
 
+@pytest.mark.slow
 def test_the_file_holds_every_member_and_analyze_reads_it(sweep, capsys):
     out, ens, serial = sweep
     e = ens["ensemble"]
@@ -177,6 +179,7 @@ def test_a_failing_member_is_masked_and_the_others_are_bit_identical():
                                           np.asarray(getattr(b.spheres, leaf)[kb]))
 
 
+@pytest.mark.slow
 def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeypatch):
     # The sweep of the fixture with member 1's state poisoned (NaN) at the start of the hold:
     # the run goes on, says so, marks member 1 failed with NaN rows; members 0 and 2 are bit
@@ -273,6 +276,7 @@ for k in range(3):
 """
 
 
+@pytest.mark.slow
 def test_the_sharded_ensemble_equals_the_unsharded(tmp_path):
     # Two host devices (the flag must be set before jax is imported: a subprocess). Three
     # members over 0.6-1.2 m/s on a freshly inserted bed, 2 chunks of coupled steps: lanes
