@@ -27,6 +27,7 @@ plain sums instead of XLA's slow short-axis cumsum, no scatter).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -126,8 +127,14 @@ def _upper_unbonded_mask(n_per_fibre: int, whole_fibre: bool = False):
     return mask
 
 
+@functools.lru_cache(maxsize=64)
 def neighbour_fns(spec: NeighbourSpec):
-    """jax-md neighbour-list functions for this spec (always rebuild when called)."""
+    """jax-md neighbour-list functions for this spec (always rebuild when called).
+
+    One set per spec (cached): the lists it allocates carry these functions as static
+    metadata, so scenes of one spec share their compiled programs (a sweep's members,
+    repeated runs in one process).
+    """
     disp = slab_displacement(spec.lengths)
     box = spec.hash_box
     use_cells = bool(jnp.all(spec.cutoff < box / 3.0))
@@ -139,10 +146,22 @@ def neighbour_fns(spec: NeighbourSpec):
         format=partition.Dense)
 
 
+_CELL_LIST_FNS: dict = {}
+
+
 def allocate(x_flat, spec: NeighbourSpec, extra_capacity: int = 0):
-    """Allocate a neighbour list on the host (shapes depend on the data)."""
+    """Allocate a neighbour list on the host (shapes depend on the data).
+
+    Lists of one spec carry the same functions as static metadata (jax-md makes a new
+    cell-list function at every allocation; the rebuilds here never call it, see
+    :func:`rebuild`), so equal-sized lists share their compiled programs.
+    """
     fns = neighbour_fns(spec)
-    return fns.allocate(hash_positions(x_flat, spec), extra_capacity=extra_capacity)
+    nbrs = fns.allocate(hash_positions(x_flat, spec), extra_capacity=extra_capacity)
+    if nbrs.cell_list_fn is not None:
+        nbrs = dataclasses.replace(
+            nbrs, cell_list_fn=_CELL_LIST_FNS.setdefault(spec, nbrs.cell_list_fn))
+    return nbrs
 
 
 def rebuild(x_flat, nbrs, spec: NeighbourSpec):
@@ -301,13 +320,25 @@ def carry_history(old_idx, old_hist, new_idx, empty):
     tables of different capacity (regrowth). ``old_hist`` and ``empty`` are pytrees
     whose leaves have leading shape [N, K_old] and [N, K_new].
     """
-    N = old_idx.shape[0]
     if old_idx.shape[1] == 0 or new_idx.shape[1] == 0:
         return empty
-    match = (new_idx[:, :, None] == old_idx[:, None, :]) & (new_idx[:, :, None] < N)
-    found = jnp.any(match, axis=-1)
-    src = jnp.argmax(match, axis=-1)  # [N, K_new]
+    return move_history(old_hist, *history_sources(old_idx, new_idx), empty)
 
+
+def history_sources(old_idx, new_idx):
+    """(src, found) [N, K_new]: the old slot of each new slot's pair, and whether it had one.
+
+    Integers and flags only (the part of :func:`carry_history` that reads the tables).
+    """
+    N = old_idx.shape[0]
+    if old_idx.shape[1] == 0 or new_idx.shape[1] == 0:
+        return jnp.zeros(new_idx.shape, jnp.int32), jnp.zeros(new_idx.shape, bool)
+    match = (new_idx[:, :, None] == old_idx[:, None, :]) & (new_idx[:, :, None] < N)
+    return jnp.argmax(match, axis=-1).astype(jnp.int32), jnp.any(match, axis=-1)
+
+
+def move_history(old_hist, src, found, empty):
+    """The history of the new slots: old slot ``src`` where ``found``, else ``empty``."""
     def take(old_leaf, empty_leaf):
         gathered = jnp.take_along_axis(
             old_leaf, src.reshape(src.shape + (1,) * (old_leaf.ndim - 2)), axis=1)

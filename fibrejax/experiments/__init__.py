@@ -1,4 +1,4 @@
-"""The jobs a user runs, above the engine: deposition, fluidization, calibration, ...
+"""The jobs a user runs, above the engine: deposition, fluidization, ensembles, calibration, ...
 
 :data:`JOBS` is the registry of jobs (``scene.job``); :func:`run_job` runs the job a
 config asks for in an output folder. A new job is a :class:`~fibrejax.experiments.base.Job`
@@ -11,8 +11,10 @@ JOBS: Registry = Registry("job")
 
 from .calibration import CalibrationJob  # noqa: E402
 from .deposition import DepositionJob  # noqa: E402
+from .ensemble import EnsembleJob  # noqa: E402
 from .fluidization import FluidizationJob  # noqa: E402
 
+JOBS.register(EnsembleJob.name, EnsembleJob)       # first: "auto" picks it for an [ensemble]
 JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 JOBS.register(CalibrationJob.name, CalibrationJob)
