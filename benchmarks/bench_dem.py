@@ -1,46 +1,45 @@
-"""DEM throughput on a settled bed of AR = 6 fibres (the seed paper's case-10 fibres).
+"""DEM throughput against LAMMPS on the identical bed, the split of a step, XLA op counts, scaling.
 
-    python benchmarks/bench_dem.py [--sizes 1e3,10368,103680] [--steps 2000]
-                                   [--precision float32,float64] [--skin 0.2[,0.1...]]
-                                   [--scene settled[,falling]] [--resettle 2000]
-                                   [--cache DIR] [--peer-log lammps_1rank.log ...]
+    python benchmarks/bench_dem.py [--scene peer[,settled,falling]] [--sizes 1e3,1e4,1e5]
+        [--steps 2000] [--repeat 3] [--precision float64,float32]
+        [--peer-dir DIR] [--lammps-venv DIR] [--lammps-ranks 1,2] [--no-lammps]
+        [--no-profile] [--cache DIR]
 
-The scene is the peer's (see benchmarks/README.md): fibres of six
-bonded 2.184 mm spheres, rho 500 kg/m^3, E_c = E_b = 4.4e7 Pa, the paper's friction and
-damping, dt = 1e-6 s, periodic in x and z, walls at y = 0 and 150 mm, gravity along -y,
-with the peer's floor area per fibre (120 x 24 mm for 1,728 fibres).
+Scenes (see benchmarks/README.md):
 
---scene settled (default) times a SETTLED dense bed, as the peer does: the fibres are
-inserted at random in the whole box (fibrejax.scene.build.build_scene), deposited at a
-100x softer modulus (E = 4.4e5 Pa, a 10x longer step, damped contacts) until the rms speed
-is below 1 cm/s, then stiffened to the target modulus in four stages of quench cycles
-(see deposit_bed); before timing, --resettle damped steps at the nominal modulus (the
-histories start afresh) and a warm-up chunk. Beds above 3,456 fibres are copies of the
-1,728-fibre bed side by side along x (the bed is periodic in x, so the copies join
-seamlessly). --scene falling times the inserted fibres falling at 1 m/s (the deposition
-phase: frequent neighbour rebuilds). Beds are cached (--cache) as positions and velocities.
+peer (default): the LAMMPS peer's settled bed itself, read from its data file
+  (benchmarks/peer.py: 1,728 fibres of six bonded 2.184 mm spheres, 10,368 spheres, 5,645
+  contacts), with the peer's materials where fibrejax has the same parameter (E_c = E_b =
+  4.4e7 Pa, nu 0.3, mu 0.485, rho 500 kg/m^3, restitution 0.5, bond damping 10 % of
+  critical, bottom wall only), dt = 1e-6 s. LAMMPS runs the same number of steps from the
+  same bed in the same invocation on 1 and 2 MPI ranks (--lammps-ranks), interleaved with
+  the fibrejax runs, --repeat times; the table gives best and median of each and their
+  ratio. With --sizes above 10,368 the bed is copied side by side along x (it is periodic).
+settled: the benchmark's own deposited bed of the case-10 fibres (the paper's materials,
+  top and bottom walls), 1e3-1e5 spheres (beds above 3,456 fibres are copies of the 1,728-
+  fibre bed); deposited once and cached in --cache (deposit_bed; ~15 min at 1,728 fibres).
+falling: the inserted fibres all falling at 1 m/s (the deposition phase: frequent rebuilds).
 
-Reported per run:
-  sphere-steps/s and ms/step of the real run (fibrejax.runner.advance: lax.scan chunks of 1,000
-  steps, rebuilds included) and the neighbour-list rebuilds per step it did;
-  the parts of a step, each its own jitted function on the final state, repeated inside
-  a lax.fori_loop that feeds its outputs back (in-place history updates as in the real
-  step, nothing hoisted or dropped): rebuild (cell list + history carry-over; amortised =
-  rebuild x rebuilds per step), contacts = pairs + walls, bonds, integration; "pairs/all"
-  is the same pair forces evaluated on every slot of the neighbour table (the evaluation
-  before the active-slot compaction), for comparison;
-  peak memory: host max RSS so far (CPU) or the device's peak bytes in use (GPU).
-With --peer-log, LAMMPS logs of the peer's timed run (benchmarks/lammps/run_peer.sh) are
-parsed ("Loop time of ...") and printed in the same table.
+Every run starts from the same state: a warm-up run compiles the chunk, then each timed
+repeat runs --steps steps of fibrejax.runner.advance (lax.scan chunks of 1,000 steps,
+neighbour rebuilds included) from that state. Reported per configuration:
+  best and median sphere-steps/s and ms/step over the repeats, rebuilds per step;
+  the split of a step (xla_stats.profile_split: the compiled chunk run under the JAX
+  profiler, every XLA operation's time added to the named scope it belongs to: rebuild,
+  pairs, walls, bonds, integrate; "other" is gravity, the rebuild check, the scan);
+  the XLA op counts of one jitted dem.step (fusions = kernel launches on a GPU, while
+  loops and conditionals = device-host round trips on a GPU);
+  memory: XLA's buffers for one compiled chunk (arguments, outputs, temporaries) per
+  sphere, and the host's max RSS (CPU) or the device's peak bytes (GPU).
 """
 from __future__ import annotations
 
 import argparse
 import math
 import os
-import re
 import resource
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -48,18 +47,15 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from fibrejax.config import validate
-from fibrejax.dem import bonds as bonds_mod
-from fibrejax.dem import neighbours as nb
-from fibrejax.dem import system as dem
-from fibrejax.dem.integrate import leapfrog_update
-from fibrejax.dem.tangential import empty_history
-from fibrejax.dem.timestep import choose_time_step
-from fibrejax.precision import set_precision
-from fibrejax.runner import DEMProgram, advance
-from fibrejax.scene.build import build_scene, model_from_config, params_from_config
-from fibrejax.scene.fibres import insert_fibres
-from fibrejax.scene.protocols import deposit
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import peer as peer_mod            # noqa: E402
+import xla_stats                   # noqa: E402
+
+from fibrejax.dem import system as dem              # noqa: E402
+from fibrejax.dem.timestep import choose_time_step  # noqa: E402
+from fibrejax.params import DEMModel, DEMParams, Domain  # noqa: E402
+from fibrejax.precision import set_precision        # noqa: E402
+from fibrejax.runner import DEMProgram, advance, run_chunk  # noqa: E402
 
 D_SPHERE = 2.184e-3          # m, the case-10 fibre's spheres
 N_PER_FIBRE = 6
@@ -71,11 +67,33 @@ E_TARGET = 4.4e7             # Pa
 E_SETTLE = 4.4e5             # Pa, soft deposition
 DT_TARGET = 1e-6             # s, as the peer
 QUENCH_STEPS = 1000          # steps per quench cycle of the stiffening after the deposition
+SKIN = 0.2                   # neighbour skin in sphere diameters, as the peer's
+SCOPES = ("rebuild", "pairs", "walls", "bonds", "integrate")
 
 
 def restitution_damping(e):
     """beta_c = -ln e / sqrt(pi^2 + ln^2 e) (seed paper section 3)."""
     return -math.log(e) / math.sqrt(math.pi ** 2 + math.log(e) ** 2)
+
+
+# --------------------------------------------------------------------------- materials
+def paper_params(E=E_TARGET, beta_c=None):
+    """The case-10 fibres with the paper's materials (e = 0.95 contacts, e_b = 0.9 bonds)."""
+    kw = {} if beta_c is None else {"beta_c": beta_c}
+    return DEMParams.create(radius=D_SPHERE / 2, rho=500.0, E_c=E, E_b=E, **kw)
+
+
+def peer_params():
+    """The peer's materials (benchmarks/lammps params.lmp): e = 0.5 contacts, bond damping
+    10 % of critical (beta_b = 0.1: c = beta_b sqrt(2 m_s K), LAMMPS' 0.2 sqrt(K m_s / 2))."""
+    return DEMParams.create(radius=D_SPHERE / 2, rho=500.0, E_c=E_TARGET, E_b=E_TARGET,
+                            nu_c=0.3, mu=0.485, beta_c=restitution_damping(0.5), beta_b=0.1)
+
+
+def make_model(n_fibres, lengths, top_wall=True):
+    return DEMModel(n_fibres=n_fibres, n_per_fibre=N_PER_FIBRE,
+                    domain=Domain(lengths=tuple(float(v) for v in lengths), top_wall=top_wall),
+                    skin=SKIN * D_SPHERE)
 
 
 def box_for(n_fibres):
@@ -85,34 +103,31 @@ def box_for(n_fibres):
     return [lx, BOX_HEIGHT, lz]
 
 
-def scene_config(n_fibres, size, E, dt, skin, beta_c=None, precision="float32"):
-    material = {"E_c": E, "E_b": E}
-    if beta_c is not None:
-        material["beta_c"] = beta_c
-    return validate({
-        "scene": {"name": "bench_dem", "seed": 12345},
-        "fibres": {"n_fibres": n_fibres, "spheres_per_fibre": N_PER_FIBRE,
-                   "sphere_diameter": D_SPHERE},
-        "material": material,
-        "domain": {"size": size},
-        "dem": {"dt": dt, "skin": skin, "chunk_steps": 2000},
-        "deposition": {"time": 1.0, "settle_velocity": 0.01},
-        "fidelity": {"precision": precision},
-        "gas": {"enabled": False},
-    })
+def tile_x(x, v, w, lengths, k):
+    """k copies of a bed side by side along x (the bed is periodic in x)."""
+    shift = np.array([lengths[0], 0.0, 0.0])
+    x = np.concatenate([x + a * shift for a in range(k)])
+    return x, np.concatenate([v] * k), np.concatenate([w] * k), [k * lengths[0], *lengths[1:]]
 
 
-# --------------------------------------------------------------------------- the bed
+# --------------------------------------------------------------------------- own beds
+def _run(system, params, dt, state, steps):
+    return advance(DEMProgram.create(system, params, dt), state, steps,
+                   chunk=min(steps, QUENCH_STEPS)).state
+
+
 def deposit_bed(n_fibres, cache_dir):
     """Settled bed of n_fibres fibres at the target modulus: (x, v, w, box lengths).
 
-    Soft deposition (E = E_SETTLE), then the modulus is raised in four steps of
-    sqrt(10) up to E_TARGET; each stage is made of quench cycles (velocities zeroed, then
-    QUENCH_STEPS steps at 0.4 of its critical step with strongly damped contacts, e = 0.3;
-    two cycles per stage, six at the target modulus), so the elastic energy freed as the
-    overlaps shrink is dissipated instead of blowing the bed apart, and the bed reaches
-    the peer's contact count (about 0.54 fibre-fibre contacts per sphere). Cached.
+    Inserted at random in the whole box (fibrejax.scene.fibres.insert_fibres), deposited
+    at E_SETTLE with strongly damped contacts (e = 0.3) until the rms speed is below
+    1 cm/s, then stiffened to E_TARGET in four steps of sqrt(10); each stage is quench
+    cycles (velocities zeroed, QUENCH_STEPS steps at 0.4 of its critical step; two cycles
+    per stage, six at the target modulus), so that the elastic energy freed as the
+    overlaps shrink is dissipated. Cached in cache_dir.
     """
+    from fibrejax.scene.fibres import insert_fibres
+    from fibrejax.scene.protocols import deposit
     path = os.path.join(cache_dir, f"bed_{n_fibres}f_E{E_TARGET:.0e}_v2.npz")
     if os.path.exists(path):
         z = np.load(path)
@@ -120,44 +135,26 @@ def deposit_bed(n_fibres, cache_dir):
     size = box_for(n_fibres)
     set_precision("float32")
     t0 = time.perf_counter()
-    # deposition: soft, strongly damped (e = 0.3) contacts; a wide skin for the fall
-    cfg = scene_config(n_fibres, size, E_SETTLE, 0.0, skin=0.5,       # dt = 0.4 dt_crit
-                       beta_c=restitution_damping(0.3))
-    scene = build_scene(cfg)
-    print(f"  depositing {n_fibres} fibres in {size} m at E = {E_SETTLE:g} Pa, "
-          f"dt = {scene.dt:.3g} s (insertion {time.perf_counter() - t0:.0f} s) ...", flush=True)
-
-    def progress(done, total, state):
-        print(f"    t = {done:.3f} s, rms speed {dem_rms(state):.3g} m/s, "
-              f"rebuilds {int(state.n_rebuilds)}, {time.perf_counter() - t0:.0f} s wall",
-              flush=True)
-
-    soft = os.path.join(cache_dir, f"bed_{n_fibres}f_E{E_SETTLE:.0e}_v1.npz")
-    if os.path.exists(soft):
-        z = np.load(soft)
-        state = dem.init_state(scene.system, *(jnp.asarray(z[k], jnp.float32) for k in "xvw"))
-    else:
-        res = deposit(scene.state, scene.system, scene.params, scene.dt, max_time=1.0,
-                      settle_velocity=0.01, chunk_steps=2000, min_time=0.25, progress=progress)
-        state = res.state
-        print(f"  deposited in {time.perf_counter() - t0:.0f} s wall (settled: {res.settled})",
-              flush=True)
-        os.makedirs(cache_dir, exist_ok=True)
-        np.savez(soft, **{k: np.asarray(getattr(state.spheres, k)) for k in "xvw"},
-                 lengths=np.asarray(size))
-    # stiffen in stages; each stage is quench cycles: velocities zeroed, QUENCH_STEPS steps
+    x0 = insert_fibres(n_fibres, N_PER_FIBRE, D_SPHERE, size, seed=12345)
+    damped = lambda E: paper_params(E, beta_c=restitution_damping(0.3))
+    model = make_model(n_fibres, size)
+    system = dem.make_system(model, damped(E_SETTLE), skin=0.5 * D_SPHERE)   # wide: the fall
+    state = dem.init_state(system, jnp.asarray(x0, jnp.float32))
+    dt = choose_time_step(damped(E_SETTLE), True)
+    print(f"  depositing {n_fibres} fibres in {size} m at E = {E_SETTLE:g} Pa, dt = {dt:.3g} s",
+          flush=True)
+    res = deposit(state, system, damped(E_SETTLE), dt, max_time=1.0, settle_velocity=0.01,
+                  chunk_steps=2000, min_time=0.25)
+    state = res.state
     for k in range(1, 5):
         E = E_SETTLE * 10.0 ** (0.5 * k)
-        params_k = params_from_config(scene_config(n_fibres, size, E, 0.0, skin=0.5,
-                                                   beta_c=restitution_damping(0.3)))
-        dt_k = choose_time_step(params_k, True)
+        dt_k = choose_time_step(damped(E), True)
         for _ in range(2 if k < 4 else 6):
-            state = state.replace(spheres=state.spheres.replace(
-                v=jnp.zeros_like(state.spheres.v), w=jnp.zeros_like(state.spheres.w)))
-            state = advance(DEMProgram.create(scene.system, params_k, dt_k), state,
-                            QUENCH_STEPS, chunk=QUENCH_STEPS).state
-        print(f"    stiffened to E = {E:.3g} Pa (dt {dt_k:.2g} s): rms speed "
-              f"{dem_rms(state):.3g} m/s, {int(jnp.sum(state.contacts.mode != 0))} contacts, "
+            sp = state.spheres
+            state = state.replace(spheres=sp.replace(v=jnp.zeros_like(sp.v), w=jnp.zeros_like(sp.w)))
+            state = _run(system, damped(E), dt_k, state, QUENCH_STEPS)
+        print(f"    stiffened to E = {E:.3g} Pa: rms speed {rms(state):.3g} m/s, "
+              f"{int(jnp.sum(state.contacts.mode != 0))} contacts, "
               f"{time.perf_counter() - t0:.0f} s wall", flush=True)
     s = state.spheres
     x, v, w = (np.asarray(a, np.float64) for a in (s.x, s.v, s.w))
@@ -167,293 +164,233 @@ def deposit_bed(n_fibres, cache_dir):
     return x, v, w, size
 
 
-def dem_rms(state):
+def rms(state):
     v = np.asarray(state.spheres.v)
     return float(np.sqrt(np.mean(np.sum(v * v, axis=-1))))
 
 
-def bed(n_spheres, cache_dir):
-    """A settled bed of about n_spheres spheres: (x, v, w, lengths)."""
+def settled_bed(n_spheres, cache_dir):
     n_fibres = max(1, int(round(n_spheres / N_PER_FIBRE)))
     if n_fibres <= 2 * BASE_FIBRES:
         return deposit_bed(n_fibres, cache_dir)
-    x, v, w, L = deposit_bed(BASE_FIBRES, cache_dir)
-    k = int(round(n_fibres / BASE_FIBRES))
-    shift = np.array([L[0], 0.0, 0.0])
-    x = np.concatenate([x + a * shift for a in range(k)])
-    v, w = np.concatenate([v] * k), np.concatenate([w] * k)
-    return x, v, w, [k * L[0], L[1], L[2]]
+    return tile_x(*deposit_bed(BASE_FIBRES, cache_dir), int(round(n_fibres / BASE_FIBRES)))
 
 
 def falling_bed(n_spheres, cache_dir):
-    """The deposition phase: fibres inserted at random in the whole box (as the peer's
-    gen_fibres.py; build_scene's insertion), all falling at 1 m/s, at rest otherwise.
-    Beds above 2 x 1,728 fibres are copies of the 1,728-fibre one along x."""
+    """The inserted fibres, all falling at 1 m/s (copies of the 1,728-fibre box above 2x)."""
+    from fibrejax.scene.fibres import insert_fibres
     n_fibres = max(1, int(round(n_spheres / N_PER_FIBRE)))
     k = 1
     if n_fibres > 2 * BASE_FIBRES:
         k, n_fibres = int(round(n_fibres / BASE_FIBRES)), BASE_FIBRES
-    path = os.path.join(cache_dir, f"inserted_{n_fibres}f_v1.npz")
     size = box_for(n_fibres)
-    if os.path.exists(path):
-        x = np.load(path)["x"]
-    else:
-        x = insert_fibres(n_fibres, N_PER_FIBRE, D_SPHERE, size, seed=12345)
-        os.makedirs(cache_dir, exist_ok=True)
-        np.savez(path, x=x)
-    x = np.concatenate([x + a * np.array([size[0], 0.0, 0.0]) for a in range(k)])
+    x = insert_fibres(n_fibres, N_PER_FIBRE, D_SPHERE, size, seed=12345)
     v = np.zeros_like(x)
     v[..., 1] = -1.0
-    return x, v, np.zeros_like(x), [k * size[0], size[1], size[2]]
+    return tile_x(x, v, np.zeros_like(x), size, k)
 
 
-# --------------------------------------------------------------------------- timing
-def best_time(fn, *args, repeat=7, number=3):
-    """Best per-call wall time (s) of a jitted fn over `repeat` rounds of `number` calls."""
-    jax.block_until_ready(fn(*args))
-    best = math.inf
-    for _ in range(repeat):
+# --------------------------------------------------------------------------- a fibrejax run
+class FibrejaxRun:
+    """One configuration (bed, materials, precision), compiled once, timed from one state."""
+
+    def __init__(self, label, x, v, w, lengths, params_fn, precision, steps, top_wall):
+        set_precision(precision)
+        self.label, self.precision, self.steps = label, precision, steps
+        self.chunk = min(steps, 1000)
+        params = params_fn()
+        self.model = make_model(x.shape[0], lengths, top_wall)
+        self.system = dem.make_system(self.model, params, skin=self.model.skin)
+        dtype = jnp.result_type(float)
+        self.state0 = dem.init_state(self.system, *(jnp.asarray(a, dtype) for a in (x, v, w)))
+        self.params = params
+        self.program = DEMProgram.create(self.system, params, DT_TARGET)
+        self.N = int(np.prod(x.shape[:2]))
+        warm = advance(self.program, self.state0, steps, chunk=self.chunk).state  # compiles
+        jax.block_until_ready(warm)
+        while dem.table_capacity(self.state0)[0] < dem.table_capacity(warm)[0]:
+            self.state0 = self.program.regrow(self.state0)   # the table the run needs
+        self.final = warm
+        self.times = []
+        self.rebuilds = int(warm.n_rebuilds) - int(self.state0.n_rebuilds)
+
+    def time_once(self):
+        set_precision(self.precision)
         t0 = time.perf_counter()
-        for _ in range(number):
-            out = fn(*args)
+        out = advance(self.program, self.state0, self.steps, chunk=self.chunk).state
         jax.block_until_ready(out)
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
+        self.times.append(time.perf_counter() - t0)
+
+    def details(self):
+        s = self.final
+        return dict(K=dem.table_capacity(s)[0], contacts=int(jnp.sum(s.contacts.mode != 0)),
+                    wall_contacts=int(jnp.sum(s.walls.mode != 0)), rms=rms(s),
+                    top=float(np.asarray(s.spheres.x)[..., 1].max()))
+
+    def split(self, steps=200):
+        """ms per step of each named scope of the compiled chunk (profile_split)."""
+        set_precision(self.precision)
+        jitted = jax.jit(lambda p, s: run_chunk(p, s, steps))
+        jax.block_until_ready(jitted(self.program, self.state0))
+        parts = xla_stats.profile_split(jitted, (self.program, self.state0), SCOPES)
+        return {k: v / steps * 1e3 for k, v in parts.items()}
+
+    def counts(self):
+        """XLA op counts of one jitted dem.step on this bed."""
+        set_precision(self.precision)
+        step = jax.jit(lambda s, p: dem.step(s, self.system, p, DT_TARGET))
+        return xla_stats.hlo_counts(step, self.state0, self.params)
+
+    def memory(self):
+        """Bytes of XLA's buffers for one compiled chunk (arguments + outputs + temporaries)."""
+        set_precision(self.precision)
+        fn = jax.jit(lambda p, s: run_chunk(p, s, self.chunk))
+        m = fn.lower(self.program, self.state0).compile().memory_analysis()
+        if m is None:
+            return float("nan")
+        return (m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+                - m.alias_size_in_bytes)
 
 
-def peak_memory_mb():
+def stats(times):
+    return min(times), float(np.median(times))
+
+
+def host_peak_mb():
     dev = jax.devices()[0]
     if dev.platform != "cpu":
-        stats = dev.memory_stats() or {}
-        if "peak_bytes_in_use" in stats:
-            return stats["peak_bytes_in_use"] / 2 ** 20, "device peak"
+        s = dev.memory_stats() or {}
+        return s.get("peak_bytes_in_use", float("nan")) / 2 ** 20, "device peak"
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "host max RSS"
 
 
-def state_mb(state):
-    return sum(a.nbytes for a in jax.tree_util.tree_leaves(state)) / 2 ** 20
-
-
-def bench_one(x, v, w, lengths, precision, steps, skin, resettle, scene="settled"):
-    set_precision(precision)
-    n_fibres = x.shape[0]
-    cfg = scene_config(n_fibres, lengths, E_TARGET, DT_TARGET, skin, precision=precision)
-    params = params_from_config(cfg)
-    model = model_from_config(cfg)
-    system = dem.make_system(model, params, skin=model.skin)
-    dtype = jnp.result_type(float)
-    state = dem.init_state(system, jnp.asarray(x, dtype), jnp.asarray(v, dtype),
-                           jnp.asarray(w, dtype))
-    dt = DT_TARGET
-    chunk = min(steps, 1000)
-    # re-settle at the target modulus with strong damping (e = 0.3): the soft bed's
-    # overlaps relax without a lasting bounce
-    damped = params_from_config(scene_config(n_fibres, lengths, E_TARGET, dt, skin,
-                                             beta_c=restitution_damping(0.3),
-                                             precision=precision))
-    t0 = time.perf_counter()
-    if scene == "settled" and resettle > 0:
-        state = advance(DEMProgram.create(system, damped, dt), state, resettle,
-                        chunk=chunk).state
-        jax.block_until_ready(state)
-    t_resettle = time.perf_counter() - t0
-    # warm-up (compiles the nominal run), then the timed run
-    state = advance(DEMProgram.create(system, params, dt), state, chunk,
-                    chunk=chunk).state
-    jax.block_until_ready(state)
-    k0 = int(state.nbrs.idx.shape[1])
-    r0 = int(state.n_rebuilds)
-    t0 = time.perf_counter()
-    state = advance(DEMProgram.create(system, params, dt), state, steps,
-                    chunk=chunk).state
-    jax.block_until_ready(state)
-    wall = time.perf_counter() - t0
-    if int(state.nbrs.idx.shape[1]) != k0:
-        print("  (the neighbour table was regrown during the timed run: time includes "
-              "the recompilation)")
-    rebuilds = int(state.n_rebuilds) - r0
-    N = n_fibres * N_PER_FIBRE
-
-    # Parts of a step, each its own jitted function on the final state, repeated `reps`
-    # times inside one lax.fori_loop whose carry is the state the part updates (so its
-    # history tables are updated in place as in the real step, not copied per call).
-    flat = lambda s: tuple(a.reshape(-1, 3) for a in (s.spheres.x, s.spheres.v, s.spheres.w))
-
-    def used(s, *outs):
-        # feeds the part's outputs back into the positions and velocities (times zero):
-        # the outputs are not dead code and no input is loop-invariant, so XLA can
-        # neither drop the work nor hoist it out of the loop
-        z = 0.0 * sum(jnp.sum(o).astype(s.spheres.x.dtype) for o in outs)
-        sp = s.spheres
-        return s.replace(spheres=sp.replace(x=sp.x + z, v=sp.v + z, w=sp.w + z))
-
-    def rebuild_part(s, p):
-        x_flat = s.spheres.x.reshape(-1, 3)
-        nbrs = nb.rebuild(x_flat, s.nbrs, system.spec)
-        empty = empty_history(model.tangential, nbrs.idx.shape, dtype=x_flat.dtype)
-        hist = nb.carry_history(s.nbrs.idx, s.contacts, nbrs.idx, empty)
-        return used(s.replace(nbrs=nbrs, contacts=hist), nbrs.idx, hist.mode)
-
-    def pairs_part(s, p):
-        f, t, h = dem.pair_contact_forces(*flat(s), s.nbrs.idx, s.contacts, p, model, dt)
-        return used(s.replace(contacts=h), f, t)
-
-    def pairs_all_part(s, p):
-        f, t, h = dem.pair_contact_forces_all_slots(*flat(s), s.nbrs.idx, s.contacts, p,
-                                                    model, dt)
-        return used(s.replace(contacts=h), f, t)
-
-    def walls_part(s, p):
-        f, t, h, load = dem.wall_contact_forces(*flat(s), s.walls, p, model, dt)
-        return used(s.replace(walls=h), f, t, load)
-
-    def bonds_part(s, p):
-        f, t, b = bonds_mod.bond_forces(s.spheres.x, s.spheres.v, s.spheres.w, s.bonds, p, dt)
-        return used(s.replace(bonds=b), f, t)
-
-    def integ_part(s, p):   # the kick-drift update, stand-in force and torque arrays
-        return s.replace(spheres=leapfrog_update(s.spheres, s.spheres.v, s.spheres.w,
-                                                 p.sphere_mass, p.sphere_inertia, dt))
-
-    def part_time(fn, reps):
-        loop = jax.jit(lambda s, p: jax.lax.fori_loop(0, reps, lambda _, c: fn(c, p), s))
-        return best_time(loop, state, params, repeat=3, number=1) / reps
-
-    t = {
-        "rebuild": part_time(rebuild_part, 3),
-        "pairs": part_time(pairs_part, 20),
-        "pairs_all": part_time(pairs_all_part, 3),
-        "walls": part_time(walls_part, 20),
-        "bonds": part_time(bonds_part, 20),
-        "integ": part_time(integ_part, 20),
-    }
-    n_contacts = int(jnp.sum(state.contacts.mode != 0))
-    n_wall = int(jnp.sum(state.walls.mode != 0))
-    mem, mem_kind = peak_memory_mb()
-    y = np.asarray(state.spheres.x)[..., 1]
-    return dict(N=N, precision=precision, scene=scene, skin=skin, K=k0, contacts=n_contacts, wall_contacts=n_wall,
-                steps=steps, wall=wall, rebuilds=rebuilds, t=t, mem=mem, mem_kind=mem_kind,
-                state_mb=state_mb(state), t_resettle=t_resettle, ymax=float(y.max()),
-                rms=dem_rms(state))
-
-
-# --------------------------------------------------------------------------- peer
-_LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
-
-
-def parse_lammps_log(path):
-    """(ranks, atoms, steps, seconds) of the last 'Loop time' line of a LAMMPS log."""
-    found = None
-    with open(path) as f:
-        for line in f:
-            m = _LOOP.search(line)
-            if m:
-                found = (int(m.group(2)), int(m.group(4)), int(m.group(3)), float(m.group(1)))
-    if found is None:
-        raise ValueError(f"--peer-log {path}: no 'Loop time of ...' line in this LAMMPS log")
-    return found
-
-
 # --------------------------------------------------------------------------- main
-def main(argv=None):
+def parse(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", default="1e3,10368,103680",
-                    help="approximate sphere counts, comma separated (default 1e3,10368,103680: "
-                         "the peer's bed and ten copies of it)")
+    ap.add_argument("--scene", default="peer", help="peer, settled and/or falling (comma list)")
+    ap.add_argument("--sizes", default="", help="sphere counts, comma list (default: 10368 for "
+                    "peer, 1e3,1e4,1e5 for settled and falling)")
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per run (default 2000)")
-    ap.add_argument("--precision", default="float32,float64",
-                    help="float32, float64 or both, comma separated (default both)")
-    ap.add_argument("--skin", default="0.2",
-                    help="neighbour-list skin(s) in sphere diameters, comma separated "
-                         "(default 0.2, the config default)")
-    ap.add_argument("--scene", default="settled",
-                    help="settled (the settled bed, as the peer) and/or falling (the inserted "
-                         "fibres falling at 1 m/s: the deposition phase), comma separated")
-    ap.add_argument("--resettle", type=int, default=2000,
-                    help="damped steps at the target modulus before timing (default 2000)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed repeats (default 3)")
+    ap.add_argument("--precision", default="float64,float32")
+    ap.add_argument("--peer-dir", default=None, help="the peer's inputs (default "
+                    "$FIBREJAX_PEER_DIR or ../shared/peer from the repository root)")
+    ap.add_argument("--lammps-venv", default=None, help="venv with LAMMPS (default "
+                    "$FIBREJAX_LAMMPS_VENV or .venv-lammps in the repository root)")
+    ap.add_argument("--lammps-ranks", default="1,2", help="MPI ranks of the LAMMPS runs")
+    ap.add_argument("--no-lammps", action="store_true", help="time fibrejax only")
+    ap.add_argument("--no-profile", action="store_true", help="skip the split of a step")
     ap.add_argument("--cache", default=os.path.join(os.path.expanduser("~"), ".cache",
                                                     "fibrejax-bench"),
-                    help="directory for deposited beds")
-    ap.add_argument("--peer-log", nargs="*", default=[],
-                    help="LAMMPS logs of the peer's timed run to print in the table")
+                    help="directory for the deposited beds")
     args = ap.parse_args(argv)
-
-    def floats(text, name):
-        try:
-            return [float(t) for t in text.split(",") if t.strip()]
-        except ValueError:
-            ap.error(f"{name} must be numbers separated by commas, got {text!r}")
-
-    sizes = [int(v) for v in floats(args.sizes, "--sizes")]
-    if not sizes or min(sizes) < N_PER_FIBRE:
-        ap.error(f"--sizes must be >= {N_PER_FIBRE} spheres, got {args.sizes!r}")
-    skins = floats(args.skin, "--skin")
-    if not skins or not all(0 < v <= 2 for v in skins):
-        ap.error(f"--skin must be in (0, 2] sphere diameters, got {args.skin!r}")
-    precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
-    if not precisions or any(p not in ("float32", "float64") for p in precisions):
+    args.scenes = [s for s in args.scene.split(",") if s]
+    if not args.scenes or any(s not in ("peer", "settled", "falling") for s in args.scenes):
+        ap.error(f"--scene must be peer, settled and/or falling, got {args.scene!r}")
+    args.precisions = [p for p in args.precision.split(",") if p]
+    if not args.precisions or any(p not in ("float32", "float64") for p in args.precisions):
         ap.error(f"--precision must be float32 and/or float64, got {args.precision!r}")
-    scenes = [p.strip() for p in args.scene.split(",") if p.strip()]
-    if not scenes or any(p not in ("settled", "falling") for p in scenes):
-        ap.error(f"--scene must be settled and/or falling, got {args.scene!r}")
-    if args.steps < 1:
-        ap.error(f"--steps must be >= 1, got {args.steps}")
-    if args.resettle < 0:
-        ap.error(f"--resettle must be >= 0, got {args.resettle}")
-    peers = [(p, parse_lammps_log(p)) for p in args.peer_log]
-
-    print(f"jax {jax.__version__}, devices {jax.devices()}, "
-          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}, cpus {os.cpu_count()}")
-    print(f"case-10 fibres: {N_PER_FIBRE} x {D_SPHERE * 1e3:g} mm spheres, E_c = E_b = "
-          f"{E_TARGET:g} Pa, dt = {DT_TARGET:g} s, {args.steps} timed steps per run")
-    rows = []
-    for n in sorted(sizes):
-        for scene in scenes:
-            x, v, w, L = (bed if scene == "settled" else falling_bed)(n, args.cache)
-            for skin in skins:
-                for prec in precisions:
-                    print(f"  {x.shape[0] * N_PER_FIBRE} spheres, {scene}, skin {skin:g} d, "
-                          f"{prec} ...", flush=True)
-                    r = bench_one(x, v, w, L, prec, args.steps, skin, args.resettle, scene)
-                    r["box"] = L
-                    rows.append(r)
-                    print_row_detail(r)
-    print_table(rows, peers)
+    try:
+        args.size_list = [int(float(t)) for t in args.sizes.split(",") if t]
+        args.ranks = [int(t) for t in args.lammps_ranks.split(",") if t]
+    except ValueError:
+        ap.error("--sizes and --lammps-ranks must be numbers separated by commas")
+    if args.steps < 1 or args.repeat < 1:
+        ap.error("--steps and --repeat must be >= 1")
+    return args
 
 
-def print_row_detail(r):
-    print(f"    box {r['box'][0]*1e3:.0f} x {r['box'][1]*1e3:.0f} x {r['box'][2]*1e3:.0f} mm, "
-          f"bed top {r['ymax']*1e3:.1f} mm, rms speed {r['rms']:.2g} m/s, K = {r['K']} slots, "
-          f"{r['contacts']} pair + {r['wall_contacts']} wall contacts, state {r['state_mb']:.1f} MB, "
-          f"re-settle {r['t_resettle']:.0f} s", flush=True)
+def main(argv=None):
+    args = parse(argv)
+    print(f"jax {jax.__version__}, devices {jax.devices()}, cpus {os.cpu_count()}, "
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}, load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"case-10 fibres: {N_PER_FIBRE} x {D_SPHERE * 1e3:g} mm spheres, E = {E_TARGET:g} Pa, "
+          f"dt = {DT_TARGET:g} s, {args.steps} steps per timed run, {args.repeat} repeats")
+    runs, lammps = [], {}
+    peer_dir = peer_mod.peer_dir(args.peer_dir)
+    venv = peer_mod.lammps_venv(args.lammps_venv)
+    for scene in args.scenes:
+        sizes = args.size_list or ([10368] if scene == "peer" else [1000, 10000, 100000])
+        for n in sizes:
+            if scene == "peer":
+                bed = peer_mod.read_bed(os.path.join(peer_dir, peer_mod.BED_FILE))
+                k = max(1, int(round(n / (bed[0].shape[0] * N_PER_FIBRE))))
+                bed = tile_x(*bed, k) if k > 1 else bed
+                params_fn, top_wall = peer_params, False
+            else:
+                bed = (settled_bed if scene == "settled" else falling_bed)(n, args.cache)
+                params_fn, top_wall = paper_params, True
+            for prec in args.precisions:
+                label = f"{scene}"
+                print(f"  compiling {bed[0].shape[0] * N_PER_FIBRE} spheres, {scene}, {prec} ...",
+                      flush=True)
+                runs.append(FibrejaxRun(label, *bed, params_fn, prec, args.steps, top_wall))
+    with_lammps = (not args.no_lammps and "peer" in args.scenes)
+    if with_lammps and not peer_mod.lammps_available(venv):
+        print(f"  (no LAMMPS in {venv}: bash benchmarks/lammps/run_peer.sh makes it; "
+              "timing fibrejax only)")
+        with_lammps = False
+    workdir = tempfile.mkdtemp(prefix="fibrejax-lammps-")
+    if with_lammps:
+        data = peer_mod.prepare_workdir(workdir, peer_dir)
+        lammps = {r: [] for r in args.ranks}
+    # timed runs, interleaved: every configuration once per round, LAMMPS in the same round
+    for rep in range(args.repeat):
+        for r in runs:
+            r.time_once()
+        for ranks in lammps:
+            _, atoms, steps, secs = peer_mod.lammps_run(workdir, venv, data, args.steps, ranks)
+            lammps[ranks].append(secs)
+        print(f"  round {rep + 1}/{args.repeat} done, load average "
+              f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
+    print_table(runs, lammps, args.steps)
+    for r in runs:
+        d = r.details()
+        c = r.counts()
+        mem = r.memory()
+        print(f"\n{r.label} {r.N} spheres {r.precision}: K = {d['K']} slots, {d['contacts']} pair "
+              f"+ {d['wall_contacts']} wall contacts at the end, rms speed {d['rms']:.2g} m/s, "
+              f"bed top {d['top'] * 1e3:.1f} mm, {r.rebuilds} rebuilds in {r.steps} steps")
+        print(f"  one jitted dem.step: {c['fusions']} fusions, {c['while']} while loops, "
+              f"{c['conditional']} conditionals, {c['gather']} gathers and {c['scatter']} "
+              f"scatters outside fusions, {c['sort']} sorts")
+        print(f"  memory: {mem / 2 ** 20:.1f} MB of XLA buffers for a {r.chunk}-step chunk, "
+              f"{mem / r.N:.0f} bytes per sphere")
+        if not args.no_profile:
+            split = r.split()
+            total = sum(split.values())
+            print("  split of a step (ms): " + ", ".join(f"{k} {v:.3f}" for k, v in split.items())
+                  + f"; sum {total:.3f}")
+    mb, kind = host_peak_mb()
+    print(f"\npeak memory: {mb:.0f} MB ({kind}, the whole process)")
 
 
-def print_table(rows, peers):
-    hdr = (f"{'code':<9}{'spheres':>7} {'scene':<8}{'skin':>5} {'prec':<8}{'sph-steps/s':>11}"
-           f"{'ms/step':>8}{'rebuilds':>9}{'rebuild':>8}{'amort.':>7}{'pairs':>6}{'walls':>6}"
-           f"{'bonds':>6}{'integ':>6}{'pairs/all':>10}{'peak MB':>8}")
+def print_table(runs, lammps, steps):
+    hdr = (f"{'code':<22}{'spheres':>8}  {'precision':<9}{'best sph-st/s':>14}{'median':>10}"
+           f"{'best ms/step':>13}{'median':>8}{'rebuilds/step':>14}")
     print()
-    print("ms per step and its parts: rebuilds = neighbour-list rebuilds per step of the run;"
-          " rebuild = one rebuild with history carry-over (ms);")
-    print("amort. = rebuild x rebuilds; pairs + walls = contacts; pairs/all = the pair forces "
-          "evaluated on every table slot (no active-slot compaction).")
     print(hdr)
     print("-" * len(hdr))
-    for r in rows:
-        t = {k: v * 1e3 for k, v in r["t"].items()}
-        per_step = r["wall"] / r["steps"] * 1e3
-        rate = r["rebuilds"] / r["steps"]
-        print(f"{'fibrejax':<9}{r['N']:>7} {r['scene']:<8}{r['skin']:>5g} {r['precision']:<8}"
-              f"{r['N'] / per_step * 1e3:>11.3g}{per_step:>8.2f}{rate:>9.2g}{t['rebuild']:>8.1f}"
-              f"{t['rebuild'] * rate:>7.2f}{t['pairs']:>6.2f}{t['walls']:>6.2f}{t['bonds']:>6.2f}"
-              f"{t['integ']:>6.2f}{t['pairs_all']:>10.2f}{r['mem']:>8.0f}")
-    for path, (ranks, atoms, steps, secs) in peers:
-        print(f"{'LAMMPS':<9}{atoms:>7} {'settled':<8}{0.2:>5g} {'float64':<8}"
-              f"{atoms * steps / secs:>11.3g}{secs / steps * 1e3:>8.2f}   ({ranks} MPI "
-              f"rank{'s' if ranks > 1 else ''}, {os.path.basename(path)})")
-    if rows:
-        print(f"peak memory: {rows[-1]['mem_kind']} after each run (cumulative over the runs "
-              "before it on CPU)")
+    ref = {}
+    for ranks, t in lammps.items():
+        best, med = stats(t)
+        N = 10368
+        ref[ranks] = (best, med)
+        print(f"{f'LAMMPS {ranks} rank' + ('s' if ranks > 1 else ''):<22}{N:>8}  {'float64':<9}"
+              f"{N * steps / best:>14.3g}{N * steps / med:>10.3g}{best / steps * 1e3:>13.3f}"
+              f"{med / steps * 1e3:>8.3f}")
+    for r in runs:
+        best, med = stats(r.times)
+        print(f"{'fibrejax ' + r.label:<22}{r.N:>8}  {r.precision:<9}{r.N * steps / best:>14.3g}"
+              f"{r.N * steps / med:>10.3g}{best / steps * 1e3:>13.3f}{med / steps * 1e3:>8.3f}"
+              f"{r.rebuilds / r.steps:>14.2g}")
+    peer_runs = [r for r in runs if r.label == "peer" and r.N == 10368]
+    for r in peer_runs:
+        best, med = stats(r.times)
+        for ranks, (lb, lm) in ref.items():
+            print(f"fibrejax {r.precision} / LAMMPS {ranks} rank{'s' if ranks > 1 else ''}: "
+                  f"{lb / best:.2f}x (best), {lm / med:.2f}x (median)")
 
 
 if __name__ == "__main__":

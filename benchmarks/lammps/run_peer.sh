@@ -1,30 +1,39 @@
 #!/usr/bin/env bash
-# Run the LAMMPS peer of benchmarks/bench_dem.py: the case-10 fibre bed (1,728 fibres of six
-# bonded 2.184 mm spheres, 10,368 spheres) settled, then 20,000 timed steps on 1 and 2 MPI
-# ranks. Writes the LAMMPS logs that `bench_dem.py --peer-log` parses.
+# Set up the LAMMPS peer of benchmarks/bench_dem.py and, optionally, settle a fresh bed.
 #
 #   bash benchmarks/lammps/run_peer.sh [WORKDIR] [SETTLE_STEPS] [TIMED_STEPS]
 #
-# Needs: the peer's inputs in $PEER (default /work/shared/peer; they are not part of this
-# repository and are copied to WORKDIR, default /tmp/lmp_peer), and a venv with LAMMPS from
-# PyPI in $LMPVENV (default /tmp/lmpvenv; created here with `pip install "lammps[mpi]" numpy`
-# when missing: the wheel has the BPM and GRANULAR packages and its own MPI; numpy is for
-# the peer's gen_fibres.py).
+# 1. Makes the venv with LAMMPS from PyPI (`pip install "lammps[mpi]" numpy`: the wheel has the
+#    BPM and GRANULAR packages and its own MPI; numpy is for the peer's gen_fibres.py) in
+#    $FIBREJAX_LAMMPS_VENV, default .venv-lammps in the repository root, unless it is there.
+#    bench_dem.py finds LAMMPS there (or with --lammps-venv) and times it itself, beside
+#    fibrejax, on the peer's settled bed.
+# 2. With SETTLE_STEPS > 0 (default 0), also does the peer's whole protocol in WORKDIR
+#    (default: a new temporary directory): generates the 1,728 fibres, settles them
+#    (300,000 steps of 1e-6 s at 4.4e7 Pa reproduce the peer's bed, ~25 min on 1 rank) and
+#    times TIMED_STEPS steps (default 20,000) of the settled bed on 1 and 2 MPI ranks.
+#
+# The peer's inputs are read from $FIBREJAX_PEER_DIR, default ../shared/peer relative to the
+# repository root; they are not part of this repository and are copied to WORKDIR.
 set -euo pipefail
-WORK=${1:-/tmp/lmp_peer}
-SETTLE=${2:-300000}
+REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+WORK=${1:-}
+SETTLE=${2:-0}
 STEPS=${3:-20000}
-PEER=${PEER:-/work/shared/peer}
-LMPVENV=${LMPVENV:-/tmp/lmpvenv}
+PEER=${FIBREJAX_PEER_DIR:-$REPO/../shared/peer}
+LMPVENV=${FIBREJAX_LAMMPS_VENV:-$REPO/.venv-lammps}
 
 if [ ! -x "$LMPVENV/bin/lmp" ]; then
   python3 -m venv "$LMPVENV"
   "$LMPVENV/bin/pip" install -q "lammps[mpi]"
 fi
 "$LMPVENV/bin/python" -c "import numpy" 2>/dev/null || "$LMPVENV/bin/pip" install -q numpy
+echo "LAMMPS: $LMPVENV/bin/lmp"
+[ "$SETTLE" -gt 0 ] || exit 0
+
 export PATH="$LMPVENV/bin:$PATH"
 MPIRUN=$(command -v mpirun || command -v mpiexec || true)
-
+WORK=${WORK:-$(mktemp -d -t lmp_peer.XXXXXX)}
 mkdir -p "$WORK"
 cp "$PEER"/*.lmp "$PEER"/*.py "$WORK"/
 cd "$WORK"
