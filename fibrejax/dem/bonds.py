@@ -10,7 +10,8 @@ displacement (or rotation) increment, v dt, to the stored loads.
 
 Layout: spheres are stored per fibre, arrays [F, n, 3], and every bond
 quantity is a slice ``a[:, 1:] - a[:, :-1]`` of neighbouring elements, shape
-[F, n - 1, ...]; no scatters. Positions of a fibre must be given unwrapped
+[F, n - 1, ...]; no gathers, no scatters. Inside :func:`bond_forces` the bonds are
+flattened and vectors split into components (:mod:`fibrejax.dem.vectors`). Positions of a fibre must be given unwrapped
 (contiguous across periodic boundaries), so plain differences are bond vectors.
 
 Sign convention: the stored loads are those the bond exerts on its *first*
@@ -45,6 +46,7 @@ import numpy as np
 
 from .._pytree import pytree_dataclass
 from ..precision import real_dtype
+from . import vectors as vec
 
 
 @pytree_dataclass
@@ -169,12 +171,17 @@ def bond_restitution_from_damping(beta_b):
 
 
 # --------------------------------------------------------------------------- geometry
-def _dot(a, b):
-    return jnp.sum(a * b, axis=-1)
+# Inside the kernels a bond quantity is a flat array over all bonds [F (n-1)], and a
+# vector is a tuple of three such arrays (fibrejax.dem.vectors): every operation is then
+# one vectorised loop over the bonds.
+def _bond_pairs(c):
+    """A per-sphere component [F, n] -> (first sphere, second sphere) of every bond, flat."""
+    return c[:, :-1].reshape(-1), c[:, 1:].reshape(-1)
 
 
 def _unit(a):
-    return a / jnp.linalg.norm(a, axis=-1, keepdims=True)
+    nrm = jnp.sqrt(vec.dot(a, a))
+    return tuple(c / nrm for c in a)
 
 
 def bond_axes(x, v, dt):
@@ -182,12 +189,17 @@ def bond_axes(x, v, dt):
 
     d_n = x_j - x_i at the given positions; with half-step velocities,
     d_{n-1} = d_n - dt (v_j - v_i) and d_{n-1/2} = d_n - dt (v_j - v_i) / 2.
-    Returns (d_n, d_half, n_new, n_half, n_old), shapes [F, n-1, 3] (m, -).
+    ``x``, ``v``: per-sphere components, tuples of [F, n] arrays. Returns (d_n, d_half,
+    n_new, n_half, n_old), component tuples over the bonds [F (n-1)] (m, -).
     """
-    d = x[:, 1:] - x[:, :-1]
-    dv = v[:, 1:] - v[:, :-1]
-    d_half = d - 0.5 * dt * dv
-    d_old = d - dt * dv
+    d, dv = [], []
+    for xc, vc in zip(x, v):
+        (xi, xj), (vi, vj) = _bond_pairs(xc), _bond_pairs(vc)
+        d.append(xj - xi)
+        dv.append(vj - vi)
+    d, dv = tuple(d), tuple(dv)
+    d_half = vec.sub(d, vec.scale(0.5 * dt, dv))
+    d_old = vec.sub(d, vec.scale(dt, dv))
     return d, d_half, _unit(d), _unit(d_half), _unit(d_old)
 
 
@@ -198,40 +210,49 @@ def bond_relative_motion(v, w, d_half, n_half):
     x_c - x_i = d/2, x_c - x_j = -d/2, so
     v_rel = (v_j - v_i) - ((w_i + w_j)/2) x d, evaluated on the half-step bond
     vector d_half; w_rel = w_j - w_i. Normal parts are along n_half, the rest is
-    shear (v_t) or bending (w_t). Velocities in m/s, spins in rad/s.
+    shear (v_t) or bending (w_t). Velocities in m/s, spins in rad/s; ``v``, ``w``
+    per-sphere components [F, n], ``d_half``, ``n_half`` per bond.
 
-    Returns (v_n, v_t, w_n, w_t, spin) with v_n, w_n, spin scalars [F, n-1] and
-    v_t, w_t vectors [F, n-1, 3]; spin = ((w_i + w_j)/2) . n_half is the pair's
-    mean spin about the axis.
+    Returns (v_n, v_t, w_n, w_t, spin) with v_n, w_n, spin scalars and v_t, w_t
+    vectors (component tuples) over the bonds; spin = ((w_i + w_j)/2) . n_half is the
+    pair's mean spin about the axis.
     """
-    w_mean = 0.5 * (w[:, 1:] + w[:, :-1])
-    v_rel = (v[:, 1:] - v[:, :-1]) - jnp.cross(w_mean, d_half)
-    w_rel = w[:, 1:] - w[:, :-1]
-    v_n = _dot(v_rel, n_half)
-    w_n = _dot(w_rel, n_half)
-    v_t = v_rel - v_n[..., None] * n_half
-    w_t = w_rel - w_n[..., None] * n_half
-    return v_n, v_t, w_n, w_t, _dot(w_mean, n_half)
+    vp = [_bond_pairs(c) for c in v]
+    wp = [_bond_pairs(c) for c in w]
+    w_mean = tuple(0.5 * (wj + wi) for wi, wj in wp)
+    v_rel = vec.sub(tuple(vj - vi for vi, vj in vp), vec.cross(w_mean, d_half))
+    w_rel = tuple(wj - wi for wi, wj in wp)
+    v_n = vec.dot(v_rel, n_half)
+    w_n = vec.dot(w_rel, n_half)
+    v_t = vec.sub(v_rel, vec.scale(v_n, n_half))
+    w_t = vec.sub(w_rel, vec.scale(w_n, n_half))
+    return v_n, v_t, w_n, w_t, vec.dot(w_mean, n_half)
 
 
-def carry_to_bond_frame(vec, n_from, n_to, twist):
+def bond_frame_turn(n_from, n_to, twist):
+    """The rotation carrying vectors from the bond frame of axis n_from to that of n_to.
+
+    The minimal rotation R taking the unit axis ``n_from`` onto ``n_to`` (about
+    u = n_from x n_to, c = n_from . n_to: R = I + [u]x + [u]x^2 / (1 + c)), then a turn
+    by the angle ``twist`` (rad) about ``n_to``. Returns its pieces (u, c, cos, sin,
+    n_to), computed once for every vector it carries (:func:`carry_to_bond_frame`).
+    """
+    return vec.materialize((vec.cross(n_from, n_to), vec.dot(n_from, n_to), jnp.cos(twist),
+                            jnp.sin(twist), n_to))
+
+
+def carry_to_bond_frame(v, turn):
     """Carry a vector perpendicular to the old axis into the current bond frame.
 
-    First the minimal rotation R taking the unit axis ``n_from`` onto ``n_to``
-    (rotation about n_from x n_to; R = I + [u]x + [u]x^2 / (1 + c) with
-    u = n_from x n_to, c = n_from . n_to), which removes the vector's component
-    along the new axis while keeping its magnitude; then a turn by the angle
-    ``twist`` (rad) about ``n_to`` (Rodrigues). Any component along the new axis
-    left by rounding is removed. Without this carry a rigidly rotating fibre would
-    build up spurious loads.
+    ``turn`` from :func:`bond_frame_turn`: the minimal rotation removes the vector's
+    component along the new axis while keeping its magnitude, then the twist about
+    the new axis (Rodrigues). Any component along the new axis left by rounding is
+    removed. Without this carry a rigidly rotating fibre would build up spurious loads.
     """
-    u = jnp.cross(n_from, n_to)
-    c = _dot(n_from, n_to)[..., None]
-    vec = c * vec + jnp.cross(u, vec) + u * (_dot(u, vec)[..., None] / (1.0 + c))
-    vec = vec - _dot(vec, n_to)[..., None] * n_to
-    cs = jnp.cos(twist)[..., None]
-    sn = jnp.sin(twist)[..., None]
-    return cs * vec + sn * jnp.cross(n_to, vec)
+    u, c, cs, sn, n_to = turn
+    v = vec.add(vec.add(vec.scale(c, v), vec.cross(u, v)), vec.scale(vec.dot(u, v) / (1.0 + c), u))
+    v = vec.materialize(vec.sub(v, vec.scale(vec.dot(v, n_to), n_to)))
+    return vec.add(vec.scale(cs, v), vec.scale(sn, vec.cross(n_to, v)))
 
 
 # --------------------------------------------------------------------------- loads
@@ -246,6 +267,7 @@ def update_bond_loads(bonds: BondState, params, kin, axes, dt) -> BondState:
     are carried by half a step the same way.
 
     Args:
+      bonds: the stored loads over the bonds, flat, vectors as component tuples.
       kin: (v_n, v_t, w_n, w_t, spin) from :func:`bond_relative_motion`.
       axes: (n_new, n_half, n_old) unit axes from :func:`bond_axes`.
     """
@@ -253,16 +275,18 @@ def update_bond_loads(bonds: BondState, params, kin, axes, dt) -> BondState:
     n_new, n_half, n_old = axes
     k_n, k_t, k_tor, k_ben = bond_stiffness(params)
     turn = spin * dt
-    f_t = carry_to_bond_frame(bonds.f_t, n_old, n_new, turn)
-    m_t = carry_to_bond_frame(bonds.m_t, n_old, n_new, turn)
-    f_t = f_t + carry_to_bond_frame(k_t * dt * v_t, n_half, n_new, 0.5 * turn)
-    m_t = m_t + carry_to_bond_frame(k_ben * dt * w_t, n_half, n_new, 0.5 * turn)
+    whole = bond_frame_turn(n_old, n_new, turn)
+    half = bond_frame_turn(n_half, n_new, 0.5 * turn)
+    f_t = vec.add(carry_to_bond_frame(bonds.f_t, whole),
+                  carry_to_bond_frame(vec.scale(k_t * dt, v_t), half))
+    m_t = vec.add(carry_to_bond_frame(bonds.m_t, whole),
+                  carry_to_bond_frame(vec.scale(k_ben * dt, w_t), half))
     return BondState(f_n=bonds.f_n + k_n * dt * v_n, f_t=f_t,
                      m_n=bonds.m_n + k_tor * dt * w_n, m_t=m_t)
 
 
 def bond_damping_loads(params, kin, n_half, n_new):
-    """Bond damping loads on sphere i (eqs 2.9-2.12), each [F, n-1, 3].
+    """Bond damping loads on sphere i (eqs 2.9-2.12), vectors over the bonds.
 
     F_dn = c_n v_n n,  F_dt = c_t v_t,  M_d = c_tor w_n n_h + c_ben w_t on sphere i,
     i.e. minus the paper's expressions for sphere j (the damping opposes the rate of
@@ -273,14 +297,14 @@ def bond_damping_loads(params, kin, n_half, n_new):
     """
     v_n, v_t, w_n, w_t, _ = kin
     c_n, c_t, c_tor, c_ben = bond_damping_coefficients(params)
-    m_d = c_tor * w_n[..., None] * n_half + c_ben * w_t
-    return c_n * v_n[..., None] * n_new, c_t * v_t, m_d
+    m_d = vec.add(vec.scale(c_tor * w_n, n_half), vec.scale(c_ben, w_t))
+    return vec.scale(c_n * v_n, n_new), vec.scale(c_t, v_t), m_d
 
 
-def _on_spheres(load_i, load_j):
-    """Sum per-bond loads on spheres: load_i on element k, load_j on element k + 1."""
-    pad = ((0, 0), (0, 1), (0, 0))
-    return jnp.pad(load_i, pad) + jnp.pad(load_j, ((0, 0), (1, 0), (0, 0)))
+def _on_spheres(load_i, load_j, shape):
+    """Per-bond loads [F (n-1)] on spheres [F, n]: load_i on element k, load_j on k + 1."""
+    a, b = load_i.reshape(shape), load_j.reshape(shape)
+    return jnp.pad(a, ((0, 0), (0, 1))) + jnp.pad(b, ((0, 0), (1, 0)))
 
 
 def bond_forces(x, v, w, bonds: BondState, params, dt):
@@ -309,18 +333,37 @@ def bond_forces(x, v, w, bonds: BondState, params, dt):
     if bonds.f_n.shape != (nf, n - 1) or bonds.f_t.shape != (nf, n - 1, 3):
         raise ValueError(f"bonds must have leading shape [F, n-1] = {(nf, n - 1)}, "
                          f"got f_n {bonds.f_n.shape}, f_t {bonds.f_t.shape}")
+    force, torque, new = bond_forces_components(
+        *(vec.split(a) for a in (x, jnp.asarray(v), jnp.asarray(w))), bonds, params, dt)
+    return vec.join(force), vec.join(torque), new
 
-    d, d_half, n_new, n_half, n_old = bond_axes(x, v, dt)
-    kin = bond_relative_motion(v, w, d_half, n_half)
-    new = update_bond_loads(bonds, params, kin, (n_new, n_half, n_old), dt)
+
+def bond_forces_components(x, v, w, bonds: BondState, params, dt):
+    """:func:`bond_forces` with x, v, w and the returned force and torque as (x, y, z)
+    tuples of [F, n] arrays; ``bonds`` and the new BondState as stored ([F, n-1, ...])."""
+    nf, n = x[0].shape
+    shape = (nf, n - 1)
+    flat = lambda a: a.reshape(-1)
+    old = BondState(f_n=flat(bonds.f_n), f_t=tuple(map(flat, vec.split(bonds.f_t))),
+                    m_n=flat(bonds.m_n), m_t=tuple(map(flat, vec.split(bonds.m_t))))
+
+    d, d_half, n_new, n_half, n_old = vec.materialize(bond_axes(x, v, dt))
+    kin = vec.materialize(bond_relative_motion(v, w, d_half, n_half))
+    new = vec.materialize(update_bond_loads(old, params, kin, (n_new, n_half, n_old), dt))
     f_dn, f_dt, m_d = bond_damping_loads(params, kin, n_half, n_new)
-    shear = new.f_t + f_dt                      # acts at the bond mid-point x_c
-    force_i = new.f_n[..., None] * n_new + shear + f_dn
-    moment_i = new.m_n[..., None] * n_new + new.m_t + m_d
-    couple = jnp.cross(0.5 * d, shear)
-    force = _on_spheres(force_i, -force_i)
-    torque = _on_spheres(moment_i + couple, -moment_i + couple)
-    return force, torque, new
+    shear = vec.add(new.f_t, f_dt)              # acts at the bond mid-point x_c
+    force_i = vec.add(vec.add(vec.scale(new.f_n, n_new), shear), f_dn)
+    moment_i = vec.add(vec.add(vec.scale(new.m_n, n_new), new.m_t), m_d)
+    couple = vec.cross(vec.scale(0.5, d), shear)
+    force_i, moment_i, couple = vec.materialize((force_i, moment_i, couple))
+    force = tuple(_on_spheres(f, -f, shape) for f in force_i)
+    torque = tuple(_on_spheres(m + c, c - m, shape) for m, c in zip(moment_i, couple))
+    # stored once: a consumer of another shape would redo the padding per element
+    force, torque = vec.materialize((force, torque))
+    unflat = lambda c: c.reshape(shape)
+    new_bonds = BondState(f_n=unflat(new.f_n), f_t=vec.join(tuple(map(unflat, new.f_t))),
+                          m_n=unflat(new.m_n), m_t=vec.join(tuple(map(unflat, new.m_t))))
+    return force, torque, new_bonds
 
 
 def bond_elastic_energy(bonds: BondState, params):

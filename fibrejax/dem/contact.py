@@ -25,13 +25,19 @@ by the same formulas).
 Everything is traced: no Python branching on array values, masks via
 ``jnp.where`` with safe inputs so that values and gradients stay finite at
 ``delta <= 0`` (where the force and its gradient are exactly zero).
+
+:func:`contact_force` takes and returns [..., 3] arrays; the kernels of the DEM
+call :func:`contact_force_components`, the same law on 3-vectors as (x, y, z)
+tuples of arrays and a history record in component form (see
+:mod:`fibrejax.dem.vectors` for why).
 """
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from .tangential import TANGENTIAL_MODELS, coulomb_cap
+from . import vectors as vec
+from .tangential import TANGENTIAL_MODELS, coulomb_cap, from_components, to_components
 from .vectors import dot, safe_sqrt
 
 _DAMPING_FACTOR = 2.0 * (5.0 / 6.0) ** 0.5  # the 2 sqrt(5/6) of eqs 2.7-2.8
@@ -128,17 +134,35 @@ def contact_force(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c,
     Returns:
       (force on i [..., 3] (N), new History of ``model``).
     """
-    tangential = TANGENTIAL_MODELS.get(model)
     n = jnp.asarray(n)
-    delta = jnp.asarray(delta, n.dtype)
     v_rel = jnp.asarray(v_rel, n.dtype)
+    delta = jnp.asarray(delta, n.dtype)
+    shape = jnp.broadcast_shapes(n.shape[:-1], v_rel.shape[:-1], delta.shape)
+    n, v_rel = (jnp.broadcast_to(a, shape + (3,)) for a in (n, v_rel))
+    f, new = contact_force_components(
+        vec.split(n), jnp.broadcast_to(delta, shape), vec.split(v_rel), to_components(hist),
+        R_eff, m_eff, E_eff, G_eff, mu, beta_c, dt, model, normal_clamp)
+    return vec.join(f), from_components(new)
+
+
+def contact_force_components(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c,
+                             dt, model="thornton-yin", normal_clamp=False):
+    """:func:`contact_force` on 3-vectors as (x, y, z) tuples of [...] arrays.
+
+    ``n`` and ``v_rel`` are component tuples, ``hist`` a History in component form
+    (:func:`fibrejax.dem.tangential.to_components`); returns (force on i as a
+    component tuple, new History in component form). Same law, same units.
+    """
+    tangential = TANGENTIAL_MODELS.get(model)
     contact = delta > 0
     delta_s = jnp.where(contact, delta, 0.0)
 
     F_n, K_n, a = hertz_normal(delta_s, R_eff, E_eff)
     v_n = dot(v_rel, n)                      # > 0 when approaching
-    v_t = v_rel - v_n[..., None] * n
-    spring, k_t, new_hist = tangential.update(hist, n, v_t * dt, a, F_n, mu, G_eff)
+    v_t = vec.sub(v_rel, vec.scale(v_n, n))
+    F_n, K_n, a, v_n, v_t = vec.materialize((F_n, K_n, a, v_n, v_t))
+    spring, k_t, new_hist = tangential.update(hist, n, vec.scale(dt, v_t), a, F_n, mu, G_eff)
+    spring, k_t, new_hist = vec.materialize((spring, k_t, new_hist))
 
     # normal: Hertz + eq 2.7 (attractive at the end of a damped rebound unless clamped)
     c_n = damping_coefficient(m_eff, K_n, beta_c)
@@ -147,14 +171,14 @@ def contact_force(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c,
         p = jnp.maximum(p, 0.0)
     # tangential: spring + eq 2.8, total within the Coulomb limit
     c_t = damping_coefficient(m_eff, k_t, beta_c)
-    f_t, _ = coulomb_cap(spring - c_t[..., None] * v_t, mu * F_n)
-    force = jnp.where(contact[..., None], -p[..., None] * n + f_t, 0.0)
+    f_t, _ = coulomb_cap(vec.sub(spring, vec.scale(c_t, v_t)), mu * F_n)
+    force = vec.where(contact, vec.add(vec.scale(-p, n), f_t), 0.0)
 
     def keep_in_contact(leaf):
-        c = contact.reshape(contact.shape + (1,) * (leaf.ndim - contact.ndim))
-        return jnp.where(c, leaf, jnp.zeros((), leaf.dtype))
+        return jnp.where(contact, leaf, jnp.zeros((), leaf.dtype))
 
     return force, jax.tree_util.tree_map(keep_in_contact, new_hist)
 
 
-__all__ = ["effective_moduli", "hertz_normal", "damping_coefficient", "contact_force"]
+__all__ = ["effective_moduli", "hertz_normal", "damping_coefficient", "contact_force",
+           "contact_force_components"]

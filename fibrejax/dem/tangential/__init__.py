@@ -13,7 +13,7 @@ A new model is one file with a TangentialModel subclass and one registration.
 """
 from ...registry import Registry
 from .base import (MODE_NONE, TangentialModel, carry_to_tangent_plane,  # noqa: F401
-                   coulomb_cap, empty_record)
+                   coulomb_cap, empty_record, from_components, to_components)
 from .mindlin_coulomb import MindlinCoulomb, MindlinCoulombHistory, mindlin_coulomb_update  # noqa: F401
 from .thornton_yin import (MODE_LOADING, MODE_RELOADING, MODE_UNLOADING,  # noqa: F401
                            ThorntonYin, ThorntonYinHistory, thornton_yin_update)
@@ -30,7 +30,8 @@ def empty_history(model: str, shape, dtype=None):
 
 __all__ = [
     "TANGENTIAL_MODELS", "empty_history", "MODE_NONE", "TangentialModel",
-    "carry_to_tangent_plane", "coulomb_cap", "empty_record", "MindlinCoulomb",
+    "carry_to_tangent_plane", "coulomb_cap", "empty_record", "to_components",
+    "from_components", "MindlinCoulomb",
     "MindlinCoulombHistory", "mindlin_coulomb_update", "MODE_LOADING", "MODE_UNLOADING",
     "MODE_RELOADING", "ThorntonYin", "ThorntonYinHistory", "thornton_yin_update",
 ]

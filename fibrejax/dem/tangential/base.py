@@ -10,9 +10,13 @@ record, all zeros), any other value a live contact. The DEM selects the slots to
 evaluate by ``hist.mode != MODE_NONE`` and carries every leaf of the record
 across neighbour-list rebuilds by partner id, whatever the model.
 
-The model's ``update`` advances the tangential spring by one step of a contact
-that is touching; :func:`fibrejax.dem.contact.contact_force` adds the damping of
-eq 2.8, caps the total at mu F_n and empties the record where the contact is open.
+A record is stored with its vector fields as [..., 3] arrays; the kernels work on
+it in structure-of-arrays form, vector fields as (x, y, z) tuples of [...] arrays
+(:mod:`fibrejax.dem.vectors`): :func:`to_components` and :func:`from_components`
+convert. The model's ``update`` takes and returns that form. It advances the
+tangential spring by one step of a contact that is touching;
+:func:`fibrejax.dem.contact.contact_force` adds the damping of eq 2.8, caps the
+total at mu F_n and empties the record where the contact is open.
 
 Conventions as in :mod:`fibrejax.dem.contact` (SI): ``n`` the unit normal from
 sphere i toward its partner, the displacement increment of a step ``v_t dt``.
@@ -24,7 +28,7 @@ import dataclasses
 import jax.numpy as jnp
 
 from ...precision import real_dtype
-from ..vectors import dot, safe_norm, unit
+from .. import vectors as vec
 
 MODE_NONE = 0  # the ``mode`` of an empty record: no contact
 
@@ -58,10 +62,24 @@ def empty_record(history_cls, shape, dtype=None):
     return history_cls(**leaves)
 
 
+def _vector_fields(record):
+    return {f.name for f in dataclasses.fields(record) if f.metadata["trailing"] == (3,)}
+
+
+def to_components(record):
+    """The record with its vector fields as (x, y, z) tuples (the kernels' form)."""
+    return record.replace(**{k: vec.split(getattr(record, k)) for k in _vector_fields(record)})
+
+
+def from_components(record):
+    """The record with its vector fields back as [..., 3] arrays (the stored form)."""
+    return record.replace(**{k: vec.join(getattr(record, k)) for k in _vector_fields(record)})
+
+
 # --------------------------------------------------------------------------
-# tangential-plane operations
+# tangential-plane operations (3-vectors as component tuples)
 # --------------------------------------------------------------------------
-def carry_to_tangent_plane(vec, n):
+def carry_to_tangent_plane(v, n):
     """Turn a stored tangential vector into the current tangent plane.
 
     Removes the component along the current normal ``n`` and restores the
@@ -71,19 +89,19 @@ def carry_to_tangent_plane(vec, n):
     The spin of the pair about ``n`` is not applied (its effect on the force is
     of the order of the twist angle per step).
     """
-    projected = vec - dot(vec, n)[..., None] * n
-    return unit(projected) * safe_norm(vec)[..., None]
+    projected = vec.sub(v, vec.scale(vec.dot(v, n), n))
+    return vec.scale(vec.safe_norm(v), vec.unit(projected))
 
 
-def coulomb_cap(vec, limit):
+def coulomb_cap(v, limit):
     """Coulomb's law: scale tangential vectors longer than ``limit`` (N) back to ``limit``.
 
     Returns (capped vector, sliding mask).
     """
-    mag = safe_norm(vec)
+    mag = vec.safe_norm(v)
     sliding = mag > limit
-    scale = jnp.where(sliding, limit / jnp.where(sliding, mag, 1.0), 1.0)
-    return vec * scale[..., None], sliding
+    s = jnp.where(sliding, limit / jnp.where(sliding, mag, 1.0), 1.0)
+    return vec.scale(s, v), sliding
 
 
 # --------------------------------------------------------------------------
@@ -102,23 +120,24 @@ class TangentialModel:
 
     @staticmethod
     def update(hist, n, ddelta, a, F_n, mu, G_eff):
-        """One step of the tangential spring of a touching contact.
+        """One step of the tangential spring of a touching contact (component form).
 
         Args:
-          hist: the slot's History of the last step (empty for a new contact).
-          n: current unit normal from i toward the partner, [..., 3].
+          hist: the slot's History of the last step (empty for a new contact), vector
+            fields as (x, y, z) tuples (:func:`to_components`).
+          n: current unit normal from i toward the partner, (x, y, z) of [...].
           ddelta: tangential displacement increment v_t dt of i's contact point
-            relative to the partner's, [..., 3] (m).
+            relative to the partner's, (x, y, z) of [...] (m).
           a: contact radius sqrt(R* delta) (m); F_n: elastic (Hertz) normal force (N).
           mu: friction coefficient; G_eff: G* (Pa).
 
         Returns:
-          (spring force on i [..., 3] (N), within mu F_n; tangent stiffness K_t (N/m)
-          of the step for eq 2.8, 0 while sliding; the new History with a mode that
-          is not MODE_NONE).
+          (spring force on i (x, y, z) (N), within mu F_n; tangent stiffness K_t (N/m)
+          of the step for eq 2.8, 0 while sliding; the new History, in component form,
+          with a mode that is not MODE_NONE).
         """
         raise NotImplementedError
 
 
-__all__ = ["MODE_NONE", "vector", "scalar", "code", "empty_record", "carry_to_tangent_plane",
-           "coulomb_cap", "TangentialModel"]
+__all__ = ["MODE_NONE", "vector", "scalar", "code", "empty_record", "to_components",
+           "from_components", "carry_to_tangent_plane", "coulomb_cap", "TangentialModel"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..._pytree import pytree_dataclass
+from .. import vectors as vec
 from .base import TangentialModel, carry_to_tangent_plane, code, coulomb_cap, vector
 
 MODE_CONTACT = 1  # the ``mode`` of a live record
@@ -32,13 +33,14 @@ def mindlin_coulomb_update(t_vec, ddelta, a, muN, G_eff):
 
     ``T <- T + 8 G* a ddelta``, then ``|T| <= mu F_n`` (gross sliding). ``t_vec`` is
     the spring force aligned with the tangential displacement (N), ``ddelta`` the
-    displacement increment v_t dt (m), ``a`` the contact radius (m).
+    displacement increment v_t dt (m), both (x, y, z) tuples; ``a`` the contact
+    radius (m).
 
     Returns:
       (new t_vec, tangent stiffness K_t (N/m): 8 G* a sticking, 0 sliding).
     """
     k0 = 8.0 * G_eff * a
-    t_new, sliding = coulomb_cap(t_vec + k0[..., None] * ddelta, muN)
+    t_new, sliding = coulomb_cap(vec.add(t_vec, vec.scale(k0, ddelta)), muN)
     return t_new, jnp.where(sliding, 0.0, k0)
 
 
@@ -51,10 +53,11 @@ class MindlinCoulomb(TangentialModel):
     @staticmethod
     def update(hist, n, ddelta, a, F_n, mu, G_eff):
         # the spring force aligned with the displacement is -ft (ft acts on i)
-        t_vec = -carry_to_tangent_plane(hist.ft, n)
+        t_vec = vec.neg(carry_to_tangent_plane(hist.ft, n))
         t_new, k_t = mindlin_coulomb_update(t_vec, ddelta, a, mu * F_n, G_eff)
-        new = MindlinCoulombHistory(ft=-t_new, mode=jnp.full(F_n.shape, MODE_CONTACT, jnp.int32))
-        return -t_new, k_t, new
+        new = MindlinCoulombHistory(ft=vec.neg(t_new),
+                                    mode=jnp.full(F_n.shape, MODE_CONTACT, jnp.int32))
+        return vec.neg(t_new), k_t, new
 
 
 __all__ = ["MODE_CONTACT", "MindlinCoulombHistory", "mindlin_coulomb_update", "MindlinCoulomb"]

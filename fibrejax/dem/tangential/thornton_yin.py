@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..._pytree import pytree_dataclass
+from .. import vectors as vec
 from ..vectors import dot, safe_cbrt01, safe_norm, unit
 from .base import MODE_NONE, TangentialModel, carry_to_tangent_plane, code, coulomb_cap, scalar, vector
 
@@ -86,17 +87,19 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     then capped at ``mu N`` (gross sliding, branch reset to loading with
     ``t_env = mu N``).
 
+    Vectors are (x, y, z) tuples of [...] arrays (:mod:`fibrejax.dem.vectors`).
+
     Args:
-      t_vec: carried spring force aligned with the tangential displacement, [..., 3] (N).
-      ddelta: tangential displacement increment v_t dt, [..., 3] (m).
-      hist_dir: carried loading direction (unit or zero), [..., 3].
+      t_vec: carried spring force aligned with the tangential displacement (N).
+      ddelta: tangential displacement increment v_t dt (m).
+      hist_dir: carried loading direction (unit or zero).
       t_star, t_2star, t_env, mode: the scalar history (see :class:`ThorntonYinHistory`).
 
     Returns:
       (t_vec_new, direction, t_star, t_2star, t_env, mode, K_t) with K_t = 8 G* a theta
       the tangent stiffness of the step (0 while sliding), used by eq 2.8.
     """
-    dtype = ddelta.dtype
+    dtype = ddelta[0].dtype
     k0 = 8.0 * G_eff * a
     muN = mu * N
     muN_s = jnp.where(muN > 0, muN, 1.0)
@@ -107,11 +110,12 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     has_force = t_mag > 0
     has_dir = safe_norm(hist_dir) > 0
     sgn = jnp.where(dot(t_vec, hist_dir) < 0, -1.0, 1.0)
-    e = jnp.where(has_force[..., None], sgn[..., None] * unit(t_vec),
-                  jnp.where(has_dir[..., None], hist_dir, unit(ddelta)))
+    e = vec.where(has_force, vec.scale(sgn, unit(t_vec)),
+                  vec.where(has_dir, hist_dir, unit(ddelta)))
     T = dot(t_vec, e)                      # signed, |T| = |t_vec|
     ds = dot(ddelta, e)
-    dperp = ddelta - ds[..., None] * e
+    dperp = vec.sub(ddelta, vec.scale(ds, e))
+    e, T, ds, dperp = vec.materialize((e, T, ds, dperp))
 
     # --- branch selection (reversals open Masing branches at turning points)
     mode = jnp.where(mode == MODE_NONE, MODE_LOADING, mode)
@@ -128,6 +132,7 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     d_load = jnp.where(ds != 0, jnp.sign(ds), jnp.sign(T))
     d = jnp.where(mode == MODE_LOADING, d_load,
                   jnp.where(mode == MODE_UNLOADING, -1.0, 1.0)).astype(dtype)
+    mode, t_star, t_2star, t_env, d = vec.materialize((mode, t_star, t_2star, t_env, d))
 
     # --- theta of the current branch
     x_load = 1.0 - (d * T + mu_dN) / muN_s
@@ -140,6 +145,7 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     theta = jnp.where(no_slip, 1.0, theta)
 
     T_new = T + k0 * theta * ds + d * mu_dN * (1.0 - theta)
+    theta, no_slip, T_new = vec.materialize((theta, no_slip, T_new))
 
     # --- Masing: a branch reaching the mirrored envelope rejoins the virgin curve
     rejoin = (((mode == MODE_UNLOADING) & (T_new <= -t_env))
@@ -154,7 +160,7 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     t_env = jnp.where(mode == MODE_LOADING, jnp.abs(T_new), jnp.clip(t_env + shift, 0.0, muN))
 
     # --- vector force, Coulomb cap (gross sliding)
-    t_new, sliding = coulomb_cap(T_new[..., None] * e + k0[..., None] * dperp, muN)
+    t_new, sliding = coulomb_cap(vec.add(vec.scale(T_new, e), vec.scale(k0, dperp)), muN)
     mode = jnp.where(sliding, MODE_LOADING, mode)
     t_env = jnp.where(sliding, muN, t_env)
     k_t = jnp.where(sliding, 0.0, k0 * theta)
@@ -170,15 +176,16 @@ class ThorntonYin(TangentialModel):
     @staticmethod
     def update(hist, n, ddelta, a, F_n, mu, G_eff):
         # the spring force aligned with the displacement is -ft (ft acts on i)
-        t_vec = -carry_to_tangent_plane(hist.ft, n)
+        t_vec = vec.neg(carry_to_tangent_plane(hist.ft, n))
         dir_c = unit(carry_to_tangent_plane(hist.direction, n))
+        t_vec, dir_c = vec.materialize((t_vec, dir_c))
         dN = F_n - jnp.where(hist.mode != MODE_NONE, hist.fn, 0.0)
         t_new, e, t_star, t_2star, t_env, mode, k_t = thornton_yin_update(
             t_vec, ddelta, a, F_n, dN, mu, G_eff, dir_c, hist.t_star, hist.t_2star,
             hist.t_env, hist.mode)
-        new = ThorntonYinHistory(ft=-t_new, direction=e, fn=F_n, t_star=t_star,
+        new = ThorntonYinHistory(ft=vec.neg(t_new), direction=e, fn=F_n, t_star=t_star,
                                  t_2star=t_2star, t_env=t_env, mode=mode)
-        return -t_new, k_t, new
+        return vec.neg(t_new), k_t, new
 
 
 __all__ = ["MODE_LOADING", "MODE_UNLOADING", "MODE_RELOADING", "ThorntonYinHistory",
