@@ -155,13 +155,17 @@ def coupled_step_with_aux(state: CoupledState, csys: CoupledSystem, dem_params,
         geom = geometry if geometry is not None else bed_geometry(
             x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
     else:
-        new_dem, dem_aux = dem_substeps(state.dem, csys.dem, dem_params, dt_gas / csys.n_sub,
-                                        csys.n_sub, f_ext=state.gas_force)
+        with jax.named_scope("dem"):
+            new_dem, dem_aux = dem_substeps(state.dem, csys.dem, dem_params,
+                                            dt_gas / csys.n_sub, csys.n_sub,
+                                            f_ext=state.gas_force)
         x_flat = new_dem.spheres.x.reshape(-1, 3)
         v_flat = new_dem.spheres.v.reshape(-1, 3)
-        geom = bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
-    gas, ex = gas_exchange(state.gas, state.eps_c, geom, v_flat, radius, gas_params, drag_params,
-                           dt_gas, csys)
+        with jax.named_scope("mapping"):
+            geom = bed_geometry(x_flat, radius, csys.grid, csys.kernel, csys.eps_min)
+    with jax.named_scope("gas"):
+        gas, ex = gas_exchange(state.gas, state.eps_c, geom, v_flat, radius, gas_params,
+                               drag_params, dt_gas, csys)
     new = CoupledState(dem=new_dem, gas=gas, eps_c=geom.eps_c,
                        gas_force=ex.force.reshape(x_shape), time=state.time + dt_gas)
     return new, CoupledAux(ex, dem_aux)

@@ -14,6 +14,7 @@ Spheres are isotropic, so no orientation needs to be tracked.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass
@@ -42,10 +43,13 @@ def leapfrog_update(spheres: Spheres, force, torque, mass, inertia, dt) -> Spher
       mass, inertia: sphere mass m_s (kg) and moment of inertia J_s (kg m^2),
         scalars or broadcastable to [F, n, 1].
       dt: time step (s).
+    The fields of ``spheres`` and the forces may also be (x, y, z) tuples of arrays
+    (component form, :mod:`fibrejax.dem.vectors`) with scalar mass and inertia.
     """
-    v = spheres.v + dt * force / mass
-    w = spheres.w + dt * torque / inertia
-    x = spheres.x + dt * v
+    kick = lambda u, a, m: u + dt * a / m
+    v = jax.tree_util.tree_map(lambda u, a: kick(u, a, mass), spheres.v, force)
+    w = jax.tree_util.tree_map(lambda u, a: kick(u, a, inertia), spheres.w, torque)
+    x = jax.tree_util.tree_map(lambda p, u: p + dt * u, spheres.x, v)
     return Spheres(x=x, v=v, w=w)
 
 

@@ -2,13 +2,16 @@
 
 Data flow of one step (all inside jit, nothing talks to the host):
 
-    positions -> (rebuild neighbour list if a sphere moved > skin/2, carrying
-    contact history by partner id) -> sphere-sphere contacts (contact.py)
-    + sphere-wall contacts (walls.py) + bonds (bonds.py) + gravity + external
-    (gas) force -> leapfrog update (integrate.py)
+    positions -> (rebuild the pair list if a sphere moved > skin/2, carrying
+    contact history by partner id; neighbours.py) -> sphere-sphere contacts
+    (pairs.py, the law of contact.py) + sphere-wall contacts (walls.py) + bonds
+    (bonds.py) + gravity + external (gas) force -> leapfrog update (integrate.py)
 
 The step is composed at trace time from what the scene needs: no bonds for
-AR = 1, no walls for a wall-free box, no external force for a dry run.
+AR = 1, no walls for a wall-free box, no external force for a dry run. The
+contact passes evaluate the active entries only on a CPU and every entry at once,
+with no loop or conditional, on an accelerator (``DEMSystem.evaluate``,
+:mod:`fibrejax.dem.active`).
 :func:`step_with_aux` also reports the forces of the spheres on the two walls
 (:class:`StepAux`); :func:`step` drops them. The contact history is the record
 the model's tangential contact model declares (:mod:`fibrejax.dem.tangential`).
@@ -27,14 +30,22 @@ import numpy as np
 from .._pytree import pytree_dataclass, static
 from ..errors import SimulationError
 from ..params import DEMModel, DEMParams
+from . import active as act
 from . import bonds as bonds_mod
-from . import contact as contact_mod
+from . import multidevice
+from . import vectors as vec
 from . import neighbours as nb
 from . import walls as walls_mod
-from .tangential import MODE_NONE, empty_history
+from .pairs import pair_contact_forces
+from .tangential import empty_history
 from .integrate import Spheres, kinetic_energy, leapfrog_update, potential_energy
 
-MIN_SLOTS = 8  # minimum neighbour slots per sphere at allocation
+# Pair-list entries per sphere at allocation, at least (a settled bed of these fibres has
+# 1.6 pairs within 2 r + 0.2 d per sphere, a packing of plain spheres up to ~4): room for a
+# bed to settle or compact without a regrowth (each regrowth recompiles the step).
+MIN_SLOTS = 4
+MIN_ROW = 16   # partners one sphere may have, at least (a dense packing reaches ~12)
+ROW_BLOCK = 1024   # rows of the pair list a CPU rebuild builds at once (they stay in cache)
 
 
 @pytree_dataclass
@@ -45,10 +56,12 @@ class DEMState:
       spheres: positions (unwrapped: fibres stay contiguous across periodic
         boundaries), half-step velocities and angular velocities, [F, n, 3].
       bonds: accumulated bond forces and moments (bonds.py), [F, n-1, ...].
-      contacts: tangential history per neighbour slot, leading shape [N, K] (the
-        History record of the model's tangential contact model).
+      contacts: tangential history per entry of the pair list, leading shape [N, K]
+        (entries flat, as the list's; the History record of the model's tangential
+        contact model).
       walls: tangential history per sphere and wall (bottom, top), [N, 2].
-      nbrs: the jax-md neighbour list (Dense, upper triangle, bonded pairs masked).
+      nbrs: the pair list (:class:`fibrejax.dem.neighbours.PairList`: pairs i < j within
+        2 r + skin, bonded pairs excluded).
       x_ref: flat positions at the last neighbour build, [N, 3] (m).
       time: simulated time (s).
       n_rebuilds: number of neighbour-list rebuilds so far.
@@ -66,20 +79,38 @@ class DEMState:
 
 @pytree_dataclass
 class DEMSystem:
-    """Static pieces of a DEM scene: the model and the neighbour spec."""
+    """Static pieces of a DEM scene: the model, the neighbour spec, how contacts are evaluated.
+
+    ``evaluate``: "auto" (default: "active" on a CPU, "all" on an accelerator), "active"
+    (the law only on the entries in contact, skipping the rest with conditionals) or
+    "all" (every entry, no loop or conditional); see :mod:`fibrejax.dem.active`.
+    ``devices``: the number of devices the work of a step is split over
+    (:mod:`fibrejax.dem.multidevice`; 1 = one device, the default).
+    """
 
     model: DEMModel = static()
     spec: nb.NeighbourSpec = static()
+    evaluate: str = static(default="auto")
+    devices: int = static(default=1)
 
 
 def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
-                capacity_multiplier: float = 1.5) -> DEMSystem:
+                capacity_multiplier: float = 1.5, evaluate: str = "auto",
+                devices: int = 1) -> DEMSystem:
     """Static system for ``model`` with the spheres of ``params`` (on the host).
 
     The neighbour spec is sized by the sphere radius ``float(params.radius)`` (m),
     which must be concrete. ``skin`` (m) defaults to model.skin, or 0.2 sphere
-    diameters if that is 0.
+    diameters if that is 0. ``evaluate``, ``devices``: see :class:`DEMSystem`.
     """
+    act.resolve(evaluate)          # validates the name
+    if isinstance(devices, bool) or not isinstance(devices, int) or devices < 1:
+        raise ValueError(f"devices must be an integer >= 1, got {devices!r}")
+    if model.n_fibres % devices:
+        raise ValueError(f"{model.n_fibres} fibres cannot be split evenly over {devices} "
+                         "devices")
+    if devices > 1:
+        multidevice.mesh(devices)  # checks that JAX has them
     try:
         radius = float(params.radius)
     except (TypeError, jax.errors.ConcretizationTypeError):
@@ -87,292 +118,54 @@ def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
                          "tracer or a batch)") from None
     if skin is None:
         skin = model.skin if model.skin > 0 else 0.4 * float(radius)
+    # the accelerator path builds all rows of a rebuild at once (no loop)
+    row_block = ROW_BLOCK if act.resolve(evaluate) == "active" else 0
     spec = nb.make_spec(model.domain.lengths, float(radius), float(skin),
-                        model.n_per_fibre, capacity_multiplier)
-    return DEMSystem(model=model, spec=spec)
+                        model.n_per_fibre, capacity_multiplier, row_block)
+    return DEMSystem(model=model, spec=spec, evaluate=evaluate, devices=devices)
 
 
 def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
                min_slots: int = MIN_SLOTS) -> DEMState:
     """Initial state from positions x [F, n, 3] (m), on the host (allocates the list).
 
-    The table gets max(min_slots, 1.5 x current occupancy) + extra_capacity slots per
-    sphere; it is regrown automatically when a run overflows it.
+    The pair list gets K = max(min_slots, 1.5 x current pairs per sphere) +
+    extra_capacity entries per sphere (and room for 1.5 x the most partners any
+    sphere has, at least MIN_ROW); it is regrown automatically when a run overflows it.
     """
     x = jnp.asarray(x, dtype=jnp.result_type(float))
     F, n, _ = x.shape
     v = jnp.zeros_like(x) if v is None else jnp.asarray(v, x.dtype)
     w = jnp.zeros_like(x) if w is None else jnp.asarray(w, x.dtype)
     x_flat = x.reshape(-1, 3)
-    nbrs = _allocate(x_flat, system.spec, extra_capacity, min_slots)
+    caps = nb.capacities(x_flat, system.spec, extra_capacity, min_slots, MIN_ROW,
+                         system.devices)
+    nbrs = _build_lists(x_flat, system, caps)
     N = F * n
-    return DEMState(
+    state = DEMState(
         spheres=Spheres(x=x, v=v, w=w),
         bonds=bonds_mod.init_bonds(F, n, dtype=x.dtype),
         contacts=empty_history(system.model.tangential, nbrs.idx.shape, dtype=x.dtype),
         walls=walls_mod.empty_wall_history(N, system.model.tangential, dtype=x.dtype),
         nbrs=nbrs, x_ref=x_flat, time=jnp.zeros((), x.dtype),
         n_rebuilds=jnp.zeros((), jnp.int32))
+    return multidevice.place(state, system.devices) if system.devices > 1 else state
 
 
-def _allocate(x_flat, spec, extra_capacity, min_slots=MIN_SLOTS):
-    nbrs = nb.allocate(x_flat, spec)
-    want = max(min_slots, int(np.ceil(nbrs.max_occupancy * spec.capacity_multiplier))) \
-        + int(extra_capacity)
-    if want > nbrs.idx.shape[1]:
-        nbrs = nb.allocate(x_flat, spec, extra_capacity=want - nbrs.max_occupancy)
-    return nbrs
+def _build_lists(x_flat, system, caps):
+    """The pair list(s) of the system at x_flat with capacities caps (host): one list, or one
+    per device stacked along the first axis (:mod:`fibrejax.dem.multidevice`)."""
+    D = system.devices
+    lists = [nb.build_on_host(x_flat, system.spec, *caps, (d, D)) for d in range(D)]
+    if D == 1:
+        return lists[0]
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *lists)
 
 
 # --------------------------------------------------------------------------- forces
 def fibre_mass(params: DEMParams, n_per_fibre: int):
     """m_f = n m_s (kg): every fibre of a scene has the same n identical spheres."""
     return n_per_fibre * params.sphere_mass
-
-
-# Active-slot evaluation. Most neighbour slots hold no contact (the list reaches 2 r + skin,
-# a contact needs < 2 r, and rows are padded to the fullest one), so the contact law is
-# evaluated only on the slots that touch now or touched at the last step (the "active"
-# slots), taken in order in fixed-size chunks; every other slot has exactly the zero force
-# and empty history the law gives for delta <= 0. The chunks run in a two-level lax.scan
-# whose chunks beyond the number of active slots are skipped by lax.cond, so any number of
-# contacts is handled with static shapes, the cost follows the contact count, and the step
-# stays differentiable (scan and cond, no while loop). Under vmap the conds become selects
-# and every chunk is computed (the cost of the plain all-slot evaluation).
-ACTIVE_CHUNKS = 64     # the table is cut into at most this many chunks
-MIN_CHUNK = 256        # ... of at least this many slots
-# Slots closer than 2 r (1 + TOUCH_MARGIN) are selected: the selection uses a cheaper
-# formula than the force law's, so it keeps a margin (the law itself decides contact).
-TOUCH_MARGIN = 1e-4
-
-
-def _chunking(n_slots: int):
-    """(chunk size, number of chunks) covering n_slots (static)."""
-    size = max(MIN_CHUNK, -(-n_slots // ACTIVE_CHUNKS))
-    size = -(-size // 8) * 8
-    return size, -(-n_slots // size)
-
-
-def _active_running(select):
-    """Inclusive running count of the active slots of a [N, K] mask, in flat slot order.
-
-    Row sums and their running sum give each row's start; along a row the count is
-    summed column by column (unrolled: XLA's cumsum along a short axis is a slow
-    reduce-window on CPU). Returns [N * K] int32.
-    """
-    # materialised first: fused into the running sums, the mask would be recomputed
-    # once per later column
-    sel = jax.lax.optimization_barrier(select.astype(jnp.int32))
-    per_row = jnp.sum(sel, axis=1)
-    acc = jnp.cumsum(per_row) - per_row
-    along = []
-    for k in range(sel.shape[1]):
-        acc = acc + sel[:, k]
-        along.append(acc)
-    return jnp.stack(along, axis=1).reshape(-1)
-
-
-def _active_slots(running, count, first, size):
-    """Flat slot indices of the active slots first .. first + size - 1 (ascending).
-
-    The p-th active slot is the first slot whose running count exceeds p (bisection);
-    entries past the last active slot get the out-of-range index len(running).
-    """
-    p = first + jnp.arange(size, dtype=jnp.int32)
-    slot = jnp.searchsorted(running, p, side="right", method="scan").astype(jnp.int32)
-    return jnp.where(p < count, slot, running.shape[0])
-
-
-def _chunked(carry, count, size, n_chunks, compute):
-    """carry = compute(carry, k) for the chunks k = 0, 1, ... that hold active slots.
-
-    Two-level scan (groups of chunks) so that skipping costs ~2 sqrt(n_chunks) conds.
-    """
-    if n_chunks == 1:
-        return compute(carry, jnp.int32(0))
-    skip = lambda c, _: c
-    inner = int(np.ceil(np.sqrt(n_chunks)))
-    outer = -(-n_chunks // inner)
-
-    def chunk(c, k):
-        return jax.lax.cond(k * size < count, compute, skip, c, k), None
-
-    def group(c, g):
-        def run(c_, g_):
-            return jax.lax.scan(chunk, c_, g_ * inner + jnp.arange(inner, dtype=jnp.int32))[0]
-        return jax.lax.cond(g * (inner * size) < count, run, skip, c, g), None
-
-    return jax.lax.scan(group, carry, jnp.arange(outer, dtype=jnp.int32))[0]
-
-
-def _near_partners(x_flat, idx, radius, lengths):
-    """[N, K] mask of slots whose partner is closer than 2 r (1 + TOUCH_MARGIN).
-
-    Component-wise minimum-image distances (cheap, vectorised); only a selection.
-    """
-    N = x_flat.shape[0]
-    valid = idx < N
-    j = jnp.where(valid, idx, 0)
-    d2 = jnp.zeros(idx.shape, x_flat.dtype)
-    for a in range(3):
-        c = x_flat[:, a]
-        da = c[j] - c[:, None]
-        L = float(lengths[a])
-        if a != 1:
-            da = da - L * jnp.round(da / L)
-        d2 = d2 + da * da
-    lim = (2.0 * radius) ** 2 * (1.0 + TOUCH_MARGIN)
-    return valid & (d2 < lim)
-
-
-def _pair_geometry(xi, xj, vi, vj, wi, wj, ok, r, lengths):
-    """Normal n (i -> j), overlap delta (m), lever arm, contact-point relative velocity
-    and the mask of usable pairs (valid partner at a non-zero distance)."""
-    d = nb.minimum_image(xj - xi, lengths)
-    dist2 = jnp.sum(d * d, axis=-1)
-    ok = ok & (dist2 > 0)
-    dist = jnp.sqrt(jnp.where(ok, dist2, 1.0))
-    n = d / dist[..., None]
-    delta = jnp.where(ok, 2.0 * r - dist, -1.0)
-    arm = (r - 0.5 * jnp.maximum(delta, 0.0))[..., None] * n  # centre -> contact point
-    v_rel = (vi + jnp.cross(wi, arm)) - (vj + jnp.cross(wj, -arm))
-    return n, delta, arm, v_rel, ok
-
-
-def pair_contact_forces(x_flat, v_flat, w_flat, idx, hist, params: DEMParams,
-                        model: DEMModel, dt):
-    """Sphere-sphere contact forces and torques from the neighbour table.
-
-    Hertz / Mindlin-Deresiewicz (contact.py) for every slot (i, k) with partner
-    j = idx[i, k] > i; the reaction goes to j by a scatter-add. Damping uses the
-    fibres' effective mass m_f* = m_f / 2 (eqs 2.7-2.8).
-    Returns force [N, 3] (N), torque [N, 3] (N m), new history [N, K].
-
-    Only the slots in contact now or at the last step are evaluated (compact list,
-    see ACTIVE_CHUNKS); the others have zero force and keep their empty history,
-    exactly as the law gives for delta <= 0.
-    """
-    N, K = idx.shape
-    M = N * K
-    r = params.radius
-    lengths = model.domain.lengths
-    if M == 0:
-        z = jnp.zeros_like(x_flat)
-        return z, z, hist
-    select = _near_partners(x_flat, idx, r, lengths) | (hist.mode != MODE_NONE)
-    running = _active_running(select)
-    count = running[-1]
-    size, n_chunks = _chunking(M)
-    idx_flat = idx.reshape(-1)
-    E_star, G_star = contact_mod.effective_moduli(params)
-    m_f = fibre_mass(params, model.n_per_fibre)
-
-    def compute(carry, k):
-        force, torque, h_flat = carry
-        s = _active_slots(running, count, k * size, size)
-        live = s < M
-        sc = jnp.minimum(s, M - 1)
-        i = sc // K
-        j = jnp.where(live, idx_flat[sc], i)
-        ok = live & (j < N)
-        j = jnp.where(ok, j, 0)
-        # all reads of the chunk happen before the barrier, all writes after it, so that
-        # XLA updates the carried history in place (no copy of the table per chunk)
-        h = jax.tree_util.tree_map(lambda a: a[sc], h_flat)
-        gathered = (x_flat[i], x_flat[j], v_flat[i], v_flat[j], w_flat[i], w_flat[j])
-        gathered, h, ok, i, j = jax.lax.optimization_barrier((gathered, h, ok, i, j))
-        n, delta, arm, v_rel, ok = _pair_geometry(*gathered, ok, r, lengths)
-        f, h_new = contact_mod.contact_force(
-            n, delta, v_rel, h, R_eff=0.5 * r, m_eff=0.5 * m_f, E_eff=E_star,
-            G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential,
-            normal_clamp=model.normal_clamp)
-        f = jnp.where(ok[..., None], f, 0.0)
-        t = jnp.cross(arm, f)  # torque on i; equals the torque on j (see module doc)
-        both = jnp.concatenate([i, j])
-        force = force.at[both].add(jnp.concatenate([f, -f]))
-        torque = torque.at[both].add(jnp.concatenate([t, t]))
-        h_flat = jax.tree_util.tree_map(lambda a, b: a.at[s].set(b, mode="drop"), h_flat, h_new)
-        return force, torque, h_flat
-
-    zero = jnp.zeros_like(x_flat)
-    h_flat = jax.tree_util.tree_map(lambda a: a.reshape((M,) + a.shape[2:]), hist)
-    force, torque, h_flat = _chunked((zero, zero, h_flat), count, size, n_chunks, compute)
-    new_hist = jax.tree_util.tree_map(lambda a: a.reshape((N, K) + a.shape[1:]), h_flat)
-    return force, torque, new_hist
-
-
-def pair_contact_forces_all_slots(x_flat, v_flat, w_flat, idx, hist, params: DEMParams,
-                                  model: DEMModel, dt):
-    """Reference form of :func:`pair_contact_forces`: the law on every slot of the table.
-
-    Same results to round-off (summation order); kept to check the compact path.
-    """
-    N = x_flat.shape[0]
-    valid = idx < N
-    j = jnp.where(valid, idx, 0)
-    r = params.radius
-    n, delta, arm, v_rel, ok = _pair_geometry(
-        x_flat[:, None, :], x_flat[j], v_flat[:, None, :], v_flat[j], w_flat[:, None, :],
-        w_flat[j], valid, r, model.domain.lengths)
-    E_star, G_star = contact_mod.effective_moduli(params)
-    m_f = fibre_mass(params, model.n_per_fibre)
-    f_ij, new_hist = contact_mod.contact_force(
-        n, delta, v_rel, hist, R_eff=0.5 * r, m_eff=0.5 * m_f, E_eff=E_star,
-        G_eff=G_star, mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential,
-            normal_clamp=model.normal_clamp)
-    f_ij = jnp.where(ok[..., None], f_ij, 0.0)
-    t_ij = jnp.cross(arm, f_ij)
-    force = jnp.sum(f_ij, axis=1).at[j.reshape(-1)].add(-f_ij.reshape(-1, 3))
-    torque = jnp.sum(t_ij, axis=1).at[j.reshape(-1)].add(t_ij.reshape(-1, 3))
-    return force, torque, new_hist
-
-
-def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params: DEMParams, model: DEMModel,
-                        dt):
-    """Sphere-wall contact forces and torques (walls.py) on the spheres that need them.
-
-    Only spheres within r (1 + TOUCH_MARGIN) of a wall, or with a live wall history, are
-    evaluated (compact chunks as for the pairs); the others get exactly the zero force
-    and empty history of walls.wall_forces. Returns force [N, 3] (N), torque [N, 3]
-    (N m), new wall history [N, 2], and the total force of the spheres on the bottom
-    and on the top wall [2, 3] (N), minus the sum of the walls' forces on the spheres.
-    """
-    N = x_flat.shape[0]
-    r = params.radius
-    Ly = model.domain.lengths[1]
-    top = model.domain.top_wall
-    m_f = fibre_mass(params, model.n_per_fibre)
-    if N == 0:
-        return x_flat, x_flat, wall_hist, jnp.zeros((2, 3), x_flat.dtype)
-    y = x_flat[:, 1]
-    reach = r * (1.0 + TOUCH_MARGIN)
-    near = y < reach
-    if top:
-        near = near | (y > Ly - reach)
-    select = (near | jnp.any(wall_hist.mode != MODE_NONE, axis=1))[:, None]
-    running = _active_running(select)
-    size, n_chunks = _chunking(N)
-    parked = jnp.array([0.0, 0.5 * Ly, 0.0], x_flat.dtype)   # no wall reaches mid-height
-
-    def compute(carry, k):
-        force, torque, h_flat, load = carry
-        s = _active_slots(running, running[-1], k * size, size)
-        live = s < N
-        sc = jnp.minimum(s, N - 1)
-        xs = jnp.where(live[:, None], x_flat[sc], parked)
-        h = jax.tree_util.tree_map(lambda a: a[sc], h_flat)
-        xs, vs, ws, h = jax.lax.optimization_barrier((xs, v_flat[sc], w_flat[sc], h))
-        f, t, h_new = walls_mod.wall_forces(xs, vs, ws, r, m_f, h, params, Ly, top, dt,
-                                            model.tangential, model.normal_clamp)
-        force = force.at[s].add(jnp.sum(f, axis=1), mode="drop")
-        torque = torque.at[s].add(jnp.sum(t, axis=1), mode="drop")
-        h_flat = jax.tree_util.tree_map(lambda a, b: a.at[s].set(b, mode="drop"), h_flat, h_new)
-        # parked (not live) entries are far from both walls: their force is exactly 0
-        return force, torque, h_flat, load - jnp.sum(f, axis=0)
-
-    zero = jnp.zeros_like(x_flat)
-    return _chunked((zero, zero, wall_hist, jnp.zeros((2, 3), x_flat.dtype)), running[-1], size,
-                    n_chunks, compute)
 
 
 @pytree_dataclass
@@ -396,33 +189,58 @@ class StepAux:
 
 
 def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ext=None):
-    """Force and torque on every sphere ([F, n, 3]) and the updated histories.
+    """Force and torque on every sphere and the updated histories.
 
     Sum of contacts, walls, bonds, gravity m_s g and an optional external force
     f_ext [F, n, 3] (N) such as the gas force of eq 2.13 (eqs 2.5-2.6). Returns
-    (force, torque, contacts, walls, bonds, wall_load) with wall_load [2, 3] (N) the
-    force of the spheres on the bottom and on the top wall.
+    (force, torque, contacts, walls, bonds, wall_load): force (N) and torque (N m) as
+    (x, y, z) tuples of [N] arrays (spheres flat), wall_load [2, 3] (N) the force of the
+    spheres on the bottom and on the top wall. On several devices (inside
+    :func:`fibrejax.dem.multidevice.split_step`) each computes its share and the
+    shares are summed.
     """
     model = system.model
+    D = system.devices
     sph = state.spheres
-    shape = sph.x.shape
+    F, n, _ = sph.x.shape
     x, v, w = (a.reshape(-1, 3) for a in (sph.x, sph.v, sph.w))
-    force, torque, contacts = pair_contact_forces(
-        x, v, w, state.nbrs.idx, state.contacts, params, model, dt)
+    with jax.named_scope("pairs"):
+        acc, contacts = pair_contact_forces(x, v, w, state.nbrs, state.contacts, params, model,
+                                            dt, system.evaluate)
+    # walls and bonds of this device's block of spheres and fibres (all of them on one)
+    d = multidevice.part_index() if D > 1 else 0
+    block = lambda a, size: jax.lax.dynamic_slice_in_dim(a, d * size, size)
+
+    def add_block(acc, rows):
+        at = d * rows.shape[0]
+        return jax.lax.dynamic_update_slice_in_dim(acc, block(acc, rows.shape[0]) + rows, at, 0)
+
     walls = state.walls
     wall_load = jnp.zeros((2, 3), x.dtype)
     if model.walls:
-        fw, tw, walls, wall_load = wall_contact_forces(x, v, w, state.walls, params, model, dt)
-        force, torque = force + fw, torque + tw
-    force, torque = force.reshape(shape), torque.reshape(shape)
+        with jax.named_scope("walls"):
+            N_b = x.shape[0] // D
+            rows, walls, wall_load = walls_mod.wall_contact_forces(
+                block(x, N_b), block(v, N_b), block(w, N_b), state.walls, params, model, dt,
+                system.evaluate)
+            acc = add_block(acc, rows)
     bonds = state.bonds
     if model.has_bonds:
-        fb, tb, bonds = bonds_mod.bond_forces(sph.x, sph.v, sph.w, state.bonds, params, dt)
-        force, torque = force + fb, torque + tb
-    force = force + params.sphere_mass * params.gravity
+        with jax.named_scope("bonds"):
+            fb, tb, bonds = bonds_mod.bond_forces_components(
+                *(vec.split(block(a, F // D)) for a in (sph.x, sph.v, sph.w)), state.bonds,
+                params, dt)
+            rows = jnp.stack([c.reshape(-1) for c in vec.materialize(fb + tb)], axis=1)
+            acc = add_block(acc, rows)
+    if D > 1:
+        acc, wall_load = multidevice.total((acc, wall_load))
+    weight = params.sphere_mass * params.gravity
+    force = [acc[:, a] + weight[a] for a in range(3)]
+    torque = [acc[:, 3 + a] for a in range(3)]
     if f_ext is not None:
-        force = force + f_ext
-    return force, torque, contacts, walls, bonds, wall_load
+        f_ext = jnp.reshape(f_ext, (-1, 3))
+        force = [f + f_ext[:, a] for a, f in enumerate(force)]
+    return tuple(force), tuple(torque), contacts, walls, bonds, wall_load
 
 
 def _empty_table(hist, shape):
@@ -430,28 +248,49 @@ def _empty_table(hist, shape):
     return jax.tree_util.tree_map(lambda a: jnp.zeros(tuple(shape) + a.shape[2:], a.dtype), hist)
 
 
-def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
-    """Rebuild the neighbour list if needed, carrying history to the new slots."""
+def _part(system: DEMSystem):
+    """(index, count) of this device's share of the pairs."""
+    D = system.devices
+    return (multidevice.part_index(), D) if D > 1 else (0, 1)
+
+
+def rebuild(state: DEMState, system: DEMSystem) -> DEMState:
+    """The state with its pair list rebuilt at the current positions, history carried."""
     x_flat = state.spheres.x.reshape(-1, 3)
+    nbrs = nb.rebuild(x_flat, state.nbrs, system.spec, _part(system))
+    empty = _empty_table(state.contacts, nbrs.idx.shape)
+    hist = nb.carry_history(state.nbrs, state.contacts, nbrs, empty)
+    return state.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat, n_rebuilds=state.n_rebuilds + 1)
 
-    def rebuild(s):
-        nbrs = nb.rebuild(x_flat, s.nbrs, system.spec)
-        empty = _empty_table(s.contacts, nbrs.idx.shape)
-        hist = nb.carry_history(s.nbrs.idx, s.contacts, nbrs.idx, empty)
-        return s.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat, n_rebuilds=s.n_rebuilds + 1)
 
-    return jax.lax.cond(nb.needs_rebuild(x_flat, state.x_ref, system.spec),
-                        rebuild, lambda s: s, state)
+def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
+    """Rebuild the pair list if a sphere moved more than skin/2 since the last build."""
+    x_flat = state.spheres.x.reshape(-1, 3)
+    with jax.named_scope("rebuild"):
+        return jax.lax.cond(nb.needs_rebuild(x_flat, state.x_ref, system.spec),
+                            lambda s: rebuild(s, system), lambda s: s, state)
 
 
 def step_with_aux(state: DEMState, system: DEMSystem, params: DEMParams, dt,
                   f_ext=None) -> tuple[DEMState, StepAux]:
     """One DEM step of length dt (s) (eqs 2.5-2.6 with all forces) and its :class:`StepAux`
     (the forces of the spheres on the walls, for observers and momentum budgets)."""
+    local = lambda s, p, t, f: _step_with_aux(s, system, p, t, f)
+    if system.devices > 1:
+        return multidevice.split_step(local, system.devices)(state, params, dt, f_ext)
+    return local(state, params, dt, f_ext)
+
+
+def _step_with_aux(state, system, params, dt, f_ext):
     state = maybe_rebuild(state, system)
     force, torque, contacts, walls, bonds, load = total_forces(state, system, params, dt, f_ext)
-    spheres = leapfrog_update(state.spheres, force, torque, params.sphere_mass,
-                              params.sphere_inertia, dt)
+    with jax.named_scope("integrate"):
+        sph = state.spheres
+        shape = sph.x.shape
+        flat = Spheres(*(vec.split(a.reshape(-1, 3)) for a in (sph.x, sph.v, sph.w)))
+        new = vec.materialize(leapfrog_update(flat, force, torque, params.sphere_mass,
+                                              params.sphere_inertia, dt))
+        spheres = Spheres(*(vec.join(c).reshape(shape) for c in (new.x, new.v, new.w)))
     new = state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
                         time=state.time + dt)
     return new, StepAux(bottom_wall_force=load[0], top_wall_force=load[1])
@@ -477,38 +316,54 @@ def energies(state: DEMState, system: DEMSystem, params: DEMParams) -> dict:
 
 # --------------------------------------------------------------------------- host helpers
 def regrow(state: DEMState, system: DEMSystem, factor: float = 1.5) -> DEMState:
-    """A copy of ``state`` with a larger neighbour table (history carried), on the host."""
+    """A copy of ``state`` with a larger pair list (history carried), on the host.
+
+    Every capacity grows by ``factor`` at least, and to ``factor`` times what the current
+    positions need: entries per sphere, partners per sphere, spheres per cell.
+    """
     x_flat = state.spheres.x.reshape(-1, 3)
-    old_k = state.nbrs.idx.shape[1]
-    fresh = nb.allocate(x_flat, system.spec)
-    want = max(int(np.ceil(old_k * factor)), int(np.ceil(fresh.max_occupancy * factor)),
-               old_k + 2)
-    nbrs = nb.allocate(x_flat, system.spec, extra_capacity=want - fresh.max_occupancy)
+    old = state.nbrs
+    need = nb.capacities(x_flat, system.spec, min_row=MIN_ROW, parts=system.devices)
+    have = (old.cell_list_capacity, old.max_occupancy, old.idx.shape[1])
+    caps = tuple(max(int(np.ceil(h * factor)), int(n), h + 1) for h, n in zip(have, need))
+    nbrs = _build_lists(x_flat, system, caps)
+    D, N = system.devices, x_flat.shape[0]
+    lists = lambda t: [jax.tree_util.tree_map(lambda a: np.split(np.asarray(a), D)[d], t)
+                       for d in range(D)]
     empty = _empty_table(state.contacts, nbrs.idx.shape)
-    hist = nb.carry_history(state.nbrs.idx, state.contacts, nbrs.idx, empty)
-    return state.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat)
+    hist = [nb.carry_history(o, h, m, e) for o, h, m, e in
+            zip(lists(old), lists(state.contacts), lists(nbrs), lists(empty))]
+    hist = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *hist) if D > 1 else hist[0]
+    new = state.replace(nbrs=nbrs, contacts=hist, x_ref=x_flat)
+    return multidevice.place(new, D) if D > 1 else new
 
 
 def table_capacity(state: DEMState):
-    """(slots per sphere, cell-list capacity) of the state's neighbour table (static sizes)."""
-    return int(state.nbrs.idx.shape[1]), state.nbrs.cell_list_capacity
+    """(entries per sphere, cell-list capacity, partners per sphere) of the state's pair
+    list: its static sizes."""
+    n = state.nbrs
+    return int(n.idx.shape[1]), n.cell_list_capacity, n.max_occupancy
 
 
-def with_table_capacity(state: DEMState, slots: int, cell_capacity) -> DEMState:
-    """A state whose neighbour table has the given static sizes (contents emptied).
+def with_table_capacity(state: DEMState, slots: int, cell_capacity,
+                        row_capacity: int | None = None) -> DEMState:
+    """A state whose pair list has the given static sizes (contents emptied).
 
     Used as the template when a checkpoint written after a regrowth is loaded.
     """
     import dataclasses
     N = state.nbrs.idx.shape[0]
-    nbrs = dataclasses.replace(state.nbrs, idx=jnp.full((N, slots), N, state.nbrs.idx.dtype),
-                               max_occupancy=slots, cell_list_capacity=cell_capacity)
+    empty = jnp.full((N, slots), N, state.nbrs.idx.dtype)
+    nbrs = dataclasses.replace(
+        state.nbrs, idx=empty, owner=empty, start=jnp.zeros_like(state.nbrs.start),
+        cell_list_capacity=int(cell_capacity),
+        max_occupancy=int(row_capacity or state.nbrs.max_occupancy))
     hist = _empty_table(state.contacts, (N, slots))
     return state.replace(nbrs=nbrs, contacts=hist)
 
 
 def overflowed(state: DEMState) -> bool:
-    return bool(state.nbrs.did_buffer_overflow)
+    return bool(np.any(np.asarray(state.nbrs.did_buffer_overflow)))
 
 
 def check_finite(state: DEMState, step_index: int) -> None:

@@ -15,8 +15,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .contact import contact_force, effective_moduli
-from .tangential import empty_history
+from . import active as act
+from . import vectors as vec
+from .contact import contact_force_components, effective_moduli
+from .tangential import empty_history, from_components, to_components
 
 BOTTOM, TOP = 0, 1  # slot index of each wall in the history's second axis
 
@@ -67,26 +69,110 @@ def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bo
     if wall_hist.mode.shape != (n_sph, 2):
         raise ValueError(f"wall_hist must have leading shape ({n_sph}, 2), "
                          f"got {wall_hist.mode.shape}")
-    n_walls = 2 if top_wall else 1
-    dtype = x.dtype
+    r = jnp.broadcast_to(jnp.asarray(radius, x.dtype), (n_sph,))
+    m_f = jnp.broadcast_to(jnp.asarray(fibre_mass, x.dtype), (n_sph,))
+    f, t, new_hist = wall_forces_components(
+        vec.split(x), vec.split(v), vec.split(w), r, m_f, to_components(wall_hist), params, Ly,
+        top_wall, dt, model, normal_clamp)
+    join = lambda cols: jnp.stack([vec.join(c) for c in cols], axis=1)     # [N, 2, 3]
+    both = jax.tree.map(lambda *c: jnp.stack(c, axis=1), *new_hist)
+    return join(f), join(t), from_components(both)
 
-    r = jnp.broadcast_to(jnp.asarray(radius, dtype), (n_sph,))
-    m_f = jnp.broadcast_to(jnp.asarray(fibre_mass, dtype), (n_sph,))
+
+def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bool,
+                           dt, model="thornton-yin", normal_clamp=False):
+    """:func:`wall_forces` on (x, y, z) component tuples of [...] arrays.
+
+    ``radius`` and ``fibre_mass`` broadcast against the components; ``wall_hist`` is a
+    History with leading shape [..., 2] in component form. Returns per wall (bottom,
+    top) the force, torque (component tuples) and History (component form, leading
+    shape [...]): (f_bottom, f_top), (t_bottom, t_top), (h_bottom, h_top); the top
+    wall's are zero and empty without a top wall.
+    """
     e_star, g_star = effective_moduli(params)
-
-    delta = wall_overlaps(x[:, 1], r, Ly)[:, :n_walls]           # [N, W]
-    normals = jnp.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]], dtype)[:n_walls]
-    n = jnp.broadcast_to(normals, (n_sph, n_walls, 3))
-    lever = (r[:, None] - 0.5 * delta)[..., None] * n                      # centre -> contact point
-    v_rel = v[:, None, :] + jnp.cross(w[:, None, :], lever)              # wall at rest
-
-    hist = jax.tree.map(lambda h: h[:, :n_walls], wall_hist)
-    f, new_hist = contact_force(n, delta, v_rel, hist, r[:, None], m_f[:, None],
-                                e_star, g_star, params.mu_wall, params.beta_c, dt, model,
-                                normal_clamp)
-    torque = jnp.cross(lever, f)
+    y = x[1]
+    zero = jnp.zeros_like(y)
+    forces, torques, hists = [], [], []
+    for k in range(2 if top_wall else 1):
+        delta = wall_overlaps(y, radius, Ly)[..., k]
+        sgn = -1.0 if k == 0 else 1.0                               # outward normal, y
+        n = (zero, jnp.full_like(y, sgn), zero)
+        lever = vec.scale(radius - 0.5 * delta, n)                  # centre -> contact point
+        v_rel = vec.add(v, vec.cross(w, lever))                     # wall at rest
+        hist = jax.tree.map(lambda h: h[..., k], wall_hist)
+        f, new = contact_force_components(n, delta, v_rel, hist, radius, fibre_mass, e_star,
+                                          g_star, params.mu_wall, params.beta_c, dt, model,
+                                          normal_clamp)
+        forces.append(f)
+        torques.append(vec.cross(lever, f))
+        hists.append(new)
     if not top_wall:   # the top column is zero, and its history slot stays empty
-        pad = lambda h: jnp.concatenate([h, jnp.zeros_like(h)], axis=1)
-        f, torque = pad(f), pad(torque)
-        new_hist = jax.tree.map(pad, new_hist)
-    return f, torque, new_hist
+        forces.append((zero, zero, zero))
+        torques.append((zero, zero, zero))
+        hists.append(jax.tree.map(jnp.zeros_like, hists[0]))
+    return tuple(forces), tuple(torques), tuple(hists)
+
+
+def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
+                        evaluate: str = "auto", acc=None):
+    """Sphere-wall contact forces and torques of the DEM step (model: a DEMModel).
+
+    ``evaluate="active"`` (CPU) evaluates only the spheres within r (1 + TOUCH_MARGIN) of
+    a wall or with a live wall history, in chunks that skip the rest
+    (:mod:`fibrejax.dem.active`); the others get exactly the zero force and empty history
+    of :func:`wall_forces`. ``"all"`` (GPU) evaluates every sphere at once, with no loop
+    and no conditional. Returns force [N, 3] (N), torque [N, 3] (N m), new wall history
+    [N, 2], and the total force of the spheres on the bottom and on the top wall [2, 3]
+    (N), minus the sum of the walls' forces on the spheres.
+    """
+    N = x_flat.shape[0]
+    r = params.radius
+    Ly = model.domain.lengths[1]
+    top = model.domain.top_wall
+    m_f = model.n_per_fibre * params.sphere_mass
+    acc = jnp.zeros((N, 6), x_flat.dtype) if acc is None else acc
+    if N == 0:
+        return acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)
+    comps = tuple(vec.split(a) for a in (x_flat, v_flat, w_flat))
+
+    def law(at, live, h):
+        """rows [B, 6] (force, torque on the spheres at ``at``), new History, wall loads."""
+        take = lambda c: tuple(jnp.where(live, a[at], p) for a, p in zip(c, parked))
+        xs, vs, ws = vec.materialize((take(comps[0]), take(comps[1]), take(comps[2])))
+        f, t, new = wall_forces_components(xs, vs, ws, r, m_f, to_components(h), params, Ly,
+                                           top, dt, model.tangential, model.normal_clamp)
+        f, t, new = vec.materialize((f, t, new))
+        rows = jnp.stack(vec.add(f[0], f[1]) + vec.add(t[0], t[1]), axis=1)
+        both = from_components(jax.tree.map(lambda *c: jnp.stack(c, axis=-1), *new))
+        load = -jnp.stack([jnp.stack([jnp.sum(c) for c in fk]) for fk in f])
+        return rows, both, load
+
+    # parked (not live) entries sit at mid-height, where no wall reaches: force exactly 0
+    parked = (0.0, 0.5 * Ly, 0.0)
+    if act.resolve(evaluate) == "all":
+        every = jnp.arange(N, dtype=jnp.int32)
+        rows, new, load = law(every, jnp.ones((N,), bool), wall_hist)
+        return acc + rows, new, load
+
+    y = comps[0][1]
+    reach = r * (1.0 + act.TOUCH_MARGIN)
+    near = y < reach
+    if top:
+        near = near | (y > Ly - reach)
+    select = near | jnp.any(wall_hist.mode != 0, axis=1)
+    running = act.running_count(select)
+    size, n_chunks = act.chunking(N)
+
+    def compute(carry, k):
+        acc, h_all, load = carry
+        s = act.active_entries(running, k * size, size)
+        live = s < N
+        sc = jnp.minimum(s, N - 1)
+        h = vec.materialize(jax.tree_util.tree_map(lambda a: a[sc], h_all))
+        rows, new, dload = law(sc, live, h)
+        acc = act.scatter_rows(acc, s, rows)
+        h_all = jax.tree_util.tree_map(lambda a, b: a.at[s].set(b, mode="drop"), h_all, new)
+        return acc, h_all, load + dload
+
+    return act.chunked((acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)), running[-1], size,
+                       n_chunks, compute)

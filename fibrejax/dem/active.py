@@ -1,0 +1,134 @@
+"""Evaluating a contact law only where it can act: the active entries, in skipped chunks.
+
+Most entries of the pair list (and most spheres, for the walls) hold no contact:
+the list reaches 2 r + skin, a contact needs < 2 r. On a CPU the contact passes
+therefore evaluate the law only on the *active* entries, those that touch now or
+touched at the last step, and give every other entry exactly the zero force and
+empty history the law gives for delta <= 0. The active entries are ranked
+(:func:`running_count`, :func:`active_entries`) and taken in fixed-size chunks by a two-level ``lax.scan``
+whose chunks beyond the number of active entries are skipped by ``lax.cond``
+(:func:`chunked`), so any number of contacts is handled with static shapes, the
+cost follows the contact count, and the step stays differentiable (scan and cond,
+no while loop). Under ``vmap`` the conds become selects and every chunk is computed.
+
+On a GPU a cond costs a device-host round trip and a chunk a kernel launch, while
+evaluating every entry is cheap: the passes then evaluate everything in one go, with
+no loop and no cond (``evaluate="all"``, see :func:`default_evaluation`).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+EVALUATIONS = ("active", "all")
+MIN_CHUNK = 1024       # entries per chunk (the law's intermediates stay in cache) ...
+MAX_CHUNKS = 64        # ... and at most this many chunks
+# Entries closer than 2 r (1 + TOUCH_MARGIN) are selected: the selection uses a cheaper
+# formula than the force law's, so it keeps a margin (the law itself decides contact).
+TOUCH_MARGIN = 1e-4
+
+
+def default_evaluation() -> str:
+    """"active" on a CPU, "all" on an accelerator (decided when the step is traced)."""
+    return "active" if jax.default_backend() == "cpu" else "all"
+
+
+def resolve(evaluate: str) -> str:
+    if evaluate == "auto":
+        return default_evaluation()
+    if evaluate not in EVALUATIONS:
+        raise ValueError(f"evaluate must be 'auto' or one of {EVALUATIONS}, got {evaluate!r}")
+    return evaluate
+
+
+def chunking(n: int):
+    """(chunk size, number of chunks) covering n entries (static)."""
+    size = max(MIN_CHUNK, -(-n // MAX_CHUNKS))
+    size = -(-size // 8) * 8
+    return size, max(1, -(-n // size))
+
+
+def running_count(select, columns: int = 16):
+    """Inclusive running count of the True entries of the flat mask ``select`` [M] (int32).
+
+    Summed in rows of ``columns`` entries: an unrolled running sum along the row and a
+    cumsum over the rows (XLA's cumsum is a tree of reduce-windows on a CPU, slow on
+    long or short axes alike).
+    """
+    M = select.shape[0]
+    rows = -(-M // columns)
+    sel = jnp.pad(select.astype(jnp.int32), (0, rows * columns - M)).reshape(rows, columns)
+    sel = jax.lax.optimization_barrier(sel)   # else recomputed in every later column
+    acc = sel[:, 0]
+    along = [acc]
+    for c in range(1, columns):
+        acc = acc + sel[:, c]
+        along.append(acc)
+    before = jnp.cumsum(acc) - acc
+    return (jnp.stack(along, axis=1) + before[:, None]).reshape(-1)[:M]
+
+
+def active_entries(running, first, size: int):
+    """Indices of the active entries of rank first .. first + size - 1 (ascending).
+
+    The p-th active entry is the first entry whose running count exceeds p (an
+    unrolled bisection: gathers only, no loop); ranks past the last active entry get
+    the out-of-range index len(running).
+    """
+    M = running.shape[0]
+    p = first + jnp.arange(size, dtype=jnp.int32)
+    lo = jnp.zeros((size,), jnp.int32)            # running[lo - 1] <= p < running[hi]
+    hi = jnp.full((size,), M, jnp.int32)
+    for _ in range(max(1, int(np.ceil(np.log2(M + 1))))):
+        mid = (lo + hi) // 2
+        right = running[jnp.minimum(mid, M - 1)] <= p
+        lo = jnp.where(right, mid + 1, lo)
+        hi = jnp.where(right, hi, mid)
+    return jnp.where(p < running[-1], lo, M)
+
+
+def chunked(carry, count, size: int, n_chunks: int, compute):
+    """carry = compute(carry, k) for the chunks k = 0, 1, ... that hold active entries.
+
+    Two-level scan (groups of chunks) so that skipping costs ~2 sqrt(n_chunks) conds.
+    """
+    if n_chunks == 1:
+        return compute(carry, jnp.int32(0))
+    carry = _varying_like(carry, jax.eval_shape(compute, carry, jnp.int32(0)))
+    skip = lambda c, _: c
+    inner = int(np.ceil(np.sqrt(n_chunks)))
+    outer = -(-n_chunks // inner)
+
+    def chunk(c, k):
+        return jax.lax.cond(k * size < count, compute, skip, c, k), None
+
+    def group(c, g):
+        def run(c_, g_):
+            return jax.lax.scan(chunk, c_, g_ * inner + jnp.arange(inner, dtype=jnp.int32))[0]
+        return jax.lax.cond(g * (inner * size) < count, run, skip, c, g), None
+
+    return jax.lax.scan(group, carry, jnp.arange(outer, dtype=jnp.int32))[0]
+
+
+def _vma(a):
+    """The mesh axes ``a`` varies over inside shard_map (empty outside)."""
+    t = getattr(a, "manual_axis_type", None)
+    if t is not None:
+        return frozenset(t.varying)
+    return frozenset(getattr(jax.typeof(a), "vma", ()))
+
+
+def _varying_like(carry, out):
+    """``carry`` cast to vary over the mesh axes the compute's output ``out`` varies over
+    (inside shard_map a skipped chunk must return the same kind of value as a computed
+    one; outside it this is the identity)."""
+    def cast(c, o):
+        need = tuple(sorted(_vma(o) - _vma(c)))
+        return jax.lax.pcast(c, need, to="varying") if need else c
+    return jax.tree_util.tree_map(cast, carry, out)
+
+
+def scatter_rows(acc, at, rows):
+    """acc.at[at].add(rows) for rows [B, C] into acc [N, C]; indices >= N are dropped."""
+    return acc.at[at].add(rows, mode="drop")
