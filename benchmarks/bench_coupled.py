@@ -1,145 +1,193 @@
-"""Benchmark of the coupled DEM-CFD step (fibrejax.coupling.step).
+"""The coupled DEM-CFD step on deposited fibre beds of growing size: cost per step, compilations.
 
-Measures, at two grid sizes, the gas throughput (cell-steps per second of
-cfd.gas_step) and the cost of one coupled gas step split into its parts:
+    python benchmarks/bench_coupled.py [--fibres 50,100,200,400] [--hold 0.2] [--steps 20]
+        [--repeat 3] [--U 1.2] [--precision float32] [--cache DIR] [--no-profile]
 
-  gas      one gas_step (3 RK stages, implicit drag, pressure solves)
-  mapping  weights + cell/face porosity + drag coefficients and beta/vs fields +
-           the eq 2.13 force on every sphere (bed_geometry, implicit_drag,
-           gas_force_with_coefficient)
-  DEM      n_sub DEM sub-steps (contacts, walls, leapfrog) with the gas force
-  coupled  coupled_step as compiled in the runner's scan (fibrejax.runner.run_chunk) (all of the above)
+The scene is the quickstart's (configs/quickstart.toml), a paper-like bed at a softer
+modulus: AR = 4 fibres (d_eq = 3.969 mm: four 2.5 mm spheres), E_c = E_b = 4.4e5 Pa, the
+paper's friction, damping and gas (air, Di Felice drag), a box 100 mm tall with the
+quickstart's floor area per fibre (40 x 24 mm for 240 fibres; 24 mm deep, the paper's b,
+down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.scene.protocols.
+deposit, cached in --cache). The gas step is the sweep's own rule
+(fibrejax.scene.gasbuild.gas_dt_and_substeps: CFL 0.3 with u_max = max U / 0.35, and
+n_sub DEM sub-steps of the DEM step), as a sweep at the velocity --U runs it: chunks of
+fibrejax.runner.advance over a CoupledProgram.
 
-Scenes: AR = 1 spheres of 3.969 mm (the paper's cases 1/4) in cells of 2 d,
-inserted at random in the lower part of the box (loose, not deposited), paper
-materials (E_c = 4.4e9 Pa, so dt_dem from the Rayleigh limit), air, U = 0.5 m/s.
-The same script runs unchanged on CPU and GPU (it prints jax.devices()).
-
-    python benchmarks/bench_coupled.py [--precision float32|float64] [--steps 4] [--E_c 4.4e9]
+Reported per bed: the hold (--hold s of simulated time from the deposited bed at rest, in
+the sweep's chunks of output.series_interval = 5 ms: compilation, and every regrowth of
+the neighbour table with its recompilation, included; the bed fluidizes), the number of
+XLA compilations and of table regrowths in it, then best and median ms per gas step over
+--repeat timed runs of --steps gas steps from the state the hold ended with, ms per gas
+step per sphere (flat if the cost grows linearly with the bed), and the split of a step
+(dem: the n_sub DEM sub-steps; mapping: porosity and drag fields; gas: the gas step and
+the force of eq 2.13; other).
 """
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import numpy as np
 
+import jax
+import jax.numpy as jnp
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import xla_stats                                    # noqa: E402
+
+from fibrejax.config import validate                # noqa: E402
+from fibrejax.coupling.step import init_coupled     # noqa: E402
+from fibrejax.coupling.system import make_coupled_system  # noqa: E402
+from fibrejax.dem import system as dem              # noqa: E402
+from fibrejax.precision import set_precision        # noqa: E402
+from fibrejax.runner import CoupledProgram, advance, run_chunk  # noqa: E402
+from fibrejax.scene.build import build_scene, sphere_diameter  # noqa: E402
+from fibrejax.scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,  # noqa: E402
+                                     gas_params_from_config, grid_from_config)
+from fibrejax.scene.protocols import deposit        # noqa: E402
+
+SCOPES = ("dem", "mapping", "gas")
+AREA_PER_FIBRE = 0.040 * 0.024 / 240   # m^2, the quickstart's floor per fibre
+MIN_SIDE = 0.0135                      # m, > fibre length + one sphere diameter
+
+
+def floor_size(n_fibres):
+    """(width, depth) (m) with the quickstart's floor area per fibre: depth 24 mm (the
+    paper's b) down to a square floor for small beds."""
+    area = n_fibres * AREA_PER_FIBRE
+    depth = min(0.024, max(MIN_SIDE, area ** 0.5))
+    return max(MIN_SIDE, area / depth), depth
+
+
+def scene_config(n_fibres, U, precision, per_fibre=4):
+    width, depth = floor_size(n_fibres)
+    return validate({
+        "scene": {"name": "bench_coupled", "seed": 3},
+        "fibres": {"n_fibres": n_fibres, "spheres_per_fibre": per_fibre, "d_eq": 3.969e-3},
+        "material": {"E_c": 4.4e5, "E_b": 4.4e5},
+        "domain": {"size": [width, 0.100, depth]},
+        "dem": {"chunk_steps": 1000},
+        "deposition": {"time": 0.30, "settle_velocity": 5e-3},
+        "gas": {"enabled": True, "drag": "di_felice", "cfl": 0.3},
+        "grid": {"cell_size": 2.0},
+        "protocol": {"velocities": [U], "hold_time": 0.3, "average_time": 0.2},
+        "fidelity": {"precision": precision},
+    })
+
+
+def deposited(cfg, cache_dir):
+    """The scene and its deposited DEM state (positions cached)."""
+    scene = build_scene(cfg)
+    n = cfg["fibres"]["n_fibres"]
+    path = os.path.join(cache_dir, f"coupled_bed_{n}x{cfg['fibres']['spheres_per_fibre']}_v1.npz")
+    if os.path.exists(path):
+        z = np.load(path)
+        x = jnp.asarray(z["x"], scene.state.spheres.x.dtype)
+        return scene, dem.init_state(scene.system, x)
+    res = deposit(scene.state, scene.system, scene.params, scene.dt,
+                  max_time=cfg["deposition"]["time"],
+                  settle_velocity=cfg["deposition"]["settle_velocity"], chunk_steps=1000)
+    os.makedirs(cache_dir, exist_ok=True)
+    np.savez(path, x=np.asarray(res.state.spheres.x))
+    # the bed as a sweep starts it: at rest, its table allocated for the deposited bed
+    return scene, dem.init_state(scene.system, res.state.spheres.x)
+
+
+class Compilations:
+    """Counts XLA compilations (and their seconds) while active."""
+
+    def __init__(self):
+        self.n, self.seconds, self.on = 0, 0.0, False
+        jax.monitoring.register_event_duration_secs_listener(self._event)
+
+    def _event(self, name, secs, **kw):
+        if self.on and "backend_compile" in name:
+            self.n += 1
+            self.seconds += secs
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--fibres", default="50,100,200,400", help="bed sizes in fibres (comma list)")
+    ap.add_argument("--hold", type=float, default=0.2, help="simulated time of the hold (s)")
+    ap.add_argument("--steps", type=int, default=20, help="gas steps per timed run (default 20)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs (default 3)")
+    ap.add_argument("--U", type=float, default=1.2, help="superficial gas velocity (m/s)")
+    ap.add_argument("--per-fibre", type=int, default=4,
+                    help="spheres per fibre (default 4; 1: spheres of d_eq)")
     ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
-    ap.add_argument("--steps", type=int, default=4, help="gas steps per timed scan")
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--sizes", default="small,large", help="comma list of small,large")
-    ap.add_argument("--E_c", type=float, default=4.4e9,
-                    help="contact modulus (Pa); sets dt_dem (Rayleigh) and so n_sub")
-    args = ap.parse_args()
-
-    import fibrejax
-    fibrejax.set_precision(args.precision)
-    import jax
-    import jax.numpy as jnp
-
-    from fibrejax.cfd import GasParams, Grid, gas_step
-    from fibrejax.coupling.drag import DiFeliceParams
-    from fibrejax.coupling.exchange import bed_geometry, gas_force_with_coefficient, implicit_drag
-    from fibrejax.coupling.step import coupled_step, dem_substeps, init_coupled
-    from fibrejax.coupling.system import make_coupled_system
-    from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps
-    from fibrejax.dem import system as dem
-    from fibrejax.dem.timestep import choose_time_step
-    from fibrejax.params import DEMModel, DEMParams, Domain
-    from fibrejax.scene.fibres import insert_fibres
-
+    ap.add_argument("--cache", default=os.path.join(os.path.expanduser("~"), ".cache",
+                                                    "fibrejax-bench"))
+    ap.add_argument("--no-profile", action="store_true", help="skip the split of a step")
+    args = ap.parse_args(argv)
+    sizes = [int(v) for v in args.fibres.split(",") if v]
+    if args.steps < 1 or args.repeat < 1 or not sizes:
+        ap.error("--steps, --repeat must be >= 1 and --fibres non-empty")
+    set_precision(args.precision)
     print(f"jax {jax.__version__}, devices {jax.devices()}, precision {args.precision}, "
-          f"E_c {args.E_c:.3g} Pa")
-    d = 3.969e-3
-    h = 2 * d
-    scenes = {"small": ((8, 20, 4), 864), "large": ((16, 40, 8), 3456)}
-
-    def timed(fn, *a):
-        out = fn(*a)
-        jax.block_until_ready(out)             # compile + first run
-        best = np.inf
+          f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    compiles = Compilations()
+    rows = []
+    for n_fibres in sizes:
+        cfg = scene_config(n_fibres, args.U, args.precision, args.per_fibre)
+        scene, dstate = deposited(cfg, args.cache)
+        grid = grid_from_config(cfg, sphere_diameter(cfg))
+        gp = gas_params_from_config(cfg, args.U)
+        dp = drag_params_from_config(cfg)
+        dt_gas, n_sub = gas_dt_and_substeps(cfg, grid, gp, scene.dt)
+        csys = make_coupled_system(scene.system, grid, drag=cfg["gas"]["drag"],
+                                   kernel=cfg["gas"]["kernel"], n_sub=n_sub)
+        state = init_coupled(dstate, csys, scene.params, gp, dp)
+        program = CoupledProgram.create(csys, scene.params, gp, dp, dt_gas)
+        N = scene.model.n_spheres
+        print(f"  {n_fibres} fibres ({N} spheres), grid {grid.shape}, dt_gas {dt_gas:.3g} s = "
+              f"{n_sub} x {scene.dt:.3g} s ...", flush=True)
+        compiles.on, compiles.n, compiles.seconds = True, 0, 0.0
+        chunk = max(1, int(round(cfg["output"]["series_interval"] / dt_gas)))
+        n_chunks = max(1, int(round(args.hold / (chunk * dt_gas))))
+        regrowths, out = 0, state
+        t0 = time.perf_counter()
+        for _ in range(n_chunks):           # as FluidizationRun.run_chunk does
+            cap = dem.table_capacity(out.dem)
+            out = advance(program, out, chunk, chunk=chunk).state
+            regrowths += dem.table_capacity(out.dem) != cap
+        jax.block_until_ready(out)
+        first = time.perf_counter() - t0
+        compiles.on = False
+        n_comp, t_comp = compiles.n, compiles.seconds
+        start = out
+        jax.block_until_ready(advance(program, start, args.steps, chunk=args.steps).state)
+        times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            jax.block_until_ready(fn(*a))
-            best = min(best, time.perf_counter() - t0)
-        return best
-
-    rows = []
-    for name in args.sizes.split(","):
-        shape, n_sph = scenes[name]
-        L = tuple(n * h for n in shape)
-        grid = Grid(shape, L)
-        x = insert_fibres(n_sph, 1, d, L, insert_height=0.45 * L[1], seed=1)
-        model = DEMModel(n_fibres=n_sph, n_per_fibre=1, domain=Domain(lengths=L, top_wall=True))
-        params = DEMParams.create(radius=d / 2, E_c=args.E_c)
-        system = dem.make_system(model, params)
-        dstate = dem.init_state(system, jnp.asarray(x))
-        gp = GasParams.create(U_in=0.5)
-        dfp = DiFeliceParams.create()
-        dt_dem = choose_time_step(params, False)
-        dt_gas = choose_gas_time_step(grid, gp, 3.0, d / 2, 500.0)
-        n_sub = choose_substeps(dt_gas, dt_dem)
-        csys = make_coupled_system(system, grid, n_sub=n_sub)
-        state = init_coupled(dstate, csys, params, gp, dfp)
-        K = args.steps
-
-        # gas only: K gas steps with the bed's eps and drag fields held fixed
-        x_flat = state.dem.spheres.x.reshape(-1, 3)
-        v_flat = state.dem.spheres.v.reshape(-1, 3)
-        geom = bed_geometry(x_flat, d / 2, grid)
-        out = implicit_drag(state.gas, geom, v_flat, d / 2, gp, grid, "di_felice", dfp)
-
-        @jax.jit
-        def gas_run(g):
-            def body(g, _):
-                return gas_step(g, grid, gp, geom.eps_c, geom.eps_c, geom.eps_f, out.beta_face,
-                                out.vs_face, None, dt_gas)[0], None
-            return jax.lax.scan(body, g, None, length=K)[0]
-
-        @jax.jit
-        def mapping(xf, vf, g):
-            gm = bed_geometry(xf, d / 2, grid)
-            o = implicit_drag(g, gm, vf, d / 2, gp, grid, "di_felice", dfp)
-            f, _ = gas_force_with_coefficient(g, gm.weights, o.eps, o.coefficient, vf, d / 2, gp,
-                                              grid, csys.gas_bc(gp))
-            return f, o.beta_face, o.vs_face, gm.eps_f
-
-        @jax.jit
-        def dem_run(s, f):
-            return dem_substeps(s, system, params, dt_gas / n_sub, n_sub, f_ext=f)[0]
-
-        @jax.jit
-        def coupled_run(s):
-            def body(s, _):
-                return coupled_step(s, csys, params, gp, dfp, dt_gas), None
-            return jax.lax.scan(body, s, None, length=K)[0]
-
-        t_gas = timed(gas_run, state.gas) / K
-        t_map = timed(mapping, x_flat, v_flat, state.gas)
-        t_dem = timed(dem_run, state.dem, state.gas_force)
-        t_cpl = timed(coupled_run, state) / K
-        ncell = grid.n_cells
-        rows.append((name, shape, ncell, n_sph, n_sub, dt_gas, t_gas, ncell / t_gas, t_map, t_dem,
-                     t_dem / n_sub, t_cpl))
-
-    hdr = ("grid", "cells", "spheres", "n_sub", "dt_gas s", "gas ms", "cell-steps/s", "map ms",
-           "DEM ms", "DEM/sub ms", "coupled ms", "gas+map+DEM")
-    print("\n| " + " | ".join(hdr) + " |")
-    print("|" + "---|" * len(hdr))
-    for (name, shape, ncell, n_sph, n_sub, dt_gas, t_gas, cps, t_map, t_dem, t_sub, t_cpl) in rows:
-        parts = t_gas + t_map + t_dem
-        print(f"| {name} {shape[0]}x{shape[1]}x{shape[2]} | {ncell} | {n_sph} | {n_sub} | "
-              f"{dt_gas:.2e} | {1e3*t_gas:.2f} | {cps:.3g} | {1e3*t_map:.2f} | {1e3*t_dem:.1f} | "
-              f"{1e3*t_sub:.3f} | {1e3*t_cpl:.1f} | {1e3*parts:.1f} |")
-    print("\nshares of one coupled step (parts timed separately):")
-    for (name, *_, t_gas, cps, t_map, t_dem, t_sub, t_cpl) in rows:
-        tot = t_gas + t_map + t_dem
-        print(f"  {name}: gas {100*t_gas/tot:.1f} %, mapping {100*t_map/tot:.1f} %, "
-              f"DEM {100*t_dem/tot:.1f} %")
+            jax.block_until_ready(advance(program, start, args.steps, chunk=args.steps).state)
+            times.append(time.perf_counter() - t0)
+        split = {}
+        if not args.no_profile:
+            jitted = jax.jit(lambda p, s: run_chunk(p, s, args.steps))
+            jax.block_until_ready(jitted(program, start))
+            split = {k: v / args.steps * 1e3
+                     for k, v in xla_stats.profile_split(jitted, (program, start), SCOPES).items()}
+        rows.append(dict(F=n_fibres, N=N, cells=grid.n_cells, n_sub=n_sub, dt=dt_gas,
+                         first=first, n_comp=n_comp, t_comp=t_comp, regrown=regrowths,
+                         best=min(times) / args.steps, median=float(np.median(times)) / args.steps,
+                         split=split))
+    print(f"\nhold of {args.hold} s at U = {args.U} m/s, then {args.steps} gas steps per timed "
+          "run; times per gas step")
+    hdr = ("| fibres | spheres | cells | n_sub | dt_gas s | hold s | compiles (s) | regrowths "
+           "| best ms | median ms | best us/sphere | split ms: dem / mapping / gas / other |")
+    print(hdr)
+    print("|" + "---|" * (hdr.count("|") - 1))
+    for r in rows:
+        s = r["split"]
+        parts = " / ".join(f"{s.get(k, float('nan')):.2f}" for k in SCOPES + ("other",))
+        print(f"| {r['F']} | {r['N']} | {r['cells']} | {r['n_sub']} | {r['dt']:.2e} | "
+              f"{r['first']:.1f} | {r['n_comp']} ({r['t_comp']:.1f}) | "
+              f"{r['regrown']} | {r['best'] * 1e3:.1f} | "
+              f"{r['median'] * 1e3:.1f} | {r['best'] / r['N'] * 1e6:.1f} | {parts} |")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

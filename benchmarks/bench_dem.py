@@ -1,9 +1,9 @@
 """DEM throughput against LAMMPS on the identical bed, the split of a step, XLA op counts, scaling.
 
     python benchmarks/bench_dem.py [--scene peer[,settled,falling]] [--sizes 1e3,1e4,1e5]
-        [--steps 2000] [--repeat 3] [--precision float64,float32]
-        [--peer-dir DIR] [--lammps-venv DIR] [--lammps-ranks 1,2] [--no-lammps]
-        [--no-profile] [--cache DIR]
+        [--steps 2000] [--repeat 3] [--precision float64,float32] [--devices 1[,2]]
+        [--evaluate auto[,all]] [--peer-dir DIR] [--lammps-venv DIR] [--lammps-ranks 1,2]
+        [--no-lammps] [--no-profile] [--cache DIR]
 
 Scenes (see benchmarks/README.md):
 
@@ -19,6 +19,12 @@ settled: the benchmark's own deposited bed of the case-10 fibres (the paper's ma
   top and bottom walls), 1e3-1e5 spheres (beds above 3,456 fibres are copies of the 1,728-
   fibre bed); deposited once and cached in --cache (deposit_bed; ~15 min at 1,728 fibres).
 falling: the inserted fibres all falling at 1 m/s (the deposition phase: frequent rebuilds).
+
+Configurations: every scene and size at every --precision, --devices (the step split over
+that many devices, fibrejax.dem.multidevice; on a CPU the script makes the host's cores
+that many JAX devices) and --evaluate ("auto": the active contacts only on a CPU, every
+entry on an accelerator; "all": every entry, no loop or conditional, the accelerator path,
+here for its op counts and its cost on a CPU).
 
 Every run starts from the same state: a warm-up run compiles the chunk, then each timed
 repeat runs --steps steps of fibrejax.runner.advance (lax.scan chunks of 1,000 steps,
@@ -43,6 +49,21 @@ import tempfile
 import time
 
 import numpy as np
+
+
+def _host_devices(argv):
+    """Make the CPU cores JAX devices for --devices (before JAX starts)."""
+    for i, a in enumerate(argv):
+        value = a.split("=", 1)[1] if a.startswith("--devices=") else (
+            argv[i + 1] if a == "--devices" and i + 1 < len(argv) else None)
+        if value:
+            n = max(int(v) for v in value.split(",") if v)
+            if n > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+                os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                           f" --xla_force_host_platform_device_count={n}").strip()
+
+
+_host_devices(sys.argv[1:])
 
 import jax
 import jax.numpy as jnp
@@ -194,18 +215,26 @@ def falling_bed(n_spheres, cache_dir):
 class FibrejaxRun:
     """One configuration (bed, materials, precision), compiled once, timed from one state."""
 
-    def __init__(self, label, x, v, w, lengths, params_fn, precision, steps, top_wall):
+    def __init__(self, label, x, v, w, lengths, params_fn, precision, steps, top_wall,
+                 devices=1, evaluate="auto"):
         set_precision(precision)
         self.label, self.precision, self.steps = label, precision, steps
+        self.devices, self.evaluate = devices, evaluate
         self.chunk = min(steps, 1000)
         params = params_fn()
         self.model = make_model(x.shape[0], lengths, top_wall)
-        self.system = dem.make_system(self.model, params, skin=self.model.skin)
+        options = {k: v for k, v in (("evaluate", evaluate), ("devices", devices))
+                   if v != {"evaluate": "auto", "devices": 1}[k]}   # (older versions: none)
+        self.system = dem.make_system(self.model, params, skin=self.model.skin, **options)
         dtype = jnp.result_type(float)
         self.state0 = dem.init_state(self.system, *(jnp.asarray(a, dtype) for a in (x, v, w)))
         self.params = params
         self.program = DEMProgram.create(self.system, params, DT_TARGET)
         self.N = int(np.prod(x.shape[:2]))
+        t0 = time.perf_counter()
+        jax.jit(lambda p, s: run_chunk(p, s, self.chunk)).lower(
+            self.program, self.state0).compile()
+        self.compile_seconds = time.perf_counter() - t0
         warm = advance(self.program, self.state0, steps, chunk=self.chunk).state  # compiles
         jax.block_until_ready(warm)
         while dem.table_capacity(self.state0)[0] < dem.table_capacity(warm)[0]:
@@ -273,6 +302,8 @@ def parse(argv):
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per run (default 2000)")
     ap.add_argument("--repeat", type=int, default=3, help="timed repeats (default 3)")
     ap.add_argument("--precision", default="float64,float32")
+    ap.add_argument("--devices", default="1", help="devices the step is split over (comma list)")
+    ap.add_argument("--evaluate", default="auto", help="auto and/or all (comma list)")
     ap.add_argument("--peer-dir", default=None, help="the peer's inputs (default "
                     "$FIBREJAX_PEER_DIR or ../shared/peer from the repository root)")
     ap.add_argument("--lammps-venv", default=None, help="venv with LAMMPS (default "
@@ -292,11 +323,15 @@ def parse(argv):
         ap.error(f"--precision must be float32 and/or float64, got {args.precision!r}")
     try:
         args.size_list = [int(float(t)) for t in args.sizes.split(",") if t]
+        args.device_list = [int(t) for t in args.devices.split(",") if t]
         args.ranks = [int(t) for t in args.lammps_ranks.split(",") if t]
     except ValueError:
         ap.error("--sizes and --lammps-ranks must be numbers separated by commas")
     if args.steps < 1 or args.repeat < 1:
         ap.error("--steps and --repeat must be >= 1")
+    args.evaluations = [e for e in args.evaluate.split(",") if e]
+    if not args.evaluations or any(e not in ("auto", "active", "all") for e in args.evaluations):
+        ap.error(f"--evaluate must be auto, active and/or all, got {args.evaluate!r}")
     return args
 
 
@@ -322,10 +357,14 @@ def main(argv=None):
                 bed = (settled_bed if scene == "settled" else falling_bed)(n, args.cache)
                 params_fn, top_wall = paper_params, True
             for prec in args.precisions:
-                label = f"{scene}"
-                print(f"  compiling {bed[0].shape[0] * N_PER_FIBRE} spheres, {scene}, {prec} ...",
-                      flush=True)
-                runs.append(FibrejaxRun(label, *bed, params_fn, prec, args.steps, top_wall))
+                for devices in args.device_list:
+                    for evaluate in args.evaluations:
+                        label = scene + (f" {devices} dev" if devices > 1 else "") + (
+                            f" {evaluate}" if evaluate != "auto" else "")
+                        print(f"  compiling {bed[0].shape[0] * N_PER_FIBRE} spheres, {label}, "
+                              f"{prec} ...", flush=True)
+                        runs.append(FibrejaxRun(label, *bed, params_fn, prec, args.steps,
+                                                top_wall, devices, evaluate))
     with_lammps = (not args.no_lammps and "peer" in args.scenes)
     if with_lammps and not peer_mod.lammps_available(venv):
         print(f"  (no LAMMPS in {venv}: bash benchmarks/lammps/run_peer.sh makes it; "
@@ -357,6 +396,7 @@ def main(argv=None):
               f"scatters outside fusions, {c['sort']} sorts")
         print(f"  memory: {mem / 2 ** 20:.1f} MB of XLA buffers for a {r.chunk}-step chunk, "
               f"{mem / r.N:.0f} bytes per sphere")
+        print(f"  compiling the {r.chunk}-step chunk: {r.compile_seconds:.1f} s")
         if not args.no_profile:
             split = r.split()
             total = sum(split.values())
@@ -385,11 +425,11 @@ def print_table(runs, lammps, steps):
         print(f"{'fibrejax ' + r.label:<22}{r.N:>8}  {r.precision:<9}{r.N * steps / best:>14.3g}"
               f"{r.N * steps / med:>10.3g}{best / steps * 1e3:>13.3f}{med / steps * 1e3:>8.3f}"
               f"{r.rebuilds / r.steps:>14.2g}")
-    peer_runs = [r for r in runs if r.label == "peer" and r.N == 10368]
+    peer_runs = [r for r in runs if r.label.startswith("peer") and r.N == 10368]
     for r in peer_runs:
         best, med = stats(r.times)
         for ranks, (lb, lm) in ref.items():
-            print(f"fibrejax {r.precision} / LAMMPS {ranks} rank{'s' if ranks > 1 else ''}: "
+            print(f"fibrejax {r.label} {r.precision} / LAMMPS {ranks} rank{'s' if ranks > 1 else ''}: "
                   f"{lb / best:.2f}x (best), {lm / med:.2f}x (median)")
 
 

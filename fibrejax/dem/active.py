@@ -50,22 +50,34 @@ def chunking(n: int):
 
 
 def running_count(select, columns: int = 16):
-    """Inclusive running count of the True entries of the flat mask ``select`` [M] (int32).
+    """Inclusive running count of the True entries of the flat mask ``select`` [M] (int32)."""
+    return prefix_sum(select.astype(jnp.int32), columns)
 
-    Summed in rows of ``columns`` entries: an unrolled running sum along the row and a
-    cumsum over the rows (XLA's cumsum is a tree of reduce-windows on a CPU, slow on
-    long or short axes alike).
+
+def prefix_sum(a, columns: int = 16):
+    """Inclusive prefix sum of a 1-D integer array, from unrolled sums only.
+
+    The array is cut in rows of ``columns`` entries: a running sum along the rows
+    (``columns`` slices), the prefix sums of the row totals (the same, recursively),
+    added back. XLA's cumsum is a tree of reduce-windows on a CPU, slow on long or
+    short axes alike.
     """
-    M = select.shape[0]
+    M = a.shape[0]
+    if M <= columns:
+        out, acc = [], jnp.zeros((), a.dtype)
+        for c in range(M):
+            acc = acc + a[c]
+            out.append(acc)
+        return jnp.stack(out) if out else a
     rows = -(-M // columns)
-    sel = jnp.pad(select.astype(jnp.int32), (0, rows * columns - M)).reshape(rows, columns)
-    sel = jax.lax.optimization_barrier(sel)   # else recomputed in every later column
-    acc = sel[:, 0]
+    tab = jnp.pad(a, (0, rows * columns - M)).reshape(rows, columns)
+    tab = jax.lax.optimization_barrier(tab)   # else recomputed in every later column
+    acc = tab[:, 0]
     along = [acc]
     for c in range(1, columns):
-        acc = acc + sel[:, c]
+        acc = acc + tab[:, c]
         along.append(acc)
-    before = jnp.cumsum(acc) - acc
+    before = prefix_sum(acc, columns) - acc
     return (jnp.stack(along, axis=1) + before[:, None]).reshape(-1)[:M]
 
 

@@ -170,19 +170,34 @@ def _host_cells(x_flat, spec):
     return int(np.bincount(key).max()) if len(key) else 0
 
 
+PACKING = 0.74   # the densest packing of equal spheres (fcc)
+
+
+def packed_cell_capacity(spec: NeighbourSpec) -> int:
+    """Spheres a cell holds in a packed bed, with the list's headroom: multiplier x the
+    densest packing's share of the cell volume in spheres, plus 2 for the fluctuation."""
+    radius = 0.5 * (spec.cutoff - spec.skin)
+    _, size = cell_grid(spec)
+    share = PACKING * float(np.prod(size)) / (4.0 / 3.0 * math.pi * radius ** 3)
+    return math.ceil(spec.capacity_multiplier * share) + 2
+
+
 def capacities(x_flat, spec: NeighbourSpec, extra_capacity: int = 0, min_slots: int = 1,
                min_row: int = 1, parts: int = 1):
     """(cell capacity, row capacity, entries per sphere) a list at x_flat needs (host).
 
-    The need times ``spec.capacity_multiplier``: spheres per cell, partners per sphere
-    (at least ``min_row``) and entries per sphere K = max(min_slots, multiplier x pairs
-    / N) + extra_capacity; with ``parts`` > 1, of the largest of the lists that split
-    the pairs between ``parts`` devices (:func:`build`).
+    The need times ``spec.capacity_multiplier``: spheres per cell (at least what a
+    packed bed needs, :func:`packed_cell_capacity`, so that a bed inserted dilute and
+    deposited keeps its cells), partners per sphere (at least ``min_row``) and entries
+    per sphere K = max(min_slots, multiplier x pairs / N) + extra_capacity; with
+    ``parts`` > 1, of the largest of the lists that split the pairs between ``parts``
+    devices (:func:`build`).
     """
     x_flat = jnp.asarray(x_flat)
     N = x_flat.shape[0]
     mult = spec.capacity_multiplier
-    cell_cap = max(1, math.ceil(_host_cells(x_flat, spec) * mult))
+    cell_cap = min(max(N, 1), max(math.ceil(_host_cells(x_flat, spec) * mult),
+                                  packed_cell_capacity(spec)))
     rows = [np.asarray(_partner_counts(x_flat, spec, cell_cap, (p, parts))) for p in range(parts)]
     row_cap = max(int(min_row), max(math.ceil(int(r.max(initial=0)) * mult) for r in rows), 1)
     pairs = max(int(r.sum()) for r in rows)

@@ -129,7 +129,8 @@ def pair_contact_forces(x_flat, v_flat, w_flat, pairs: PairList, hist, params, m
         acc = act.scatter_rows(acc, jnp.where(ok, partner, N), rows * sign)
         new_flat = from_components(new)
     else:
-        acc, new_flat = _active_pass(acc, owner, partner, flat, comps, params, model, dt, sign)
+        acc, new_flat = _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt,
+                                     sign)
     new_hist = jax.tree_util.tree_map(lambda a, b: a.reshape(b.shape), new_flat, hist)
     return acc, new_hist
 
@@ -146,15 +147,35 @@ def _near(owner, partner, x, radius, lengths):
     return (partner < N) & (vec.dot(d, d) < lim)
 
 
-def _active_pass(acc, owner, partner, flat, comps, params, model, dt, sign):
+def _selection(owner, partner, mode, x, radius, lengths, pairs, size, n_chunks):
+    """The active entries (touching now or live) of the list, as a mask over its entries.
+
+    Tested chunk by chunk, only on the chunks that hold pairs (the entries beyond the
+    list's count are unused, with empty histories).
+    """
+    M, N = owner.shape[0], x[0].shape[0]
+    total = size * n_chunks
+    pad = lambda a, v: jnp.pad(a, (0, total - M), constant_values=v)
+    o, p, m = pad(owner, N), pad(partner, N), pad(mode, MODE_NONE)
+
+    def test(mask, k):
+        part = lambda a: jax.lax.dynamic_slice_in_dim(a, k * size, size)
+        sel = _near(part(o), part(p), x, radius, lengths) | (part(m) != MODE_NONE)
+        return jax.lax.dynamic_update_slice_in_dim(mask, sel, k * size, 0)
+
+    mask = act.chunked(jnp.zeros((total,), bool), pairs.count, size, n_chunks, test)
+    return mask[:M]
+
+
+def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sign):
     """The law on the active entries only, in chunks (module docstring)."""
     M = owner.shape[0]
     N = acc.shape[0]
-    select = _near(owner, partner, comps[0], params.radius, model.domain.lengths) \
-        | (flat.mode != MODE_NONE)
+    size, n_chunks = act.chunking(M)
+    select = _selection(owner, partner, flat.mode, comps[0], params.radius,
+                        model.domain.lengths, pairs, size, n_chunks)
     running = act.running_count(select)
     count = running[-1]
-    size, n_chunks = act.chunking(M)
 
     def compute(carry, k):
         acc, h_flat = carry

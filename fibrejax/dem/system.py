@@ -40,10 +40,11 @@ from .pairs import pair_contact_forces
 from .tangential import empty_history
 from .integrate import Spheres, kinetic_energy, leapfrog_update, potential_energy
 
-# Pair-list entries per sphere at allocation, at least (a settled bed of these fibres has
-# 1.6 pairs within 2 r + 0.2 d per sphere, a packing of plain spheres up to ~4): room for a
-# bed to settle or compact without a regrowth (each regrowth recompiles the step).
-MIN_SLOTS = 4
+# Pair-list entries per sphere at allocation, at least: room for a bed inserted dilute to
+# settle, or a settled one to compact, without a regrowth (each regrowth recompiles the
+# step). A settled bed of the case-10 fibres has 1.6 pairs within 2 r + 0.2 d per sphere,
+# a deposited bed of plain spheres ~4 (a table of 4 regrew to 6 there).
+MIN_SLOTS = 6
 MIN_ROW = 16   # partners one sphere may have, at least (a dense packing reaches ~12)
 ROW_BLOCK = 1024   # rows of the pair list a CPU rebuild builds at once (they stay in cache)
 

@@ -90,22 +90,26 @@ def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, t
     wall's are zero and empty without a top wall.
     """
     e_star, g_star = effective_moduli(params)
+    W = 2 if top_wall else 1
     y = x[1]
     zero = jnp.zeros_like(y)
-    forces, torques, hists = [], [], []
-    for k in range(2 if top_wall else 1):
-        delta = wall_overlaps(y, radius, Ly)[..., k]
-        sgn = -1.0 if k == 0 else 1.0                               # outward normal, y
-        n = (zero, jnp.full_like(y, sgn), zero)
-        lever = vec.scale(radius - 0.5 * delta, n)                  # centre -> contact point
-        v_rel = vec.add(v, vec.cross(w, lever))                     # wall at rest
-        hist = jax.tree.map(lambda h: h[..., k], wall_hist)
-        f, new = contact_force_components(n, delta, v_rel, hist, radius, fibre_mass, e_star,
-                                          g_star, params.mu_wall, params.beta_c, dt, model,
-                                          normal_clamp)
-        forces.append(f)
-        torques.append(vec.cross(lever, f))
-        hists.append(new)
+    # the walls stacked along a new leading axis [W, ...]: one evaluation of the law
+    stack = lambda per_wall: jnp.stack([per_wall(k) for k in range(W)])
+    lift = lambda a: jnp.broadcast_to(a, (W,) + y.shape)
+    delta = stack(lambda k: wall_overlaps(y, radius, Ly)[..., k])
+    sgn = jnp.array([-1.0, 1.0][:W], y.dtype).reshape((W,) + (1,) * y.ndim)   # outward, y
+    n = (lift(zero), jnp.broadcast_to(sgn, delta.shape), lift(zero))
+    lever = vec.scale(lift(radius) - 0.5 * delta, n)                # centre -> contact point
+    v_rel = vec.add(tuple(map(lift, v)), vec.cross(tuple(map(lift, w)), lever))   # wall at rest
+    hist = jax.tree.map(lambda h: jnp.moveaxis(h[..., :W], -1, 0), wall_hist)
+    f, new = contact_force_components(n, delta, v_rel, hist, lift(radius), lift(fibre_mass),
+                                      e_star, g_star, params.mu_wall, params.beta_c, dt, model,
+                                      normal_clamp)
+    t = vec.cross(lever, f)
+    wall = lambda tree, k: jax.tree.map(lambda a: a[k], tree)
+    forces = [wall(f, k) for k in range(W)]
+    torques = [wall(t, k) for k in range(W)]
+    hists = [wall(new, k) for k in range(W)]
     if not top_wall:   # the top column is zero, and its history slot stays empty
         forces.append((zero, zero, zero))
         torques.append((zero, zero, zero))
