@@ -7,8 +7,8 @@ The scene is the quickstart's (configs/quickstart.toml), a paper-like bed at a s
 modulus: AR = 4 fibres (d_eq = 3.969 mm: four 2.5 mm spheres), E_c = E_b = 4.4e5 Pa, the
 paper's friction, damping and gas (air, Di Felice drag), a box 100 mm tall with the
 quickstart's floor area per fibre (40 x 24 mm for 240 fibres; 24 mm deep, the paper's b,
-down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.scene.protocols.
-deposit, cached in --cache). The gas step is the sweep's own rule
+down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.experiments.
+deposition.deposit_bed, cached in --cache). The gas step is the sweep's own rule
 (fibrejax.scene.gasbuild.gas_dt_and_substeps: CFL 0.3 with u_max = max U / 0.35, and
 n_sub DEM sub-steps of the DEM step), as a sweep at the velocity --U runs it: chunks of
 fibrejax.runner.advance over a CoupledProgram.
@@ -37,7 +37,7 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import xla_stats                                    # noqa: E402
 
-from fibrejax.config import validate                # noqa: E402
+from fibrejax.config import from_dict               # noqa: E402
 from fibrejax.coupling.step import init_coupled     # noqa: E402
 from fibrejax.coupling.system import make_coupled_system  # noqa: E402
 from fibrejax.dem import system as dem              # noqa: E402
@@ -46,7 +46,8 @@ from fibrejax.runner import CoupledProgram, advance, run_chunk  # noqa: E402
 from fibrejax.scene.build import build_scene, sphere_diameter  # noqa: E402
 from fibrejax.scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,  # noqa: E402
                                      gas_params_from_config, grid_from_config)
-from fibrejax.scene.protocols import deposit        # noqa: E402
+from fibrejax.experiments.deposition import deposit_bed  # noqa: E402
+from fibrejax.progress import NullMeter             # noqa: E402
 
 SCOPES = ("dem", "mapping", "gas")
 AREA_PER_FIBRE = 0.040 * 0.024 / 240   # m^2, the quickstart's floor per fibre
@@ -63,14 +64,15 @@ def floor_size(n_fibres):
 
 def scene_config(n_fibres, U, precision, per_fibre=4):
     width, depth = floor_size(n_fibres)
-    return validate({
+    return from_dict({
         "scene": {"name": "bench_coupled", "seed": 3},
         "fibres": {"n_fibres": n_fibres, "spheres_per_fibre": per_fibre, "d_eq": 3.969e-3},
         "material": {"E_c": 4.4e5, "E_b": 4.4e5},
         "domain": {"size": [width, 0.100, depth]},
         "dem": {"chunk_steps": 1000},
         "deposition": {"time": 0.30, "settle_velocity": 5e-3},
-        "gas": {"enabled": True, "drag": "di_felice", "cfl": 0.3},
+        "gas": {"enabled": True, "cfl": 0.3},
+        "drag": {"law": "di_felice"},
         "grid": {"cell_size": 2.0},
         "protocol": {"velocities": [U], "hold_time": 0.3, "average_time": 0.2},
         "fidelity": {"precision": precision},
@@ -80,15 +82,13 @@ def scene_config(n_fibres, U, precision, per_fibre=4):
 def deposited(cfg, cache_dir):
     """The scene and its deposited DEM state (positions cached)."""
     scene = build_scene(cfg)
-    n = cfg["fibres"]["n_fibres"]
-    path = os.path.join(cache_dir, f"coupled_bed_{n}x{cfg['fibres']['spheres_per_fibre']}_v1.npz")
+    n = cfg.fibres.n_fibres
+    path = os.path.join(cache_dir, f"coupled_bed_{n}x{cfg.fibres.spheres_per_fibre}_v2.npz")
     if os.path.exists(path):
         z = np.load(path)
         x = jnp.asarray(z["x"], scene.state.spheres.x.dtype)
         return scene, dem.init_state(scene.system, x)
-    res = deposit(scene.state, scene.system, scene.params, scene.dt,
-                  max_time=cfg["deposition"]["time"],
-                  settle_velocity=cfg["deposition"]["settle_velocity"], chunk_steps=1000)
+    res = deposit_bed(scene, cfg.deposition, cfg.dem.chunk_steps, meter=NullMeter())
     os.makedirs(cache_dir, exist_ok=True)
     np.savez(path, x=np.asarray(res.state.spheres.x))
     # the bed as a sweep starts it: at rest, its table allocated for the deposited bed
@@ -137,15 +137,15 @@ def main(argv=None):
         gp = gas_params_from_config(cfg, args.U)
         dp = drag_params_from_config(cfg)
         dt_gas, n_sub = gas_dt_and_substeps(cfg, grid, gp, scene.dt)
-        csys = make_coupled_system(scene.system, grid, drag=cfg["gas"]["drag"],
-                                   kernel=cfg["gas"]["kernel"], n_sub=n_sub)
+        csys = make_coupled_system(scene.system, grid, drag=cfg.drag.law,
+                                   kernel=cfg.gas.kernel, n_sub=n_sub)
         state = init_coupled(dstate, csys, scene.params, gp, dp)
         program = CoupledProgram.create(csys, scene.params, gp, dp, dt_gas)
         N = scene.model.n_spheres
         print(f"  {n_fibres} fibres ({N} spheres), grid {grid.shape}, dt_gas {dt_gas:.3g} s = "
               f"{n_sub} x {scene.dt:.3g} s ...", flush=True)
         compiles.on, compiles.n, compiles.seconds = True, 0, 0.0
-        chunk = max(1, int(round(cfg["output"]["series_interval"] / dt_gas)))
+        chunk = max(1, int(round(cfg.output.series_interval / dt_gas)))
         n_chunks = max(1, int(round(args.hold / (chunk * dt_gas))))
         regrowths, out = 0, state
         t0 = time.perf_counter()

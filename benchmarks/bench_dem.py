@@ -132,51 +132,43 @@ def tile_x(x, v, w, lengths, k):
 
 
 # --------------------------------------------------------------------------- own beds
-def _run(system, params, dt, state, steps):
-    return advance(DEMProgram.create(system, params, dt), state, steps,
-                   chunk=min(steps, QUENCH_STEPS)).state
-
-
 def deposit_bed(n_fibres, cache_dir):
     """Settled bed of n_fibres fibres at the target modulus: (x, v, w, box lengths).
 
-    Inserted at random in the whole box (fibrejax.scene.fibres.insert_fibres), deposited
-    at E_SETTLE with strongly damped contacts (e = 0.3) until the rms speed is below
-    1 cm/s, then stiffened to E_TARGET in four steps of sqrt(10); each stage is quench
-    cycles (velocities zeroed, QUENCH_STEPS steps at 0.4 of its critical step; two cycles
-    per stage, six at the target modulus), so that the elastic energy freed as the
-    overlaps shrink is dissipated. Cached in cache_dir.
+    The project's own deposition (fibrejax.experiments.deposition.deposit_bed): inserted
+    at random in the whole box, fallen at E_SETTLE with strongly damped contacts (e = 0.3)
+    until settled (rms speed below 1 cm/s, steady height, at least 0.25 s), then
+    stiffened to E_TARGET in stages of sqrt(10), QUENCH_STEPS steps per quench cycle.
+    Cached in cache_dir.
     """
-    from fibrejax.scene.fibres import insert_fibres
-    from fibrejax.scene.protocols import deposit
-    path = os.path.join(cache_dir, f"bed_{n_fibres}f_E{E_TARGET:.0e}_v2.npz")
+    from fibrejax.config import from_dict
+    from fibrejax.experiments.deposition import deposit_bed as deposit
+    from fibrejax.progress import NullMeter
+    from fibrejax.scene.build import build_scene
+    path = os.path.join(cache_dir, f"bed_{n_fibres}f_E{E_TARGET:.0e}_v3.npz")
     if os.path.exists(path):
         z = np.load(path)
         return z["x"], z["v"], z["w"], list(z["lengths"])
     size = box_for(n_fibres)
     set_precision("float32")
+    cfg = from_dict({
+        "scene": {"name": "bench_dem", "seed": 12345},
+        "fibres": {"n_fibres": n_fibres, "spheres_per_fibre": N_PER_FIBRE,
+                   "sphere_diameter": D_SPHERE},
+        "material": {"E_c": E_TARGET, "E_b": E_TARGET, "rho": 500.0,
+                     "beta_c": restitution_damping(0.3)},
+        "domain": {"size": size},
+        "dem": {"chunk_steps": 2000},
+        "deposition": {"time": 1.0, "settle_velocity": 0.01, "min_time": 0.25,
+                       "modulus": E_SETTLE, "quench_steps": QUENCH_STEPS},
+        "fidelity": {"precision": "float32"},
+        "gas": {"enabled": False},
+    })
     t0 = time.perf_counter()
-    x0 = insert_fibres(n_fibres, N_PER_FIBRE, D_SPHERE, size, seed=12345)
-    damped = lambda E: paper_params(E, beta_c=restitution_damping(0.3))
-    model = make_model(n_fibres, size)
-    system = dem.make_system(model, damped(E_SETTLE), skin=0.5 * D_SPHERE)   # wide: the fall
-    state = dem.init_state(system, jnp.asarray(x0, jnp.float32))
-    dt = choose_time_step(damped(E_SETTLE), True)
-    print(f"  depositing {n_fibres} fibres in {size} m at E = {E_SETTLE:g} Pa, dt = {dt:.3g} s",
-          flush=True)
-    res = deposit(state, system, damped(E_SETTLE), dt, max_time=1.0, settle_velocity=0.01,
-                  chunk_steps=2000, min_time=0.25)
-    state = res.state
-    for k in range(1, 5):
-        E = E_SETTLE * 10.0 ** (0.5 * k)
-        dt_k = choose_time_step(damped(E), True)
-        for _ in range(2 if k < 4 else 6):
-            sp = state.spheres
-            state = state.replace(spheres=sp.replace(v=jnp.zeros_like(sp.v), w=jnp.zeros_like(sp.w)))
-            state = _run(system, damped(E), dt_k, state, QUENCH_STEPS)
-        print(f"    stiffened to E = {E:.3g} Pa: rms speed {rms(state):.3g} m/s, "
-              f"{int(jnp.sum(state.contacts.mode != 0))} contacts, "
-              f"{time.perf_counter() - t0:.0f} s wall", flush=True)
+    print(f"  depositing {n_fibres} fibres in {size} m at E = {E_SETTLE:g} Pa, then "
+          f"stiffening to {E_TARGET:g} Pa", flush=True)
+    scene = build_scene(cfg)
+    state = deposit(scene, cfg.deposition, cfg.dem.chunk_steps, meter=NullMeter()).state
     s = state.spheres
     x, v, w = (np.asarray(a, np.float64) for a in (s.x, s.v, s.w))
     os.makedirs(cache_dir, exist_ok=True)

@@ -20,7 +20,6 @@ from _beds import deposited_bed
 from fibrejax import analysis
 from fibrejax.cfd import GasParams, Grid, viscous_term
 from fibrejax.cfd.projection import gas_step, gas_time_step, initial_gas_state
-from fibrejax.config import validate
 from fibrejax.coupling.drag import (DRAG_LAWS, DiFeliceParams, GidaspowParams, terminal_velocity,
                                     uniform_bed_pressure_gradient)
 from fibrejax.coupling.mapping import (coupling_weights, face_control_volumes,
@@ -35,8 +34,6 @@ from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop
 from fibrejax.params import DEMModel, DEMParams, Domain
-from fibrejax.scene.build import build_scene
-from fibrejax.scene.protocols import deposit
 
 RHO_G, MU_AIR, G = 1.204, 1.81e-5, 9.81
 D_SPHERE = 3.969e-3           # AR = 1 spheres of the paper's cases 1 and 4
