@@ -68,7 +68,8 @@ _host_devices(sys.argv[1:])
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:0] = [HERE, os.path.dirname(HERE)]   # this checkout's fibrejax, not an installed one
 import peer as peer_mod            # noqa: E402
 import xla_stats                   # noqa: E402
 

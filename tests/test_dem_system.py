@@ -82,31 +82,36 @@ def test_sliding_contact_survives_rebuilds(tangential):
 
 
 def test_overflow_is_regrown_and_matches_large_buffer():
-    # Spheres start dilute with a one-slot table; as they pack at the bottom wall the table
-    # overflows, the chunk is redone with a larger table, and the result must equal a run that
-    # had a large table from the start. Only summation order differs, and a dense packing is
+    # Spheres start dilute with a one-slot table; as they pack at the bottom wall (a column
+    # three to four spheres deep, more than one pair per sphere) the table overflows, the chunk
+    # is redone with a larger table, and the result must equal a run that had a large table
+    # from the start. Only summation order differs, and a dense packing is
     # chaotic: round-off (1e-16) grows to ~1e-12 m over this run. A dropped contact would show
     # at the overlap scale (>= 1e-7 m here), so the tolerance is 1e-9 m (1e-6 radii).
     rng = np.random.default_rng(3)
     n = 60
-    g = np.stack(np.meshgrid(np.arange(5), np.arange(4), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
+    g = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
     x = (g * 3.0 * R + np.array([2 * R, 2 * R, 2 * R]))[:n][:, None, :]
     x = x + rng.uniform(-0.3 * R, 0.3 * R, size=x.shape)
+    v = np.zeros_like(x)
+    v[..., 1] = -0.5                     # m/s: the column is down within the run
     params = _params(gravity=(0.0, -9.81, 0.0))
-    dom = Domain(lengths=(0.016, 0.02, 0.010), top_wall=True)
+    dom = Domain(lengths=(10.4 * R, 35 * R, 7.2 * R), top_wall=True)
     model = DEMModel(n_fibres=n, n_per_fibre=1, domain=dom, walls=True)
     system = dem.make_system(model, params, skin=0.2 * R)
     dt = 4e-6
-    small = dem.init_state(system, jnp.asarray(x), min_slots=1)
-    big = dem.init_state(system, jnp.asarray(x), extra_capacity=12)
+    small = dem.init_state(system, jnp.asarray(x), jnp.asarray(v), min_slots=1)
+    big = dem.init_state(system, jnp.asarray(x), jnp.asarray(v), extra_capacity=12)
     assert small.nbrs.idx.shape[1] < big.nbrs.idx.shape[1]
     program = DEMProgram.create(system, params, dt)
     s1 = advance(program, small, 12000, chunk=3000).state
     s2 = advance(program, big, 12000, chunk=3000).state
     assert s1.nbrs.idx.shape[1] > small.nbrs.idx.shape[1]        # it was regrown
     assert not dem.overflowed(s1) and not dem.overflowed(s2)
-    # the bed is packed: spheres rest on the wall and on each other
-    assert np.asarray(s1.spheres.x)[..., 1].min() < 1.01 * R
+    # the column reached the floor (it still bounces a little) and holds more pairs than
+    # the one-slot table could
+    assert np.asarray(s1.spheres.x)[..., 1].min() < 1.1 * R
+    assert int(s1.nbrs.count) > n
     np.testing.assert_allclose(np.asarray(s1.spheres.x), np.asarray(s2.spheres.x),
                                rtol=0, atol=1e-6 * R)
 
