@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/lammps/run_peer.sh [WORKDIR] [SETTLE_STEPS] [TIMED_STEPS]
 #
-# 1. Makes the venv with LAMMPS from PyPI (`pip install "lammps[mpi]" numpy`: the wheel has the
+# 1. Makes the venv with LAMMPS through pip (`pip install "lammps[mpi]" numpy`: the wheel has the
 #    BPM and GRANULAR packages and its own MPI; numpy is for the peer's gen_fibres.py) in
 #    $FIBREJAX_LAMMPS_VENV, default .venv-lammps in the repository root, unless it is there.
 #    bench_dem.py finds LAMMPS there (or with --lammps-venv) and times it itself, beside
