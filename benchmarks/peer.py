@@ -3,7 +3,7 @@
 The peer's inputs (LAMMPS input files and the settled bed it wrote) are not part of this
 repository. They are found in, in this order: the ``peer_dir`` argument (``--peer-dir``),
 the environment variable ``FIBREJAX_PEER_DIR``, or ``../shared/peer`` relative to the
-repository root. LAMMPS itself is the PyPI wheel (``pip install "lammps[mpi]"``: it has
+repository root. LAMMPS itself is the pip wheel (``pip install "lammps[mpi]"``: it has
 the BPM and GRANULAR packages and its own MPI) in a separate virtual environment:
 ``--lammps-venv``, ``FIBREJAX_LAMMPS_VENV``, or ``.venv-lammps`` in the repository root
 (``benchmarks/lammps/run_peer.sh`` creates it). Nothing of LAMMPS or of the peer is copied
