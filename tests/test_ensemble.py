@@ -329,15 +329,21 @@ def test_a_stopped_dry_sweep_resumes_where_it_stopped(tmp_path):
     assert np.max(np.abs(p0 - p1)) > 1e-3          # two seeds, two beds
 
 
-def test_a_batched_dem_step_keeps_its_conds():
-    # Under vmap the DEM's skips stay conds (fibrejax.batching): the active-slot chunks and
-    # the rebuild are not computed for every member at every step.
+def test_a_batched_dem_step_keeps_its_conds(monkeypatch):
+    # Under vmap the DEM's skips stay conds (fibrejax.batching): the active-entry chunks and
+    # the rebuild are not computed for every member at every step. Chunks of 8 entries, so
+    # that the tiny scene's list has several (one chunk has no cond to keep).
     import jax
 
+    from fibrejax.dem import active
     from fibrejax.dem import system as dem
     from fibrejax.scene.build import build_scene
+    monkeypatch.setattr(active, "MIN_CHUNK", 8)
     sc = build_scene(config.load(QUICK, TINY + ["gas.enabled=false"]))
+    system = sc.system.replace(evaluate="active")        # the CPU path, with its skips
+    step = lambda s, p: dem.step(s, system, p, sc.dt)
+    alone = str(jax.make_jaxpr(step)(sc.state, sc.params)).count("cond[")
     stack = lambda t: jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), t)
-    jaxpr = str(jax.make_jaxpr(jax.vmap(lambda s, p: dem.step(s, sc.system, p, sc.dt)))(
-        stack(sc.state), stack(sc.params)))
-    assert jaxpr.count("cond[") >= 4
+    batched = str(jax.make_jaxpr(jax.vmap(step))(stack(sc.state), stack(sc.params)))
+    assert alone >= 4                     # the chunks' skips and the rebuild's
+    assert batched.count("cond[") == alone
