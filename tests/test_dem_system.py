@@ -277,3 +277,47 @@ def test_normal_clamp_option_in_the_assembled_step(clamp):
     e_ode = damped_hertz_restitution(beta, clamp=clamp)
     np.testing.assert_allclose((vf[1, 0] - vf[0, 0]) / v0, e_ode, rtol=2e-4)
     np.testing.assert_allclose(vf[2, 1] / v0, e_ode, rtol=2e-4)
+
+
+def test_pad_table_keeps_the_pairs_and_their_history():
+    # An ensemble widens its members' pair lists to one shape (runner/ensemble.py's
+    # common_tables). The widened list must hold the same pairs at the same entries, with
+    # their history, the new entries unused, and a run from it must equal the run from the
+    # original list (reference). The entries are evaluated in the same order, so only the
+    # chunking of the scatter can differ: the same 1e-9 m bound as above (a dropped pair
+    # would show at the overlap scale, >= 1e-7 m).
+    rng = np.random.default_rng(5)
+    n = 60
+    g = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    x = (g * 2.3 * R + np.array([2 * R, 1.5 * R, 2 * R]))[:n][:, None, :]
+    x = x + rng.uniform(-0.2 * R, 0.2 * R, size=x.shape)
+    v = np.zeros_like(x)
+    v[..., 1] = -0.3
+    params = _params(gravity=(0.0, -9.81, 0.0))
+    dom = Domain(lengths=(10.4 * R, 35 * R, 7.2 * R), top_wall=True)
+    model = DEMModel(n_fibres=n, n_per_fibre=1, domain=dom, walls=True)
+    system = dem.make_system(model, params, skin=0.2 * R)
+    program = DEMProgram.create(system, params, 4e-6)
+    state = advance(program, dem.init_state(system, jnp.asarray(x), jnp.asarray(v)),
+                    2000, chunk=1000).state
+    assert int(jnp.sum(state.contacts.mode != 0)) > 0          # live histories to keep
+    K, cell, row = dem.table_capacity(state)
+    wide = dem.pad_table(state, K + 3, cell + 2, row + 4)
+    assert dem.table_capacity(wide) == (K + 3, cell + 2, row + 4)
+    M, N = n * K, n
+    flat = lambda a: np.asarray(a).reshape((-1,) + a.shape[2:])
+    for old, new in ((state.nbrs.idx, wide.nbrs.idx), (state.nbrs.owner, wide.nbrs.owner)):
+        np.testing.assert_array_equal(flat(new)[:M], flat(old))
+        assert np.all(flat(new)[M:] == N)
+    np.testing.assert_array_equal(np.asarray(wide.nbrs.start), np.asarray(state.nbrs.start))
+    for a, b in zip(jax.tree_util.tree_leaves(state.contacts),
+                    jax.tree_util.tree_leaves(wide.contacts)):
+        np.testing.assert_array_equal(flat(b)[:M], flat(a))
+        assert not np.any(flat(b)[M:])
+    with pytest.raises(ValueError):
+        dem.pad_table(state, K - 1, cell, row)
+    s1 = advance(program, state, 3000, chunk=1000).state
+    s2 = advance(program, wide, 3000, chunk=1000).state
+    assert int(s2.n_rebuilds) > int(state.n_rebuilds)          # the wide list was rebuilt
+    np.testing.assert_allclose(np.asarray(s2.spheres.x), np.asarray(s1.spheres.x),
+                               rtol=0, atol=1e-6 * R)

@@ -248,3 +248,53 @@ def test_rigid_fibres_have_no_bonds_and_no_bond_step_limit():
         params, system.model.has_bonds)
     with pytest.raises(ValueError, match="fibre_model"):
         DEMModel(n_fibres=1, n_per_fibre=2, domain=Domain(lengths=(1, 1, 1)), fibre_model="stiff")
+
+
+def _hairpin_fibres():
+    """Two folded fibres of six spheres (a hairpin: sphere 5 comes back beside sphere 0,
+    within the list's reach) side by side, so that the list holds same-fibre pairs that
+    are not bonded neighbours and pairs between the fibres."""
+    half = np.array([[0.0, 0.0, 0.0], [2 * A, 0.0, 0.0], [4 * A, 0.0, 0.0]])
+    hairpin = np.concatenate([half, half[::-1] + np.array([0.0, 2.1 * A, 0.0])])
+    x = np.stack([hairpin, hairpin + np.array([0.0, 0.0, 2.2 * A])]) + 0.01
+    return x
+
+
+def _brute_pairs(x_flat, lengths, cutoff, n, whole_fibre):
+    """Every pair i < j within the cut-off (minimum image in x and z), less the bonded
+    neighbours, or less every same-fibre pair with ``whole_fibre``: the list's definition."""
+    out = set()
+    L = np.asarray(lengths)
+    for i in range(len(x_flat)):
+        for j in range(i + 1, len(x_flat)):
+            d = x_flat[j] - x_flat[i]
+            d[[0, 2]] -= L[[0, 2]] * np.round(d[[0, 2]] / L[[0, 2]])
+            same = i // n == j // n
+            dropped = same if whole_fibre else (same and j == i + 1)
+            if np.linalg.norm(d) < cutoff and not dropped:
+                out.add((i, j))
+    return out
+
+
+@pytest.mark.parametrize("evaluate", ["active", "all"])
+@pytest.mark.parametrize("fibre_model", ["bonded", "rigid"])
+def test_pair_list_drops_every_same_fibre_pair_of_rigid_fibres(fibre_model, evaluate):
+    """The pair list equals the brute-force enumeration of its definition: bonded fibres
+    keep their non-neighbouring same-fibre pairs (a hairpin's ends touch), rigid fibres
+    drop every pair within a fibre and keep those between fibres (exact sets)."""
+    x = _hairpin_fibres()
+    model = DEMModel(n_fibres=2, n_per_fibre=6, domain=Domain(lengths=(0.05, 0.05, 0.05)),
+                     walls=False, fibre_model=fibre_model)
+    params = DEMParams.create(radius=A, E_c=4.4e7, gravity=(0, 0, 0))
+    system = dem.make_system(model, params, evaluate=evaluate)
+    state = dem.init_state(system, jnp.asarray(x))
+    for s in (state, dem.rebuild(state, system)):   # the host build and the in-jit rebuild
+        owner = np.asarray(s.nbrs.owner).reshape(-1)
+        idx = np.asarray(s.nbrs.idx).reshape(-1)
+        got = {(int(i), int(j)) for i, j in zip(owner, idx) if j < 12}
+        want = _brute_pairs(x.reshape(-1, 3), model.domain.lengths, system.spec.cutoff, 6,
+                            fibre_model == "rigid")
+        assert got == want
+    same = {p for p in want if p[0] // 6 == p[1] // 6}
+    assert bool(same) == (fibre_model == "bonded")   # the hairpin's (0, 5) and its likes
+    assert any(p[0] // 6 != p[1] // 6 for p in want)

@@ -11,7 +11,7 @@ File layout (HDF5, written atomically with :func:`fibrejax.io.atomic.atomic_path
   /meta_arrays/aNNNNN  the numpy/jax arrays found inside ``meta``
 
 Only leaves are stored. The tree structure and its static fields (array
-capacities, jax-md's neighbour-list functions and ``max_occupancy``, grid
+capacities, the pair list's ``cell_list_capacity`` and ``max_occupancy``, grid
 shapes, model choices) come from the template ``like`` given to
 :func:`load_checkpoint`, built the same way as the saved state (same config);
 leaf count, key paths, shapes and dtypes are checked against it.

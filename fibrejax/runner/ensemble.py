@@ -93,7 +93,7 @@ def stack(trees: list, mesh: Mesh | None = None, strict: bool = False):
     DEM tables are first widened to a common size (:func:`common_tables`). The static
     metadata is the first tree's; with ``strict`` it must be equal in all (programs: the
     same system, the same step structure), otherwise only the leaves must match (states:
-    jax-md keeps functions of its own allocation as metadata).
+    their pair lists' static sizes are made equal by :func:`common_tables`).
     """
     trees = common_tables(list(trees))
     flat = [jax.tree_util.tree_flatten(t) for t in trees]
