@@ -104,10 +104,10 @@ def main():
         res = seeds.advance([s.program(args.U) for s in setups], seeds.stack(states), spin,
                             chunk=args.chunk * 10)
         states = [seeds.member(res.state, m) for m in range(S)]
-        slots = max(dem.table_capacity(s.dem)[0] for s in states) + 8
-        cells = max(dem.table_capacity(s.dem)[1] for s in states) + 8
-        states = [s.replace(dem=dem.pad_table(s.dem, slots, cells)) for s in states]
-        save_checkpoint(path, states, dict(capacity=[slots, cells]))
+        slots, cells, rows = (max(dem.table_capacity(s.dem)[k] for s in states) + 8
+                              for k in range(3))
+        states = [s.replace(dem=dem.pad_table(s.dem, slots, cells, rows)) for s in states]
+        save_checkpoint(path, states, dict(capacity=[slots, cells, rows]))
         print(f"deposited and spun up {S} beds in {time.perf_counter() - t0:.0f} s")
 
     # -- 2. the tangent: jvp of every chunk, the tangent carried -------------------------------

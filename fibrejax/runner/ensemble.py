@@ -74,16 +74,15 @@ def _with_dem_part(tree, d):
 
 
 def common_tables(trees: list) -> list:
-    """The trees with their DEM neighbour tables widened to the largest slots and cell
-    capacity among them (contents kept, fibrejax.dem.system.pad_table); others unchanged."""
+    """The trees with their DEM pair lists widened to the largest entries per sphere, cell
+    capacity and partners per sphere among them (contents kept,
+    fibrejax.dem.system.pad_table); others unchanged."""
     parts = [_dem_part(t) for t in trees]
     if any(p is None for p in parts):
         return list(trees)
     caps = [dem.table_capacity(p) for p in parts]
-    slots = max(c[0] for c in caps)
-    cells = [c[1] for c in caps if c[1] is not None]
-    cell = max(cells) if cells else None
-    return [_with_dem_part(t, dem.pad_table(p, slots, cell)) if c != (slots, cell) else t
+    common = tuple(max(c[k] for c in caps) for k in range(3))
+    return [_with_dem_part(t, dem.pad_table(p, *common)) if c != common else t
             for t, p, c in zip(trees, parts, caps)]
 
 
@@ -94,7 +93,7 @@ def stack(trees: list, mesh: Mesh | None = None, strict: bool = False):
     DEM tables are first widened to a common size (:func:`common_tables`). The static
     metadata is the first tree's; with ``strict`` it must be equal in all (programs: the
     same system, the same step structure), otherwise only the leaves must match (states:
-    jax-md keeps functions of its own allocation as metadata).
+    their pair lists' static sizes are made equal by :func:`common_tables`).
     """
     trees = common_tables(list(trees))
     flat = [jax.tree_util.tree_flatten(t) for t in trees]
@@ -188,7 +187,7 @@ class EnsembleProgram:
         if part is None or getattr(self.members, "csys", None) is not None \
                 and self.members.csys.frozen_bed:
             return False
-        flags = np.asarray(part.nbrs.did_buffer_overflow).reshape(-1) != 0
+        flags = np.asarray(part.nbrs.overflow).reshape(self.lanes, -1).any(axis=1)
         if not flags.any():
             return False
         bad = self.failing(state)
