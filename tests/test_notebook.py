@@ -1,10 +1,15 @@
-"""The notebooks run end to end on tiny settings, so they cannot rot."""
+"""The notebooks run end to end on tiny settings, so they cannot rot.
+
+Each takes 40-50 s (a fresh kernel compiles everything), so they are `slow`: CI runs them
+in its slow pass (.ci/run)."""
 import os
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.slow
 
 
 def _execute(name: str, out, monkeypatch, timeout: int, precision: str | None = "float32"):
