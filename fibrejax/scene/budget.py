@@ -27,7 +27,9 @@ cells, 8.8e7 hash entries), least-squares fitted (the fit is within ~60 MiB of e
 peak; a second run gave SPHERE 909, SLOT 408, GAS_CELL 237, HASH_ENTRY 24.8).
 INSERT_CELL_BYTES is counted, not fitted. On those scenes the estimate is 0-35 % above
 the measured peak. It is meant to refuse scenes many times too large, not to pack
-memory to the last byte.
+memory to the last byte. The fit predates the compact pair list (fibrejax/dem/pairs.py:
+entries sorted by owner, a cell table sized for a packed bed instead of jax-md's dense
+hash) and has not been redone since: rerun ``benchmarks/memory_figures.py`` to refit.
 
 The limit is the memory available now (``MemAvailable`` of /proc/meminfo, else
 the physical memory); the environment variable ``FIBREJAX_MEMORY_GB`` replaces
