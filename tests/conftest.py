@@ -12,3 +12,17 @@ def calibration_bed(tmp_path_factory):
     once per session (tests/_beds.py)."""
     from _beds import calibration_bed as deposit
     return deposit(tmp_path_factory.mktemp("calibration_bed"))
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module. Every XLA:CPU executable keeps
+    memory mappings of its own; a whole-suite process otherwise accumulates them past the
+    kernel's per-process limit (vm.max_map_count, 65530 by default) and LLVM then fails with
+    "Cannot allocate memory" about 330 tests in."""
+    yield
+    import gc
+
+    import jax
+    jax.clear_caches()
+    gc.collect()
