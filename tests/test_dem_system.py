@@ -81,6 +81,7 @@ def test_sliding_contact_survives_rebuilds(tangential):
     np.testing.assert_allclose(t_small, t_big, rtol=0, atol=1e-12 * 0.04)
 
 
+@pytest.mark.slow   # 20-45 s: in CI's slow pass
 def test_overflow_is_regrown_and_matches_large_buffer():
     # Spheres start dilute with a one-slot table; as they pack at the bottom wall (a column
     # three to four spheres deep, more than one pair per sphere) the table overflows, the chunk

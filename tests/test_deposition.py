@@ -61,6 +61,7 @@ def ar6_beds():
     return {E: deposited_bed(40, 6, BOX, 0.5, E_b=E) for E in (4.4e6, 4.4e5)}
 
 
+@pytest.mark.slow   # 20-45 s: in CI's slow pass
 def test_porosity_rises_with_aspect_ratio(ar6_beds):
     # Equal-volume fibres (d_s = d_eq / n^(1/3)) of the same total solid volume (240
     # spheres): longer fibres interlock and pack looser (the paper's fig 7b: initial

@@ -43,6 +43,7 @@ def test_a_stopped_dry_run_resumes_where_it_stopped(tmp_path):
     assert rb["deposition"]["attrs"]["steps"] == ra["deposition"]["attrs"]["steps"]
 
 
+@pytest.mark.slow   # 20-45 s: in CI's slow pass
 def test_a_bed_blown_to_the_outlet_is_reported(tmp_path, capsys):
     # Ten times the quickstart's top velocity: the bed is thrown against the top wall within
     # a hold. The summary must say so (outlet_fraction > 0, a warning naming the velocity),

@@ -176,6 +176,7 @@ TINY = ["fibres.n_fibres=40", "domain.size=[0.03, 0.06, 0.015]", "deposition.tim
         "fidelity.precision=\"float64\""]
 
 
+@pytest.mark.slow   # 20-45 s: in CI's slow pass
 def test_resumed_run_equals_uninterrupted(tmp_path, monkeypatch):
     cfg = config.load(QUICK, TINY)
     a = tmp_path / "a"
