@@ -81,6 +81,17 @@ def test_sliding_contact_survives_rebuilds(tangential):
     np.testing.assert_allclose(t_small, t_big, rtol=0, atol=1e-12 * 0.04)
 
 
+def _falling_column(seed, spacing, y0, jitter, speed):
+    """60 one-sphere fibres on a jittered 3 x 10 x 2 lattice (m) falling at ``speed`` (m/s)."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    x = (g * spacing + np.array([2 * R, y0, 2 * R]))[:, None, :]
+    x = x + rng.uniform(-jitter, jitter, size=x.shape)
+    v = np.zeros_like(x)
+    v[..., 1] = -speed
+    return x, v
+
+
 @pytest.mark.slow   # 20-45 s: in CI's slow pass
 def test_overflow_is_regrown_and_matches_large_buffer():
     # Spheres start dilute with a one-slot table; as they pack at the bottom wall (a column
@@ -89,13 +100,8 @@ def test_overflow_is_regrown_and_matches_large_buffer():
     # from the start. Only summation order differs, and a dense packing is
     # chaotic: round-off (1e-16) grows to ~1e-12 m over this run. A dropped contact would show
     # at the overlap scale (>= 1e-7 m here), so the tolerance is 1e-9 m (1e-6 radii).
-    rng = np.random.default_rng(3)
-    n = 60
-    g = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
-    x = (g * 3.0 * R + np.array([2 * R, 2 * R, 2 * R]))[:n][:, None, :]
-    x = x + rng.uniform(-0.3 * R, 0.3 * R, size=x.shape)
-    v = np.zeros_like(x)
-    v[..., 1] = -0.5                     # m/s: the column is down within the run
+    x, v = _falling_column(seed=3, spacing=3.0 * R, y0=2 * R, jitter=0.3 * R, speed=0.5)
+    n = x.shape[0]                       # the column is down within the run
     params = _params(gravity=(0.0, -9.81, 0.0))
     dom = Domain(lengths=(10.4 * R, 35 * R, 7.2 * R), top_wall=True)
     model = DEMModel(n_fibres=n, n_per_fibre=1, domain=dom, walls=True)
@@ -287,13 +293,8 @@ def test_pad_table_keeps_the_pairs_and_their_history():
     # original list (reference). The entries are evaluated in the same order, so only the
     # chunking of the scatter can differ: the same 1e-9 m bound as above (a dropped pair
     # would show at the overlap scale, >= 1e-7 m).
-    rng = np.random.default_rng(5)
-    n = 60
-    g = np.stack(np.meshgrid(np.arange(3), np.arange(10), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
-    x = (g * 2.3 * R + np.array([2 * R, 1.5 * R, 2 * R]))[:n][:, None, :]
-    x = x + rng.uniform(-0.2 * R, 0.2 * R, size=x.shape)
-    v = np.zeros_like(x)
-    v[..., 1] = -0.3
+    x, v = _falling_column(seed=5, spacing=2.3 * R, y0=1.5 * R, jitter=0.2 * R, speed=0.3)
+    n = x.shape[0]
     params = _params(gravity=(0.0, -9.81, 0.0))
     dom = Domain(lengths=(10.4 * R, 35 * R, 7.2 * R), top_wall=True)
     model = DEMModel(n_fibres=n, n_per_fibre=1, domain=dom, walls=True)

@@ -241,12 +241,6 @@ class Job:
         return members[0]
 
 
-def table_capacities(**states) -> dict:
-    """{name: [slots per sphere, cell capacity]} of DEM states (a checkpoint's meta)."""
-    from ..dem import system as dem
-    return {k: list(dem.table_capacity(s)) for k, s in states.items()}
-
-
 def member_failures(members) -> dict:
     """{member index (str): message} of the failed members (a checkpoint's meta)."""
     return {str(m): msg for m, msg in members.failed.items()}
