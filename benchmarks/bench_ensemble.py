@@ -5,8 +5,11 @@ times the same work done as K runs one after the other (each member's program th
 fibrejax.runner.advance) and as one ensemble (fibrejax.runner.Ensemble: the members
 vmapped, the lanes sharded over the devices), and prints per member:
 
-  s/member    wall time of the phase divided by K (best of --repeat, compilation excluded)
-  ratio       batched / serial (1.0 = a member costs what its own run costs)
+  s/member    wall time of the phase divided by K (compilation excluded): best and median
+              of --repeat rounds, each round timing the K serial runs and then the batch
+              (interleaved, so both see the same machine load)
+  ratio       batched / serial (1.0 = a member costs what its own run costs): of the bests,
+              and the median of the rounds' own ratios
   MB/member   XLA's memory of the compiled chunk (arguments + temporaries, from
               ``compiled.memory_analysis()``) divided by K
 
@@ -23,7 +26,7 @@ so that the ensemble's lanes are sharded over them; the serial runs use device 0
 script runs unchanged on GPUs (it prints jax.devices()).
 
     python benchmarks/bench_ensemble.py [--members 1,2,4,7] [--phases dem,coupled]
-        [--dem-steps 1000] [--gas-steps 10] [--repeat 2] [--precision float64]
+        [--dem-steps 1000] [--gas-steps 10] [--repeat 5] [--precision float64]
         [--host-devices 2] [--cache ~/.cache/fibrejax-bench]
 """
 from __future__ import annotations
@@ -42,7 +45,7 @@ def main():
     ap.add_argument("--phases", default="dem,coupled")
     ap.add_argument("--dem-steps", type=int, default=1000)
     ap.add_argument("--gas-steps", type=int, default=10)
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--precision", default="float64", choices=("float32", "float64"))
     ap.add_argument("--host-devices", type=int, default=0,
                     help="split the CPU into this many XLA devices (0: as jax finds them)")
@@ -72,14 +75,17 @@ def main():
     # one step for all members: the stiffest (E_b = E_c) member's, which the scene has
     E_b = lambda K: [4.4e5 * 10.0 ** -k for k in range(K)]
 
-    def timed(fn):
-        jax.block_until_ready(fn())                       # compile + first run
-        best = np.inf
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            best = min(best, time.perf_counter() - t0)
-        return best
+    def timed(fns):
+        """Interleaved rounds of every fn (compiled and run once before): [repeat, len(fns)] s."""
+        for fn in fns:
+            jax.block_until_ready(fn())                   # compile + first run
+        out = np.empty((args.repeat, len(fns)))
+        for r in range(args.repeat):
+            for i, fn in enumerate(fns):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn())
+                out[r, i] = time.perf_counter() - t0
+        return out
 
     def memory(program, state, n):
         m = run_chunk.lower(program, state, n).compile().memory_analysis()
@@ -119,26 +125,30 @@ def main():
         serial_one = None
         for K in [int(k) for k in args.members.split(",")]:
             programs = programs_of(K)
-            # serial: each member's own run (one compilation serves them all)
-            t_serial = sum(timed(lambda p=p: advance(p, state, n, chunk=n).state)
-                           for p in programs) / K
-            if serial_one is None:
-                serial_one = memory(programs[0], state, n)
             ens = Ensemble(K)
             batch = ens.stack([state] * K)
-            t_batch = timed(lambda: ens.advance(programs, batch, n, chunk=n).state) / K
+            # serial: each member's own run (one compilation serves them all), then the
+            # batch, interleaved round by round so that both see the same machine load
+            serial = lambda: [advance(p, state, n, chunk=n).state for p in programs]
+            t = timed([serial, lambda: ens.advance(programs, batch, n, chunk=n).state]) / K
+            if serial_one is None:
+                serial_one = memory(programs[0], state, n)
             mem = memory(ens.program(programs), batch, n) / K
-            rows.append((phase, K, len(ens.devices), ens.lanes, t_serial, t_batch,
-                         t_batch / t_serial, serial_one, mem))
+            rows.append((phase, K, len(ens.devices), ens.lanes, t[:, 0].min(), t[:, 1].min(),
+                         np.median(t[:, 0]), np.median(t[:, 1]),
+                         np.median(t[:, 1] / t[:, 0]), serial_one, mem))
             print(f"{phase:8s} K={K} done", flush=True)
 
     print(f"\nper member: wall seconds of {args.dem_steps} DEM steps (dem) or {args.gas_steps} "
           f"gas steps of {setup.n_sub} DEM sub-steps (coupled), {scene.model.n_spheres} spheres")
-    print(f"{'phase':8s} {'K':>2s} {'dev':>3s} {'lanes':>5s} {'serial s/m':>10s} "
-          f"{'batched s/m':>11s} {'ratio':>6s} {'serial MB':>9s} {'batched MB/m':>12s}")
-    for r in rows:
-        print(f"{r[0]:8s} {r[1]:2d} {r[2]:3d} {r[3]:5d} {r[4]:10.3f} {r[5]:11.3f} "
-              f"{r[6]:6.2f} {r[7]:9.1f} {r[8]:12.1f}")
+    print(f"best and median of {args.repeat} interleaved rounds; ratio = batched / serial of the "
+          "best, and the median of the rounds' own ratios")
+    print(f"{'phase':8s} {'K':>2s} {'dev':>3s} {'lanes':>5s} {'serial best':>11s} {'batched best':>12s} "
+          f"{'ratio best':>10s} {'serial med':>10s} {'batched med':>11s} {'ratio med':>9s} "
+          f"{'serial MB':>9s} {'batched MB/m':>12s}")
+    for (ph, K, dev, lanes, sb, bb, sm, bm, rm, m1, mk) in rows:
+        print(f"{ph:8s} {K:2d} {dev:3d} {lanes:5d} {sb:11.3f} {bb:12.3f} {bb / sb:10.2f} "
+              f"{sm:10.3f} {bm:11.3f} {rm:9.2f} {m1:9.1f} {mk:12.1f}")
 
 
 if __name__ == "__main__":
