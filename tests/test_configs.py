@@ -1,6 +1,7 @@
 """Scene configs and reference docs: every shipped config validates and builds its static
 checks; the paper's sixteen cases match Table 1 of the seed paper, typed in below from
-the paper (not from the files); docs/configs.md and docs/model.md stay true to the code.
+the paper (not from the files); docs/configs.md, docs/model.md and the maps of
+docs/calibration.md and docs/accuracy.md stay true to the code.
 """
 import dataclasses
 import glob
@@ -243,7 +244,8 @@ MODEL_REF = re.compile(r"`(fibrejax(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`")
 TEST_REF = re.compile(r"`(tests/test_[a-z0-9_]+\.py)::([A-Za-z0-9_]+)`")
 
 
-@pytest.mark.parametrize("doc,at_least", [("model.md", 40), ("calibration.md", 10)])
+@pytest.mark.parametrize("doc,at_least",
+                         [("model.md", 40), ("calibration.md", 10), ("accuracy.md", 0)])
 def test_model_doc_names_functions_that_exist(doc, at_least):
     text = _doc(doc)
     refs = sorted(set(MODEL_REF.findall(text)))
@@ -266,7 +268,8 @@ def test_model_doc_names_functions_that_exist(doc, at_least):
     assert not missing, f"docs/{doc} names what does not exist: {missing}"
 
 
-@pytest.mark.parametrize("doc,at_least", [("model.md", 20), ("calibration.md", 2)])
+@pytest.mark.parametrize("doc,at_least",
+                         [("model.md", 20), ("calibration.md", 2), ("accuracy.md", 20)])
 def test_model_doc_names_tests_that_exist(doc, at_least):
     text = _doc(doc)
     refs = sorted(set(TEST_REF.findall(text)))
