@@ -430,6 +430,90 @@ def test_vmap_and_grad_over_bond_modulus():
     assert float(grad) != 0.0
 
 
+# ---------------------------------------------------------------- brute-force reference
+def _skew(a):
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def _bond_forces_reference(x, v, w, b, dt, beta_b):
+    """Eqs 2.1-2.4 and 2.9-2.12 bond by bond in numpy, with explicit 3x3 matrices: the frame
+    carry of a stored vector is Q(n, spin dt) (I - n n^T) R(n_from -> n) with R the minimal
+    rotation I + [u]x + [u]x^2 / (1 + c) and Q the Rodrigues matrix (module docstring of
+    fibrejax.dem.bonds). Written independently of the kernel's component form."""
+    k_n, k_t = E_B * AREA / L_B, G_B * AREA / L_B
+    k_tor, k_ben = G_B * I_POLAR / L_B, E_B * I_AREA / L_B
+    c_n, c_t = beta_b * np.sqrt(2 * M_S * k_n), beta_b * np.sqrt(2 * M_S * k_t)
+    c_tor, c_ben = beta_b * np.sqrt(2 * J_S * k_tor), beta_b * np.sqrt(2 * J_S * k_ben)
+    unit = lambda a: a / np.linalg.norm(a)
+    f_n, f_t, m_n, m_t = (np.array(a, dtype=float) for a in (b.f_n, b.f_t, b.m_n, b.m_t))
+    force, torque = np.zeros_like(x), np.zeros_like(x)
+    for f in range(x.shape[0]):
+        for k in range(x.shape[1] - 1):
+            i, j = k, k + 1
+            d, dv = x[f, j] - x[f, i], v[f, j] - v[f, i]
+            d_half = d - 0.5 * dt * dv
+            n_new, n_half, n_old = unit(d), unit(d_half), unit(d - dt * dv)
+            w_mean = 0.5 * (w[f, i] + w[f, j])
+            v_rel = dv - np.cross(w_mean, d_half)
+            w_rel = w[f, j] - w[f, i]
+            v_n, w_n = v_rel @ n_half, w_rel @ n_half
+            v_t, w_t = v_rel - v_n * n_half, w_rel - w_n * n_half
+            theta = (w_mean @ n_half) * dt
+
+            def carry(n_from, angle):
+                u, c = np.cross(n_from, n_new), n_from @ n_new
+                rot = np.eye(3) + _skew(u) + _skew(u) @ _skew(u) / (1 + c)
+                proj = np.eye(3) - np.outer(n_new, n_new)
+                return _rotation(n_new, angle) @ proj @ rot
+
+            whole, half = carry(n_old, theta), carry(n_half, 0.5 * theta)
+            f_t[f, k] = whole @ f_t[f, k] + half @ (k_t * dt * v_t)
+            m_t[f, k] = whole @ m_t[f, k] + half @ (k_ben * dt * w_t)
+            f_n[f, k] += k_n * dt * v_n
+            m_n[f, k] += k_tor * dt * w_n
+            shear = f_t[f, k] + c_t * v_t
+            f_i = f_n[f, k] * n_new + shear + c_n * v_n * n_new
+            m_i = m_n[f, k] * n_new + m_t[f, k] + c_tor * w_n * n_half + c_ben * w_t
+            couple = np.cross(0.5 * d, shear)
+            force[f, i] += f_i
+            force[f, j] -= f_i
+            torque[f, i] += m_i + couple
+            torque[f, j] += couple - m_i
+    return force, torque, (f_n, f_t, m_n, m_t)
+
+
+def test_bond_forces_match_a_brute_force_evaluation():
+    """The vectorised kernel (component form, shared sine and cosine of the half twist,
+    reciprocal norms) against the bond-by-bond matrix formulas above, on crooked, preloaded
+    fibres whose bonds turn by up to ~0.3 rad and twist by up to ~0.5 rad in one step (so
+    the frame carry and the double-angle twist are exercised far from the small-angle limit).
+    Tolerance 1e-12 of each quantity's largest magnitude: both sides are the same formulas
+    to rounding (~1e2 float64 operations of unit-scale vectors: ~1e-14); a wrong sign, a
+    missing half step or carry, a swapped stiffness or the couple on the wrong sphere is an
+    O(1) error."""
+    rng = np.random.default_rng(7)
+    nf, n, dt, beta_b = 5, 6, 2e-4, 0.1
+    x = np.cumsum(L_B * (np.array([1.0, 0, 0]) + 0.5 * rng.normal(size=(nf, n, 3))), axis=1)
+    v = 0.3 * rng.normal(size=(nf, n, 3))                       # bond turns ~ dv dt / l
+    w = 2.0e3 * rng.normal(size=(nf, n, 3))                     # twist ~ w dt, up to ~0.5 rad
+    b = BondState(f_n=jnp.asarray(1e-3 * rng.normal(size=(nf, n - 1))),
+                  f_t=jnp.asarray(1e-3 * rng.normal(size=(nf, n - 1, 3))),
+                  m_n=jnp.asarray(1e-6 * rng.normal(size=(nf, n - 1))),
+                  m_t=jnp.asarray(1e-6 * rng.normal(size=(nf, n - 1, 3))))
+    p = make_params(beta_b=beta_b)
+    f, t, b1 = jax.jit(bond_forces)(jnp.asarray(x), jnp.asarray(v), jnp.asarray(w), b, p, dt)
+    f_ref, t_ref, b_ref = _bond_forces_reference(x, v, w, b, dt, beta_b)
+    twist = np.abs(0.5 * np.sum((w[:, 1:] + w[:, :-1]) * (x[:, 1:] - x[:, :-1]), -1)) / L_B * dt
+    assert twist.max() > 0.2                                    # far from small angles
+    for name, got, ref in (("force", f, f_ref), ("torque", t, t_ref), ("f_n", b1.f_n, b_ref[0]),
+                           ("f_t", b1.f_t, b_ref[1]), ("m_n", b1.m_n, b_ref[2]),
+                           ("m_t", b1.m_t, b_ref[3])):
+        got = np.asarray(got)
+        err = np.abs(got - ref).max() / np.abs(ref).max()
+        print(f"{name}: max |kernel - reference| / max |reference| = {err:.1e}")
+        assert err < 1e-12, name
+
+
 # ---------------------------------------------------------------- other properties
 def test_single_sphere_fibres_have_no_bonds():
     b = init_bonds(3, 1)

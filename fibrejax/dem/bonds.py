@@ -10,7 +10,7 @@ displacement (or rotation) increment, v dt, to the stored loads.
 
 Layout: spheres are stored per fibre, arrays [F, n, 3], and every bond
 quantity is a slice ``a[:, 1:] - a[:, :-1]`` of neighbouring elements, shape
-[F, n - 1, ...]; no gathers, no scatters. Inside :func:`bond_forces` the bonds are
+[F, n - 1, ...]; no gathers, no scatters. Inside :func:`bond_force_rows` the bonds are
 flattened and vectors split into components (:mod:`fibrejax.dem.vectors`). Positions of a fibre must be given unwrapped
 (contiguous across periodic boundaries), so plain differences are bond vectors.
 
@@ -33,6 +33,12 @@ Numerical notes:
   axis and keeps their magnitude), followed by a turn about the axis by the
   pair's mean spin, ((w_i + w_j)/2 . n) dt. A rigidly moving fibre therefore
   keeps its loads fixed in the body frame and builds no spurious load.
+* Cost on a CPU (the step's largest part for fibres): the two turns share one sine and
+  one cosine (of half the twist, :func:`twist_turns`), each unit axis and each turn
+  costs one division, and the per-sphere arrays are read once, into the per-bond
+  differences and means (a slice of a reshaped component array costs index arithmetic
+  per element on XLA:CPU); intermediates are materialised where many loops use them
+  (:func:`fibrejax.dem.vectors.materialize`).
 
 All quantities SI: m, s, kg, N, N m, J.
 """
@@ -180,8 +186,8 @@ def _bond_pairs(c):
 
 
 def _unit(a):
-    nrm = jnp.sqrt(vec.dot(a, a))
-    return tuple(c / nrm for c in a)
+    inv = 1.0 / jnp.sqrt(vec.dot(a, a))     # one division per bond, not three
+    return vec.scale(inv, a)
 
 
 def bond_axes(x, v, dt):
@@ -197,7 +203,9 @@ def bond_axes(x, v, dt):
         (xi, xj), (vi, vj) = _bond_pairs(xc), _bond_pairs(vc)
         d.append(xj - xi)
         dv.append(vj - vi)
-    d, dv = tuple(d), tuple(dv)
+    # the per-sphere arrays are read here only (each read of a slice of the [F, n]
+    # components costs index arithmetic per element)
+    d, dv = vec.materialize((tuple(d), tuple(dv)))
     d_half = vec.sub(d, vec.scale(0.5 * dt, dv))
     d_old = vec.sub(d, vec.scale(dt, dv))
     return d, d_half, _unit(d), _unit(d_half), _unit(d_old)
@@ -219,9 +227,10 @@ def bond_relative_motion(v, w, d_half, n_half):
     """
     vp = [_bond_pairs(c) for c in v]
     wp = [_bond_pairs(c) for c in w]
-    w_mean = tuple(0.5 * (wj + wi) for wi, wj in wp)
-    v_rel = vec.sub(tuple(vj - vi for vi, vj in vp), vec.cross(w_mean, d_half))
-    w_rel = tuple(wj - wi for wi, wj in wp)
+    dv, w_mean, w_rel = vec.materialize((tuple(vj - vi for vi, vj in vp),
+                                          tuple(0.5 * (wj + wi) for wi, wj in wp),
+                                          tuple(wj - wi for wi, wj in wp)))
+    v_rel = vec.sub(dv, vec.cross(w_mean, d_half))
     v_n = vec.dot(v_rel, n_half)
     w_n = vec.dot(w_rel, n_half)
     v_t = vec.sub(v_rel, vec.scale(v_n, n_half))
@@ -229,16 +238,26 @@ def bond_relative_motion(v, w, d_half, n_half):
     return v_n, v_t, w_n, w_t, vec.dot(w_mean, n_half)
 
 
-def bond_frame_turn(n_from, n_to, twist):
+def bond_frame_turn(n_from, n_to, cos_twist, sin_twist):
     """The rotation carrying vectors from the bond frame of axis n_from to that of n_to.
 
     The minimal rotation R taking the unit axis ``n_from`` onto ``n_to`` (about
     u = n_from x n_to, c = n_from . n_to: R = I + [u]x + [u]x^2 / (1 + c)), then a turn
-    by the angle ``twist`` (rad) about ``n_to``. Returns its pieces (u, c, cos, sin,
-    n_to), computed once for every vector it carries (:func:`carry_to_bond_frame`).
+    about ``n_to`` by the angle whose cosine and sine are given. Returns its pieces
+    (u, c, 1 / (1 + c), cos, sin, n_to), computed once for every vector it carries
+    (:func:`carry_to_bond_frame`).
     """
-    return vec.materialize((vec.cross(n_from, n_to), vec.dot(n_from, n_to), jnp.cos(twist),
-                            jnp.sin(twist), n_to))
+    c = vec.dot(n_from, n_to)
+    u, c, inv_1pc = vec.materialize((vec.cross(n_from, n_to), c, 1.0 / (1.0 + c)))
+    return u, c, inv_1pc, cos_twist, sin_twist, n_to
+
+
+def twist_turns(twist):
+    """(cos, sin) of the angle ``twist`` and of half of it, from one sine and one cosine:
+    with s, c those of twist/2, cos(twist) = 1 - 2 s^2 and sin(twist) = 2 s c (exact
+    identities; the double-angle forms keep the accuracy of s and c, also near 0)."""
+    s, c = vec.materialize((jnp.sin(0.5 * twist), jnp.cos(0.5 * twist)))
+    return (1.0 - 2.0 * s * s, 2.0 * s * c), (c, s)
 
 
 def carry_to_bond_frame(v, turn):
@@ -249,9 +268,9 @@ def carry_to_bond_frame(v, turn):
     the new axis (Rodrigues). Any component along the new axis left by rounding is
     removed. Without this carry a rigidly rotating fibre would build up spurious loads.
     """
-    u, c, cs, sn, n_to = turn
-    v = vec.add(vec.add(vec.scale(c, v), vec.cross(u, v)), vec.scale(vec.dot(u, v) / (1.0 + c), u))
-    v = vec.materialize(vec.sub(v, vec.scale(vec.dot(v, n_to), n_to)))
+    u, c, inv_1pc, cs, sn, n_to = turn
+    v = vec.add(vec.add(vec.scale(c, v), vec.cross(u, v)), vec.scale(vec.dot(u, v) * inv_1pc, u))
+    v = vec.sub(v, vec.scale(vec.dot(v, n_to), n_to))
     return vec.add(vec.scale(cs, v), vec.scale(sn, vec.cross(n_to, v)))
 
 
@@ -274,9 +293,9 @@ def update_bond_loads(bonds: BondState, params, kin, axes, dt) -> BondState:
     v_n, v_t, w_n, w_t, spin = kin
     n_new, n_half, n_old = axes
     k_n, k_t, k_tor, k_ben = bond_stiffness(params)
-    turn = spin * dt
-    whole = bond_frame_turn(n_old, n_new, turn)
-    half = bond_frame_turn(n_half, n_new, 0.5 * turn)
+    whole_twist, half_twist = twist_turns(spin * dt)
+    whole = bond_frame_turn(n_old, n_new, *whole_twist)
+    half = bond_frame_turn(n_half, n_new, *half_twist)
     f_t = vec.add(carry_to_bond_frame(bonds.f_t, whole),
                   carry_to_bond_frame(vec.scale(k_t * dt, v_t), half))
     m_t = vec.add(carry_to_bond_frame(bonds.m_t, whole),
@@ -333,16 +352,19 @@ def bond_forces(x, v, w, bonds: BondState, params, dt):
     if bonds.f_n.shape != (nf, n - 1) or bonds.f_t.shape != (nf, n - 1, 3):
         raise ValueError(f"bonds must have leading shape [F, n-1] = {(nf, n - 1)}, "
                          f"got f_n {bonds.f_n.shape}, f_t {bonds.f_t.shape}")
-    force, torque, new = bond_forces_components(
-        *(vec.split(a) for a in (x, jnp.asarray(v), jnp.asarray(w))), bonds, params, dt)
-    return vec.join(force), vec.join(torque), new
+    rows, new = bond_force_rows(x, jnp.asarray(v), jnp.asarray(w), bonds, params, dt)
+    rows = rows.reshape(nf, n, 6)
+    return rows[..., :3], rows[..., 3:], new
 
 
-def bond_forces_components(x, v, w, bonds: BondState, params, dt):
-    """:func:`bond_forces` with x, v, w and the returned force and torque as (x, y, z)
-    tuples of [F, n] arrays; ``bonds`` and the new BondState as stored ([F, n-1, ...])."""
-    nf, n = x[0].shape
+def bond_force_rows(x, v, w, bonds: BondState, params, dt):
+    """:func:`bond_forces` as rows [F n, 6] of the force (columns 0-2, N) and torque (3-5,
+    N m) on every sphere (spheres flat, fibre-major): the layout of the step's force
+    accumulator. ``x``, ``v``, ``w`` [F, n, 3]; ``bonds`` and the new BondState as stored
+    ([F, n-1, ...]). Returns (rows, new BondState)."""
+    nf, n, _ = x.shape
     shape = (nf, n - 1)
+    x, v, w = (vec.split(a) for a in (x, v, w))
     flat = lambda a: a.reshape(-1)
     old = BondState(f_n=flat(bonds.f_n), f_t=tuple(map(flat, vec.split(bonds.f_t))),
                     m_n=flat(bonds.m_n), m_t=tuple(map(flat, vec.split(bonds.m_t))))
@@ -358,12 +380,12 @@ def bond_forces_components(x, v, w, bonds: BondState, params, dt):
     force_i, moment_i, couple = vec.materialize((force_i, moment_i, couple))
     force = tuple(_on_spheres(f, -f, shape) for f in force_i)
     torque = tuple(_on_spheres(m + c, c - m, shape) for m, c in zip(moment_i, couple))
-    # stored once: a consumer of another shape would redo the padding per element
-    force, torque = vec.materialize((force, torque))
+    # one loop writes the rows, padding as it goes (no per-component arrays stored first)
+    rows = jnp.stack([c.reshape(-1) for c in force + torque], axis=1)
     unflat = lambda c: c.reshape(shape)
     new_bonds = BondState(f_n=unflat(new.f_n), f_t=vec.join(tuple(map(unflat, new.f_t))),
                           m_n=unflat(new.m_n), m_t=vec.join(tuple(map(unflat, new.m_t))))
-    return force, torque, new_bonds
+    return rows, new_bonds
 
 
 def bond_elastic_energy(bonds: BondState, params):

@@ -35,7 +35,6 @@ from ..params import DEMModel, DEMParams
 from . import active as act
 from . import bonds as bonds_mod
 from . import multidevice
-from . import vectors as vec
 from . import neighbours as nb
 from . import rigid as rigid_mod
 from . import walls as walls_mod
@@ -228,7 +227,7 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
     Sum of contacts, walls, bonds, gravity m_s g and an optional external force
     f_ext [F, n, 3] (N) such as the gas force of eq 2.13 (eqs 2.5-2.6). Returns
     (force, torque, contacts, walls, bonds, wall_load): force (N) and torque (N m) as
-    (x, y, z) tuples of [N] arrays (spheres flat), wall_load [2, 3] (N) the force of the
+    [N, 3] arrays (spheres flat), wall_load [2, 3] (N) the force of the
     spheres on the bottom and on the top wall. On several devices (inside
     :func:`fibrejax.dem.multidevice.split_step`) each computes its share and the
     shares are summed.
@@ -261,20 +260,15 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
     bonds = state.bonds
     if model.has_bonds:
         with jax.named_scope("bonds"):
-            fb, tb, bonds = bonds_mod.bond_forces_components(
-                *(vec.split(block(a, F // D)) for a in (sph.x, sph.v, sph.w)), state.bonds,
-                params, dt)
-            rows = jnp.stack([c.reshape(-1) for c in vec.materialize(fb + tb)], axis=1)
+            rows, bonds = bonds_mod.bond_force_rows(
+                *(block(a, F // D) for a in (sph.x, sph.v, sph.w)), state.bonds, params, dt)
             acc = add_block(acc, rows)
     if D > 1:
         acc, wall_load = multidevice.total((acc, wall_load))
-    weight = params.sphere_mass * params.gravity
-    force = [acc[:, a] + weight[a] for a in range(3)]
-    torque = [acc[:, 3 + a] for a in range(3)]
+    force = acc[:, :3] + params.sphere_mass * params.gravity
     if f_ext is not None:
-        f_ext = jnp.reshape(f_ext, (-1, 3))
-        force = [f + f_ext[:, a] for a, f in enumerate(force)]
-    return tuple(force), tuple(torque), contacts, walls, bonds, wall_load
+        force = force + jnp.reshape(f_ext, (-1, 3))
+    return force, acc[:, 3:], contacts, walls, bonds, wall_load
 
 
 def _empty_table(hist, shape):
@@ -353,16 +347,14 @@ def _step_with_aux(state, system, params, dt, f_ext):
     with jax.named_scope("integrate"):
         sph = state.spheres
         shape = sph.x.shape
+        # elementwise on the stored [F, n, 3] layout: no split into components and back
+        force, torque = force.reshape(shape), torque.reshape(shape)
         if system.model.rigid:
-            per_sphere = lambda c: vec.join(c).reshape(shape)
-            body_force, body_torque = rigid_mod.body_force_and_torque(
-                bodies, per_sphere(force), per_sphere(torque))
+            body_force, body_torque = rigid_mod.body_force_and_torque(bodies, force, torque)
             bodies = rigid_mod.rigid_update(bodies, body_force, body_torque, m, J, dt)
             spheres = rigid_mod.sphere_kinematics(bodies, m, J)
         else:
-            flat = Spheres(*(vec.split(a.reshape(-1, 3)) for a in (sph.x, sph.v, sph.w)))
-            new = vec.materialize(leapfrog_update(flat, force, torque, m, J, dt))
-            spheres = Spheres(*(vec.join(c).reshape(shape) for c in (new.x, new.v, new.w)))
+            spheres = leapfrog_update(sph, force, torque, m, J, dt)
     new = state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
                         time=state.time + dt, bodies=bodies)
     return new, StepAux(bottom_wall_force=load[0], top_wall_force=load[1])
