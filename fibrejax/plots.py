@@ -181,8 +181,10 @@ def plot_pressure_drop(res: dict, path: str) -> str:
     U_mf = _float_attr(res, "U_mf")
     fig, (ax,) = _figure()
     yerr = None
-    if "pressure_drop_std" in res["summary"] and math.isfinite(plateau) and plateau > 0:
-        yerr = _col(res, "pressure_drop_std") / plateau
+    std = ("pressure_drop_plenum_std" if "pressure_drop_plenum_std" in res["summary"]
+           else "pressure_drop_std")
+    if std in res["summary"] and math.isfinite(plateau) and plateau > 0:
+        yerr = _col(res, std) / plateau
     ax.errorbar(U, dps, yerr=yerr, fmt="o-", color="C0", ms=5, lw=1.0, capsize=2, zorder=3,
                 label="simulation")
     if "ergun_pressure_drop" in res["summary"] and math.isfinite(plateau) and plateau > 0:
@@ -498,13 +500,17 @@ def plot_ensemble(res: dict, out_dir: str) -> list[str]:
 TABLE_COLUMNS = (
     # (header, summary dataset, scale to the printed unit)
     ("U (m/s)", "U", 1.0),
-    ("dP (Pa)", "pressure_drop", 1.0),
+    ("dP_face (Pa)", "pressure_drop", 1.0),
+    ("dP_plen (Pa)", "pressure_drop_plenum", 1.0),
     ("dP*", "dP_star", 1.0),
     ("H (mm)", "bed_height", 1e3),
     ("H/H_mf", "H_over_Hmf", 1.0),
     ("vert.frac", "vertical_fraction", 1.0),
     ("R_mix (%/s)", "mixing_rate", 1.0),
     ("S_mean", "S_mean", 1.0),
+    ("walls/W_b", "wall_support_fraction", 1.0),
+    ("closure (%)", "budget_closure", 100.0),
+    ("+storage (%)", "budget_closure_storage", 100.0),
 )
 """Columns of :func:`summary_table`; every number is printed with 4 significant digits."""
 
@@ -556,8 +562,15 @@ def format_summary_table(res: dict) -> str:
         lines.append(f"U_mf = {_num(U_mf)} m/s" + (f" ({method})" if method and math.isfinite(U_mf)
                                                      else "" if math.isfinite(U_mf)
                                                      else " (not found)"))
+        dev = _float_attr(res, "plateau_deviation")
         lines.append(f"plateau dP = {_num(_float_attr(res, 'dP_plateau'))} Pa   "
-                     f"bed weight per area = {_num(_float_attr(res, 'bed_weight_per_area'))} Pa")
+                     f"bed weight per area = {_num(_float_attr(res, 'bed_weight_per_area'))} Pa"
+                     + (f"   plateau / (W/A) - 1 = {_num(100 * dev)} %" if math.isfinite(dev)
+                        else ""))
+        if "budget_closure" in summary:
+            lines.append("dP* and the plateau use dP_plen, the plenum's pressure drop; closure = "
+                         "(dP_plen A + wall support) / W_b - 1, +storage less the bed's d(momentum)/dt "
+                         "(docs/analysis.md)")
         lines.append(f"H_mf = {_num(_float_attr(res, 'H_mf') * 1e3)} mm   "
                      f"initial porosity = {_num(_float_attr(res, 'porosity_initial'))}")
     lines.append("  ".join(h.rjust(w) for (h, _, _), w in zip(TABLE_COLUMNS, widths)))
@@ -607,9 +620,11 @@ def summary_table(h5_path: str) -> str:
 
     The deposition line (bed height, porosity, settled or not), then for a sweep the
     header lines: U_mf (and how it was found), the plateau pressure drop, the bed
-    weight per area, H_mf and the initial porosity. One row per U: U (m/s),
-    dP (Pa), dP*, H (mm, eq 4.1), H/H_mf, fraction of fibres with theta in
-    [0, 45] deg, mixing rate (%/s, eq 4.2), S_mean (eqs 5.2); window means,
+    weight per area and the plateau's difference from it, H_mf and the initial porosity.
+    One row per U: U (m/s), dP at the inlet face and from the plenum (Pa), dP*, H (mm,
+    eq 4.1), H/H_mf, fraction of fibres with theta in [0, 45] deg, mixing rate (%/s,
+    eq 4.2), S_mean (eqs 5.2), the walls' share of the bed weight and the momentum
+    budget's closure without and with the bed's momentum storage (%); window means,
     4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
     A partial sweep (a stopped run) shows its finished velocities and says so. An
     ensemble's file: :func:`format_ensemble_table`.

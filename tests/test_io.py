@@ -670,7 +670,17 @@ def _synthetic_run(folder):
     base_h = np.array([0.01, 0.02, 0.03, 0.04])
     swapped = np.array([0.03, 0.04, 0.01, 0.02])
     fh = np.where(((hold % 2 == 0) & (i % 2 == 1))[:, None], swapped, base_h)
-    ts = dict(time=t, U=U_SWEEP[hold], pressure_drop=dp_k[hold] + 0.02 * W * wave,
+    # the plenum's drop is the analytic sweep; the face's lies the inlet momentum flux under
+    # it; the walls carry a share of the weight that fluctuates with the sinusoid; the bed's
+    # momentum grows linearly in each hold (its storage rate is R_k)
+    flux_k = 0.01 * W * U_SWEEP ** 2
+    frac_k = np.where(U_SWEEP < U_MF, 1 - dp_k / W, 0.0) + 0.02   # closure 2 % (no exact 0)
+    R_k = 1e-6 * (1 + np.arange(n_U))
+    W_b = W * A
+    ts = dict(time=t, U=U_SWEEP[hold], pressure_drop=dp_k[hold] - flux_k[hold] + 0.02 * W * wave,
+              pressure_drop_plenum=dp_k[hold] + 0.02 * W * wave, inlet_momentum_flux=flux_k[hold],
+              bottom_wall_force=-W_b * frac_k[hold] * (1 + 0.1 * wave),
+              top_wall_force=np.zeros_like(t), bed_momentum=R_k[hold] * t,
               bed_height=H_U[hold] + 1e-3 * wave, kinetic_energy=E_k[hold] * (1 + 0.1 * wave),
               potential_energy=Ep_k[hold] * (1 + 0.01 * np.sin(2 * np.pi * t / T_PE)),
               vertical_fraction=vf_k[hold] + 0.01 * wave, S_mean=S_k[hold] + 1e-3 * wave,
@@ -686,8 +696,15 @@ def _synthetic_run(folder):
     ergun = (150 * MU_G * U_SWEEP * (1 - eps0) ** 2 / (eps0 ** 3 * d ** 2)
              + 1.75 * RHO_G * U_SWEEP ** 2 * (1 - eps0) / (eps0 ** 3 * d)) * H0
     Fgf = (0.5 + 0.1 * np.arange(n_U))[:, None] + np.array([-0.3, -0.1, 0.1, 0.3])[None, :]
+    std = np.full(n_U, 0.02 * W * np.sqrt(25 / 51))
+    closure = dp_k * A / W_b + frac_k - 1
     summary = dict(
-        U=U_SWEEP, pressure_drop=dp_k, pressure_drop_std=np.full(n_U, 0.02 * W * np.sqrt(25 / 51)),
+        U=U_SWEEP, pressure_drop=dp_k - flux_k, pressure_drop_std=std,
+        pressure_drop_plenum=dp_k, pressure_drop_plenum_std=std, inlet_momentum_flux=flux_k,
+        bottom_wall_force=-W_b * frac_k, top_wall_force=np.zeros(n_U), wall_support=W_b * frac_k,
+        bed_momentum_rate=R_k, wall_support_fraction=frac_k, budget_closure=closure,
+        budget_closure_storage=closure - R_k / W_b, on_plateau=(U_SWEEP > U_MF).astype(float),
+        outlet_fraction=np.zeros(n_U),
         dP_star=dp_k / W, bed_height=H_U, H_over_Hmf=H_U / H_mf, U_over_Umf=U_SWEEP / U_MF,
         vertical_fraction=vf_k, mixing_rate=np.where(np.arange(n_U) % 2 == 0, 1e4, 0.0), S_mean=S_k,
         porosity=1 - F * NPF * V_s / (A * H_U), Fgf_over_Gf_mean=Fgf.mean(axis=1),
@@ -696,7 +713,7 @@ def _synthetic_run(folder):
     rec = ResultsRecorder()
     rec.set_attrs(dict(config="[scene]\nname = 'docs'\n", box=np.array(BOX), gravity=np.array(G),
                        U_mf=U_MF, U_mf_method="Ergun-shaped fit meets the plateau",
-                       dP_plateau=W, H_mf=H_mf, bed_weight_per_area=W,
+                       dP_plateau=W, plateau_deviation=0.0, H_mf=H_mf, bed_weight_per_area=W,
                        gas_head=RHO_G * 9.81 * BOX[1],
                        porosity_initial=eps0, sphere_diameter=d, n_fibres=F,
                        spheres_per_fibre=NPF, rho_g=RHO_G, mu_g=MU_G, rho_f=RHO_F))
@@ -755,7 +772,9 @@ def test_docs_snippets_recompute_the_summary(tmp_path, monkeypatch):
     W = ns["W"]
     np.testing.assert_allclose(ns["recomputed"]["pressure_drop_std"], 0.02 * W * np.sqrt(25 / 51),
                                rtol=1e-9)       # the end samples are zero only to ~1e-14
-    np.testing.assert_allclose(ns["recomputed"]["pressure_drop"][2:], W, rtol=1e-12)
+    np.testing.assert_allclose(ns["recomputed"]["pressure_drop_plenum"][2:], W, rtol=1e-12)
+    np.testing.assert_allclose(ns["recomputed"]["bed_momentum_rate"], 1e-6 * (1 + np.arange(6)),
+                               rtol=1e-9)
     np.testing.assert_allclose(ns["dP_plateau"], W, rtol=1e-12)
     np.testing.assert_allclose(ns["U_mf"], U_MF, rtol=1e-12)
     np.testing.assert_allclose(ns["theta"], [0, 0, 90, 90], atol=1e-12)

@@ -66,8 +66,13 @@ def write_results(path, U_mf_found=True, name="synthetic10", n_bins=18, spheres=
         vert[:] = np.nan
     mixing = np.where(ratio > 1, 120.0 * (ratio - 1), 0.5)
     S = 1e-3 * (1 + 0.1 * ratio)
+    plen = dp + 0.01 * W * U ** 2                    # the plenum: the face plus a momentum flux
+    walls = np.maximum(1 - dp / W, 0.0) + 0.01       # the walls' share of the weight
+    closure = plen / W + walls - 1
     summary = dict(
         U=(U, "m/s"), pressure_drop=(dp, "Pa"), pressure_drop_std=(0.03 * dp, "Pa"),
+        pressure_drop_plenum=(plen, "Pa"), wall_support_fraction=(walls, "1"),
+        budget_closure=(closure, "1"), budget_closure_storage=(closure - 1e-3, "1"),
         dP_star=(dp / W, "1"), bed_height=(H, "m"), H_over_Hmf=(H / H0, "1"),
         U_over_Umf=(ratio, "1"), vertical_fraction=(vert, "1"), mixing_rate=(mixing, "%/s"),
         S_mean=(S, "1"), porosity=(1 - (1 - EPS0) * H0 / H, "1"),
@@ -104,7 +109,7 @@ def write_results(path, U_mf_found=True, name="synthetic10", n_bins=18, spheres=
         fo = f.create_group("forces")
         fo.create_dataset("Fgf_over_Gf", data=rng.random((len(U), N_F))).attrs["units"] = "1"
     return dict(U=U, dp=dp, W=W, H=H, H0=H0, ratio=ratio, vert=vert, mixing=mixing, S=S,
-                U_mf=U_mf, dps=dp / W)
+                U_mf=U_mf, dps=dp / W, plen=plen, walls=walls, closure=closure)
 
 
 def _png_size(path):
@@ -162,8 +167,9 @@ def test_summary_table_contains_the_numbers(synthetic):
     text = plots.summary_table(str(path))
     header, rows = _parse_table(text)
     assert rows.shape == (len(t["U"]), len(plots.TABLE_COLUMNS))
-    expected = np.stack([t["U"], t["dp"], t["dps"], t["H"] * 1e3, t["H"] / t["H0"], t["vert"],
-                         t["mixing"], t["S"]], axis=1)
+    expected = np.stack([t["U"], t["dp"], t["plen"], t["dps"], t["H"] * 1e3, t["H"] / t["H0"],
+                         t["vert"], t["mixing"], t["S"], t["walls"], 100 * t["closure"],
+                         100 * (t["closure"] - 1e-3)], axis=1)
     bad = [(i, j, rows[i, j], expected[i, j]) for i in range(rows.shape[0])
            for j in range(rows.shape[1]) if not _close(rows[i, j], expected[i, j])]
     assert not bad, bad[:5]
@@ -198,7 +204,7 @@ def test_spheres_have_no_orientation_plot(tmp_path):
     assert sorted(p.rsplit("/", 1)[-1] for p in out) == ["bed_expansion.png", "mixing.png",
                                                          "pressure_drop.png"]
     _, rows = _parse_table(plots.summary_table(str(path)))
-    assert np.all(np.isnan(rows[:, 5]))  # vertical fraction column
+    assert np.all(np.isnan(rows[:, 6]))  # vertical fraction column
 
 
 def test_scene_name_read_from_stored_config(synthetic):

@@ -19,6 +19,7 @@ from .energy import (translational_kinetic_energy, rotational_kinetic_energy,  #
                      kinetic_energy, gravitational_potential_energy)
 from .pressure import (ergun_pressure_gradient, chain_sphericity, bed_weight_per_area,  # noqa: F401
                        gas_hydrostatic_head, dimensionless_pressure_drop, plateau_mask,
+                       inlet_momentum_excess, plenum_pressure_drop,
                        plateau_pressure_drop, minimum_fluidization_velocity)
 from .timeseries import (probability_density, window_mean, dominant_frequency,  # noqa: F401
                          dominant_period)

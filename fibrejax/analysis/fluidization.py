@@ -12,34 +12,124 @@ import numpy as np
 
 from .pressure import chain_sphericity, ergun_pressure_gradient, minimum_fluidization_velocity
 
-# A fluidized small bed's pressure drop fluctuates by several percent around its weight
-# (a few bubbles at a time); points within 10 % of the bed weight count as the plateau.
-PLATEAU_TOL = 0.10
+# Fewest points a plateau must have: one point cannot tell a plateau from a curve that
+# still rises at the end of the sweep.
+MIN_PLATEAU_POINTS = 2
 
 
-def find_umf(U, dp, W):
-    """U_mf (m/s), plateau level (Pa) and a description of the method.
+def plateau_points(U, dp, dp_std):
+    """Which points of a dp(U) sweep form the fluidized plateau, from the data alone (mask).
 
-    The plateau points are those within PLATEAU_TOL of the buoyant bed weight per area W
-    (Pa). The sweep is cut after its last plateau point (above it a small bed may slug or
-    lift as a plug, and its mean drop falls below W), then U_mf is where an Ergun-shaped
-    fit of the rising packed branch meets the plateau (minimum_fluidization_velocity).
+    No bed weight is used. In the order of U:
+
+    1. the peak is the largest mean dp, and its band is that hold's own fluctuation
+       dp_std (the standard deviation of the pressure over the averaging window);
+    2. the plateau starts at the first point that reaches the band, dp >= peak - std_peak
+       (the points below rise along the packed branch);
+    3. it goes on while each next point stays within its own hold's fluctuation of the
+       plateau's running mean, dp_j >= mean(plateau so far) - std_j, and ends before the
+       first point that falls further: a small bed that slugs or lifts as a plug rests on
+       the distributor between slugs, and its mean drop falls below the plateau.
+
+    A point's mean has a statistical error of about std / sqrt(independent samples), well
+    inside the std it is compared with, so noise alone seldom ends a plateau. Limits: an
+    overshoot peak at U_mf larger than the next point's fluctuation (a cohesive or
+    interlocked packed bed) ends the plateau at the peak; with dp_std = 0 (exact data) the
+    bands shrink to 1e-9 of the peak.
+
+    Args:
+      U, dp, dp_std: [N] velocities (m/s), window means (Pa) and their standard
+        deviations (Pa, >= 0), finite, any order.
+    Returns:
+      boolean mask [N] in the input order.
     """
-    U, dp = np.asarray(U, float), np.asarray(dp, float)
-    on = np.abs(dp / W - 1.0) < PLATEAU_TOL
-    if not on.any():
-        return math.nan, W, (f"not found: no velocity has a pressure drop within "
-                             f"{PLATEAU_TOL:.0%} of the bed weight {W:.4g} Pa")
-    last = int(np.max(np.nonzero(on)[0]))
-    plateau = float(np.mean(dp[on]))
+    U, dp, sd = (np.asarray(a, float) for a in (U, dp, dp_std))
+    if not (U.ndim == 1 and U.shape == dp.shape == sd.shape):
+        raise ValueError(f"U, dp and dp_std must be 1-D of one length, got {U.shape}, "
+                         f"{dp.shape}, {sd.shape}")
+    if U.size == 0 or not np.all(np.isfinite(U) & np.isfinite(dp) & np.isfinite(sd)):
+        raise ValueError("U, dp and dp_std must be finite and not empty")
+    if np.any(sd < 0):
+        raise ValueError("dp_std must be >= 0 (Pa)")
+    order = np.argsort(U, kind="stable")
+    d, s = dp[order], np.maximum(sd[order], 1e-9 * np.max(np.abs(dp)))
+    k = int(np.argmax(d))
+    start = int(np.argmax(d >= d[k] - s[k]))
+    on = [start]
+    for j in range(start + 1, d.size):
+        if d[j] < np.mean(d[on]) - s[j]:
+            break
+        on.append(j)
+    mask = np.zeros(U.size, bool)
+    mask[order[on]] = True
+    return mask
+
+
+def find_umf(U, dp, dp_std):
+    """U_mf (m/s), plateau level (Pa), the plateau mask and a description of the method.
+
+    The plateau points are :func:`plateau_points` (from the data alone; the bed weight is
+    not used, so the plateau's difference from it is a result). U_mf is where an
+    Ergun-shaped least-squares fit (a U + b U^2) of the rising packed branch below the
+    plateau meets the plateau's mean (:func:`minimum_fluidization_velocity` given these
+    plateau points). Non-finite rows (a failed member's) are left out. With fewer than
+    MIN_PLATEAU_POINTS plateau points, or too few packed points, U_mf is NaN; the plateau
+    is NaN when there is no plateau.
+    """
+    U, dp, sd = (np.asarray(a, float) for a in (U, dp, dp_std))
+    ok = np.isfinite(U) & np.isfinite(dp) & np.isfinite(sd)
+    mask = np.zeros(U.size, bool)
+    if ok.sum() < 2:
+        return math.nan, math.nan, mask, "not found: fewer than two finite points"
+    sub = plateau_points(U[ok], dp[ok], sd[ok])
+    mask[np.nonzero(ok)[0][sub]] = True
+    if sub.sum() < MIN_PLATEAU_POINTS:
+        return math.nan, math.nan, mask, (
+            f"not found: the plateau has {int(sub.sum())} point(s), fewer than "
+            f"{MIN_PLATEAU_POINTS} (the pressure drop still rises at the end of the sweep, or "
+            "falls right after its peak); extend the sweep")
+    plateau = float(np.mean(dp[mask]))
     try:
-        U_mf = float(minimum_fluidization_velocity(
-            U[:last + 1], dp[:last + 1], reference=W, rel_tol=PLATEAU_TOL, min_plateau_points=1))
+        U_mf = float(minimum_fluidization_velocity(U[ok], dp[ok], plateau_points=sub,
+                                                   min_plateau_points=MIN_PLATEAU_POINTS))
     except ValueError as e:
-        return math.nan, plateau, f"not found: {e}"
-    return U_mf, plateau, ("intersection of an Ergun-shaped (aU + bU^2) least-squares fit of the "
-                           "rising packed branch with the bed weight; plateau = mean of the points "
-                           f"within {PLATEAU_TOL:.0%} of the bed weight")
+        return math.nan, plateau, mask, f"not found: {e}"
+    return U_mf, plateau, mask, (
+        "intersection of an Ergun-shaped (aU + bU^2) least-squares fit of the rising packed "
+        "branch with the plateau; plateau = mean of the points from the first one within the "
+        "peak's fluctuation band up to the last one before a fall larger than its own "
+        "fluctuation (analysis.fluidization.plateau_points; the bed weight is not used)")
+
+
+def momentum_budget_columns(summary: dict, *, area: float, weight_per_area: float) -> dict:
+    """Per-U closure of the vertical momentum budget of the gas and the bed (dict of [n_U]).
+
+    Gas and spheres together, vertical, in the time mean over a hold's window
+    (docs/analysis.md, "Momentum budget"):
+
+        dP_plenum A + S = W_b + dP_bed/dt,
+
+    dP_plenum A = dP_face A + rho_g U^2 sum (1/eps_in - 1) dA (the face pressure drop plus
+    the excess momentum flux entering the bed, :func:`fibrejax.analysis.plenum_pressure_drop`;
+    both with the gas head rho_g g L_y removed, which cancels the gas weight and leaves
+    the spheres' buoyancy), S = -(F_bottom + F_top) the upward force of the walls on the
+    bed (F: force of the spheres on a wall), W_b = ``weight_per_area`` A the buoyant bed
+    weight and dP_bed/dt the rate of change of the bed's vertical momentum (the storage
+    term). Left out: the gas's own momentum storage (rho_g/rho_f of the bed's) and the
+    viscous normal stress on the inlet plane (mu dv/dy, ~1e-4 of W_b/A here).
+
+    ``summary`` holds pressure_drop_plenum (Pa), wall_support (N) and bed_momentum_rate
+    (N). Columns: wall_support_fraction = S / W_b; budget_closure = (dP_plenum A + S) / W_b
+    - 1; budget_closure_storage = (dP_plenum A + S - dP_bed/dt) / W_b - 1. NaN where the
+    wall forces are (a frozen bed, to which the budget does not apply).
+    """
+    W_b = weight_per_area * area
+    dp = np.asarray(summary["pressure_drop_plenum"], float)
+    S = np.asarray(summary["wall_support"], float)
+    rate = np.asarray(summary["bed_momentum_rate"], float)
+    lhs = dp * area + S
+    return dict(wall_support_fraction=S / W_b, budget_closure=lhs / W_b - 1.0,
+                budget_closure_storage=(lhs - rate) / W_b - 1.0)
 
 
 def packed_bed_ergun(U, porosity, bed_height, sphere_diameter, n_per_fibre, rho_g, mu_g):
@@ -58,13 +148,16 @@ def sweep_columns(summary: dict, *, U_mf: float, plateau: float, n_spheres: int,
                   sphere_diameter: float, area_xz: float, ergun) -> tuple[dict, float]:
     """The derived per-U columns and H_mf (m, the bed height interpolated at U_mf).
 
-    Columns: dP* (eq: dp / plateau), H/H_mf, U/U_mf, the porosity at eq 4.1's height and
-    the Ergun line (given). ``summary`` holds at least U, pressure_drop, bed_height.
+    Columns: dP* (eq: dp / plateau, dp the plenum pressure drop ``pressure_drop_plenum``
+    where the summary has it, else ``pressure_drop``), H/H_mf, U/U_mf, the porosity at
+    eq 4.1's height and the Ergun line (given). ``summary`` holds at least U,
+    pressure_drop, bed_height.
     """
     U, H = np.asarray(summary["U"], float), np.asarray(summary["bed_height"], float)
     H_mf = float(np.interp(U_mf, U, H)) if math.isfinite(U_mf) else math.nan
     V_s = math.pi / 6.0 * sphere_diameter ** 3
-    return dict(dP_star=np.asarray(summary["pressure_drop"], float) / plateau,
+    dp = summary.get("pressure_drop_plenum", summary["pressure_drop"])
+    return dict(dP_star=np.asarray(dp, float) / plateau,
                 H_over_Hmf=H / H_mf, U_over_Umf=U / U_mf,
                 porosity=1.0 - n_spheres * V_s / (area_xz * H),
                 ergun_pressure_drop=np.asarray(ergun, float)), H_mf

@@ -110,6 +110,32 @@ def gas_hydrostatic_head(rho_g, g, height):
     return rho_g * g * height
 
 
+def inlet_momentum_excess(U, eps_inlet, rho_g):
+    """Excess momentum flux of the gas entering the bed, rho_g U^2 <1/eps_in - 1> (Pa).
+
+    At the inlet plane the gas moves at U/eps_in through the open fraction eps_in of
+    each face cell, so it brings rho_g U^2 / eps_in per unit area where a plenum below
+    (eps = 1) carries rho_g U^2. The mean is over the inlet face cells (equal areas on
+    the uniform grid). ``eps_inlet``: face porosities on y = 0, any shape (1), traced.
+    """
+    eps = jnp.asarray(eps_inlet)
+    return rho_g * U * U * jnp.mean(1.0 / eps - 1.0)
+
+
+def plenum_pressure_drop(dp_face, U, eps_inlet, rho_g):
+    """Pressure drop from a plenum below the distributor, dp_face + rho_g U^2 <1/eps_in - 1> (Pa).
+
+    The momentum balance of a thin layer across the distributor face, face cell by face
+    cell: p_plenum + rho_g U^2 = p_face + rho_g U^2 / eps_in (the gas is accelerated
+    from U below to U/eps_in in the bed's open area), area-averaged. ``dp_face``: the
+    inlet-plane pressure minus the outlet's (Pa, what :func:`fibrejax.cfd.pressure_drop`
+    gives, with or without the gas head). This is what a manometer in a rig's plenum
+    reads, and the pressure that, with the walls' support, carries the bed's buoyant
+    weight in the time mean (docs/analysis.md, "Momentum budget").
+    """
+    return dp_face + inlet_momentum_excess(U, eps_inlet, rho_g)
+
+
 def dimensionless_pressure_drop(dp, plateau):
     """Dimensionless pressure drop dP* = dp / dp_plateau (figs 5, 7, 16)."""
     check_positive("plateau", plateau)
@@ -191,7 +217,7 @@ _FITS = {"ergun": 2, "linear": 1}
 
 def minimum_fluidization_velocity(U, dp, fit="ergun", rel_tol=0.05, packed_fraction=0.9,
                                   reference=None, n_end=3, min_plateau_points=2,
-                                  intercept=False, return_details=False):
+                                  intercept=False, return_details=False, plateau_points=None):
     """Minimum fluidization velocity U_mf: where the packed branch meets the plateau (m/s).
 
     Method (fig 7a's construction):
@@ -230,6 +256,9 @@ def minimum_fluidization_velocity(U, dp, fit="ergun", rel_tol=0.05, packed_fract
       intercept: add a constant term c to the fit.
       return_details: also return a dict with 'plateau', 'coefficients'
         (c, a[, b]), 'packed_mask', 'plateau_mask'.
+      plateau_points: a boolean mask [N] of the plateau points chosen by the caller
+        (e.g. :func:`fibrejax.analysis.fluidization.plateau_points`, from the data
+        alone); then rel_tol, reference and n_end are not used.
     Returns:
       U_mf (m/s), or (U_mf, details).
     """
@@ -238,9 +267,19 @@ def minimum_fluidization_velocity(U, dp, fit="ergun", rel_tol=0.05, packed_fract
     check_range("packed_fraction", packed_fraction, 0.0, 1.0, closed=True)
     check_positive("packed_fraction", packed_fraction)
     U, dp = _sweep(U, dp)
-    pmask = plateau_mask(U, dp, rel_tol=rel_tol, reference=reference, n_end=n_end)
-    P = plateau_pressure_drop(U, dp, rel_tol=rel_tol, reference=reference, n_end=n_end,
-                              min_points=min_plateau_points)
+    if plateau_points is None:
+        pmask = plateau_mask(U, dp, rel_tol=rel_tol, reference=reference, n_end=n_end)
+        P = plateau_pressure_drop(U, dp, rel_tol=rel_tol, reference=reference, n_end=n_end,
+                                  min_points=min_plateau_points)
+    else:
+        pmask = np.asarray(plateau_points, bool)
+        if pmask.shape != U.shape:
+            raise ValueError(f"plateau_points must be a boolean mask of shape {U.shape}, "
+                             f"got {pmask.shape}")
+        if pmask.sum() < min_plateau_points:
+            raise ValueError(f"needs at least {min_plateau_points} plateau points, "
+                             f"got {int(pmask.sum())}")
+        P = float(np.mean(dp[pmask]))
     packed = (U < U[pmask].min()) & (dp < packed_fraction * P)
     order = np.argsort(U, kind="stable")
     rising = np.concatenate([[True], np.diff(dp[order]) > 0])

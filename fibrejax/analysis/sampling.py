@@ -30,11 +30,16 @@ OUTLET_REACH = 1.5
 
 @dataclasses.dataclass
 class Sample:
-    """Host-side samples of one chunk end."""
+    """Host-side samples of one chunk: its end state, and time means over its gas steps.
+
+    The pressures, the inlet momentum flux and the wall forces are means over every gas
+    step of the chunk (the job records them after each step); the rest is the state at
+    the chunk's end.
+    """
 
     time: float
     U: float
-    pressure_drop: float       # Pa, bed part (inlet - outlet - gas head)
+    pressure_drop: float       # Pa, bed part (inlet plane - outlet - gas head), chunk mean
     bed_height: float          # m, eq 4.1
     kinetic_energy: float      # J
     potential_energy: float    # J
@@ -44,6 +49,15 @@ class Sample:
     fgf_over_gf: np.ndarray    # [F] |F_res| / G_f
     theta: np.ndarray          # [F] deg, orientation to the flow (NaN for spheres)
     at_outlet: float = 0.0     # 1 if a sphere reaches the top of the box (the outlet), else 0
+    pressure_drop_plenum: float = math.nan  # Pa, plenum - outlet - gas head, chunk mean
+    inlet_momentum_flux: float = math.nan   # Pa, rho_g U^2 <1/eps_in - 1>, chunk mean
+    bottom_wall_force: float = math.nan     # N, y force of the spheres on the bottom wall
+    top_wall_force: float = math.nan        # N, y force of the spheres on the top wall
+    bed_momentum: float = math.nan          # kg m/s, sum of m v_y at the chunk end
+
+# the chunk means a job hands to sample_bed (``budget``)
+BUDGET_KEYS = ("pressure_drop_plenum", "inlet_momentum_flux", "bottom_wall_force",
+               "top_wall_force")
 
 
 def touches_top(x, radius: float, height: float) -> bool:
@@ -52,12 +66,14 @@ def touches_top(x, radius: float, height: float) -> bool:
 
 
 def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre,
-               radius=None, box_height=None) -> Sample:
+               radius=None, box_height=None, budget=None) -> Sample:
     """Everything the summary needs from one saved state (host numpy).
 
     With ``radius`` and ``box_height`` (m), ``at_outlet`` flags a bed that reaches the top.
+    ``budget``: the chunk's time means of BUDGET_KEYS (floats; missing ones stay NaN).
     """
     x = np.asarray(x)
+    budget = {k: float(budget[k]) for k in BUDGET_KEYS if k in budget} if budget else {}
     ke = float(kinetic_energy(np.asarray(v), np.asarray(w), m_s, J_s))
     pe = float(gravitational_potential_energy(x, m_s, np.array([0.0, -g, 0.0])))
     centres = np.asarray(fibre_centres(x))
@@ -75,17 +91,25 @@ def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre,
     return Sample(time=float(time), U=float(U), pressure_drop=float(dp_bed),
                   bed_height=float(bed_height(x)), kinetic_energy=ke, potential_energy=pe,
                   vertical_fraction=vf, S_mean=S, fibre_height=centres[:, 1], fgf_over_gf=ratio,
-                  theta=theta, at_outlet=top)
+                  theta=theta, at_outlet=top,
+                  bed_momentum=float(m_s * np.sum(np.asarray(v)[..., 1])), **budget)
 
 
 THETA_BINS = 18  # 5-degree bins over [0, 90]
 
 
 def summarize_window(samples: list[Sample], t_start: float, t_end: float) -> dict:
-    """Window means of one hold (t_start <= t <= t_end)."""
-    sel = [s for s in samples if t_start - 1e-12 <= s.time <= t_end + 1e-12]
-    if len(sel) < 2:
-        sel = samples[-2:]
+    """Window means of one hold (t_start <= t <= t_end).
+
+    Besides the means: the standard deviations of the two pressure drops, the walls'
+    support -(F_bottom + F_top) (N, upward force of the walls on the bed) and the rate of
+    change of the bed's vertical momentum over the span the window's chunk means cover,
+    (P_end - P_start) / T (N), the storage term of the momentum budget.
+    """
+    idx = [i for i, s in enumerate(samples) if t_start - 1e-12 <= s.time <= t_end + 1e-12]
+    if len(idx) < 2:
+        idx = list(range(max(0, len(samples) - 2), len(samples)))
+    sel = [samples[i] for i in idx]
     arr = lambda k: np.array([getattr(s, k) for s in sel])
     t = arr("time")
     heights = np.stack([s.fibre_height for s in sel])
@@ -100,7 +124,19 @@ def summarize_window(samples: list[Sample], t_start: float, t_end: float) -> dic
         Fgf_over_Gf_mean=float(np.mean([s.fgf_over_gf.mean() for s in sel])),
         outlet_fraction=float(np.mean(arr("at_outlet"))),
         t_start=float(t[0]), t_end=float(t[-1]),
+        pressure_drop_plenum=float(np.mean(arr("pressure_drop_plenum"))),
+        pressure_drop_plenum_std=float(np.std(arr("pressure_drop_plenum"))),
+        inlet_momentum_flux=float(np.mean(arr("inlet_momentum_flux"))),
+        bottom_wall_force=float(np.mean(arr("bottom_wall_force"))),
+        top_wall_force=float(np.mean(arr("top_wall_force"))),
     )
+    row["wall_support"] = -(row["bottom_wall_force"] + row["top_wall_force"])
+    # the chunk means cover the chunks that END in the window: from the end of the chunk
+    # before the window's first (its state is where they start) to the window's end
+    first = samples[idx[0] - 1] if idx[0] > 0 else sel[0]
+    span = sel[-1].time - first.time
+    row["bed_momentum_rate"] = (float((sel[-1].bed_momentum - first.bed_momentum) / span)
+                                if span > 0 else math.nan)
     try:
         row["mixing_rate"] = float(mean_mixing_rate(t, heights))
     except ValueError:

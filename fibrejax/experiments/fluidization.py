@@ -2,12 +2,15 @@
 
 For each U of ``protocol.velocities`` the coupled model runs ``protocol.hold_time``
 (one :func:`fibrejax.runner.advance` per hold, chunks of ``output.series_interval``).
-After every chunk a hook samples the bed (fibrejax.analysis.sampling), appends the
-time series, takes snapshots at ``output.snapshot_interval`` and checkpoints every
-``output.checkpoint_interval``; the last ``protocol.average_time`` of a hold is its
-summary row. After the sweep fibrejax.analysis.fluidization gives U_mf, the plateau,
-dP*, H/H_mf and the Ergun line, and warns of velocities at which the bed reached the
-outlet.
+The terms of the momentum budget (the inlet-plane pressure, the inlet momentum flux, the
+wall forces: fibrejax.runner.observers.momentum_budget) are recorded after every gas step.
+After every chunk a hook samples the bed (fibrejax.analysis.sampling) with their chunk
+means, appends the time series, takes snapshots at ``output.snapshot_interval`` and
+checkpoints every ``output.checkpoint_interval``; the last ``protocol.average_time`` of a
+hold is its summary row. After the sweep fibrejax.analysis.fluidization gives, from the
+plenum's pressure drop, the plateau (from the data alone), U_mf, dP*, H/H_mf, the Ergun
+line and the momentum budget's closure per U, and warns of velocities at which the bed
+reached the outlet.
 
 Mode "ascending" (the default) continues each U from the state the previous U left,
 like raising the blower speed in an experiment and like the paper's sweep: a bed near
@@ -25,15 +28,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import analysis
-from ..analysis.fluidization import (find_umf, outlet_warnings, packed_bed_ergun,
-                                     sweep_columns)
+from ..analysis.fluidization import (find_umf, momentum_budget_columns, outlet_warnings,
+                                     packed_bed_ergun, sweep_columns)
 from ..analysis.sampling import THETA_BINS, Sample, sample_bed, summarize_window
 from ..cfd import pressure_drop as gas_pressure_drop
 from ..coupling.step import init_coupled
 from ..coupling.system import make_coupled_system
 from ..dem import system as dem
 from ..io.results import ResultsRecorder
-from ..runner import CoupledProgram, Interrupted, Single
+from ..runner import CoupledProgram, Interrupted, SaveAt, Single, observers
 from ..scene.build import build_scene
 from ..scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,
                               gas_params_from_config, grid_from_config, porosity_from_config)
@@ -45,7 +48,10 @@ from .deposition import Beds, DepositionPhase, DepositionProgress, static_attrs
 # bed falling the full box height has 1 x).
 RUNAWAY_FACTOR = 100.0
 SERIES = ("time", "U", "pressure_drop", "bed_height", "kinetic_energy", "potential_energy",
-          "vertical_fraction", "S_mean", "at_outlet")
+          "vertical_fraction", "S_mean", "at_outlet", "pressure_drop_plenum",
+          "inlet_momentum_flux", "bottom_wall_force", "top_wall_force", "bed_momentum")
+# recorded after every gas step of a sweep's chunks, averaged over the chunk on the host
+BUDGET_SAVE = SaveAt.of(1, budget=observers.momentum_budget)
 
 
 class FluidizationSetup:
@@ -97,13 +103,28 @@ class FluidizationSetup:
         return init_coupled(dem_state, self.csys, self.scene.params, self.gas_params_at(U),
                             self.drag_params)
 
-    def sample(self, state, U) -> Sample:
+    def sample(self, state, U, records=None) -> Sample:
+        """The chunk's :class:`Sample` from its end ``state`` and its ``records`` of
+        BUDGET_SAVE (one per gas step; their means are the chunk's time means). Without
+        records the pressure is the end state's and the budget terms are NaN. A frozen bed
+        has no wall forces (NaN): the momentum budget does not apply to a held bed."""
         sph = state.dem.spheres
-        bc = self.csys.gas_bc(self.gas_params_at(U))
-        dp = float(gas_pressure_drop(state.gas, self.grid, bc)) - self.gas_head
+        budget = {}
+        if records is None:
+            bc = self.csys.gas_bc(self.gas_params_at(U))
+            dp = float(gas_pressure_drop(state.gas, self.grid, bc)) - self.gas_head
+        else:
+            r = {k: np.asarray(v, float) for k, v in records["budget"].items()}
+            dp = float(np.mean(r["pressure_drop"])) - self.gas_head
+            flux = float(np.mean(r["inlet_momentum_flux"]))
+            budget = dict(pressure_drop_plenum=dp + flux, inlet_momentum_flux=flux)
+            if not self.cfg.gas.frozen_bed:
+                walls = np.mean(r["wall_forces"], axis=0)
+                budget.update(bottom_wall_force=float(walls[0]), top_wall_force=float(walls[1]))
         return sample_bed(float(state.time), U, dp, sph.x, sph.v, sph.w, state.gas_force,
                           self.m_s, self.J_s, self.g, self.scene.model.n_per_fibre,
-                          radius=float(self.scene.params.radius), box_height=self.Ly)
+                          radius=float(self.scene.params.radius), box_height=self.Ly,
+                          budget=budget)
 
 
 def _samples_meta(samples: list) -> dict:
@@ -282,7 +303,7 @@ class FluidizationJob(Job):
                     for m in runner.live_members():
                         st = runner.member(report.state, m)
                         current["states"][m] = st
-                        s = setups[m].sample(st, U[m])
+                        s = setups[m].sample(st, U[m], runner.records(report.records, m))
                         prog.samples[m].append(s)
                         data = {k: np.array([getattr(s, k)]) for k in SERIES}
                         data["fibre_height"] = np.asarray(s.fibre_height)[None, :]
@@ -303,7 +324,8 @@ class FluidizationJob(Job):
                 try:
                     runner.advance([s.program(u) for s, u in zip(setups, U)],
                                    runner.stack(states), todo, chunk=s0.steps_per_chunk,
-                                   hooks=[after_chunk], interrupt=self.ctx.interrupt,
+                                   save=BUDGET_SAVE, hooks=[after_chunk],
+                                   interrupt=self.ctx.interrupt,
                                    keep_records=False)
                 except Interrupted:
                     self._save_sweep(deposited, current["states"], prog)
@@ -355,12 +377,22 @@ class FluidizationJob(Job):
         s, rec = self.setups[m], self.recorders[m]
         cfg = s.cfg
         summ = as_arrays(prog.rows[m])
-        U, dp = summ["U"], summ["pressure_drop"]
+        U = summ["U"]
         Lx, Ly, Lz = s.scene.model.domain.lengths
         n_s = s.scene.model.n_spheres
         W = float(analysis.bed_weight_per_area(n_s, s.m_s, s.g, Lx * Lz, rho_g=cfg.gas.rho_g,
                                                rho_f=cfg.material.rho))
-        U_mf, plateau, method = find_umf(U, dp, W)
+        # the plenum's pressure drop is the measured one: dP*, the plateau and U_mf use it;
+        # a row where the bed reached the outlet is no fluidized bed's: left out
+        usable = summ["outlet_fraction"] == 0
+        U_mf, plateau, on, method = find_umf(
+            U, np.where(usable, summ["pressure_drop_plenum"], np.nan),
+            summ["pressure_drop_plenum_std"])
+        deviation = plateau / W - 1.0
+        if not math.isfinite(plateau):
+            plateau = W                  # the scale of dP* when there is no plateau
+        summ.update(momentum_budget_columns(summ, area=Lx * Lz, weight_per_area=W))
+        summ["on_plateau"] = on.astype(float)
         d = sphere_diameter(cfg)
         eps0, H0 = self.bed_info[m]["porosity"], self.bed_info[m]["bed_height"]
         ergun = packed_bed_ergun(U, eps0, H0, d, s.scene.model.n_per_fibre, cfg.gas.rho_g,
@@ -378,7 +410,7 @@ class FluidizationJob(Job):
         for w in warnings:
             self.ctx.say(f"{self.labels[m]}warning: {w}")
         rec.set_attrs(dict(U_mf=U_mf, U_mf_method=method, dP_plateau=plateau, H_mf=H_mf,
-                           bed_weight_per_area=W, porosity_initial=eps0,
-                           warnings="\n".join(warnings)))
+                           bed_weight_per_area=W, plateau_deviation=deviation,
+                           porosity_initial=eps0, warnings="\n".join(warnings)))
         return summ | {"U_mf": U_mf, "dP_plateau": plateau, "bed_weight_per_area": W,
-                       "warnings": warnings}
+                       "plateau_deviation": deviation, "warnings": warnings}

@@ -34,11 +34,15 @@ DATASET_UNITS = {
         H_over_Hmf="1", U_over_Umf="1", vertical_fraction="1", mixing_rate="%/s", S_mean="1",
         porosity="1", Fgf_over_Gf_mean="1", kinetic_energy="J", potential_energy="J",
         energy_period="s", ergun_pressure_drop="Pa", t_start="s", t_end="s",
-        outlet_fraction="1"),
+        outlet_fraction="1", pressure_drop_plenum="Pa", pressure_drop_plenum_std="Pa",
+        inlet_momentum_flux="Pa", bottom_wall_force="N", top_wall_force="N", wall_support="N",
+        bed_momentum_rate="N", wall_support_fraction="1", budget_closure="1",
+        budget_closure_storage="1", on_plateau="1"),
     "timeseries": dict(
         time="s", U="m/s", pressure_drop="Pa", bed_height="m", kinetic_energy="J",
         potential_energy="J", vertical_fraction="1", S_mean="1", fibre_height="m",
-        at_outlet="1"),
+        at_outlet="1", pressure_drop_plenum="Pa", inlet_momentum_flux="Pa",
+        bottom_wall_force="N", top_wall_force="N", bed_momentum="kg m/s"),
     "deposition": dict(
         time="s", kinetic_energy="J", potential_energy="J", bond_elastic_energy="J",
         bed_height="m", rms_speed="m/s"),
@@ -54,7 +58,7 @@ DATASET_UNITS = {
 }
 ATTR_UNITS = {
     "/": dict(
-        box="m", gravity="m/s^2", U_mf="m/s", dP_plateau="Pa", H_mf="m",
+        box="m", gravity="m/s^2", U_mf="m/s", dP_plateau="Pa", H_mf="m", plateau_deviation="1",
         bed_weight_per_area="Pa", porosity_initial="1", sphere_diameter="m", n_fibres="1",
         spheres_per_fibre="1", rho_g="kg/m^3", mu_g="Pa s", rho_f="kg/m^3", gas_head="Pa",
         dt_dem="s", dt_gas="s", n_sub="1", grid_cells="1", n_members="1",

@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..analysis.bed import bed_height as _bed_height
+from ..analysis.pressure import inlet_momentum_excess
 from ..cfd.projection import pressure_drop as _pressure_drop
 from ..dem import system as dem
 
@@ -66,6 +67,27 @@ def pressure_drop(state, aux, program):
     """Gas pressure at the inlet minus at the outlet (Pa), the gas column's head included."""
     csys = program.csys
     return _pressure_drop(state.gas, csys.grid, csys.gas_bc(program.gas_params))
+
+
+def momentum_budget(state, aux, program):
+    """The terms of the vertical momentum budget of gas and spheres after a gas step, a dict:
+
+    - ``pressure_drop``: inlet-plane minus outlet pressure, gas head included (Pa), as
+      :func:`pressure_drop`;
+    - ``inlet_momentum_flux``: rho_g U^2 <1/eps_in - 1> over the inlet face porosities
+      the step's gas used (Pa; :func:`fibrejax.analysis.inlet_momentum_excess`);
+    - ``wall_forces``: [2] y components of the force of the spheres on the bottom and
+      the top wall, mean over the step's DEM sub-steps (N; zero for a frozen bed).
+
+    Coupled programs with gas only. Recorded after every gas step (``SaveAt.of(1, ...)``)
+    their means over a chunk are time means (docs/analysis.md, "Momentum budget").
+    """
+    gp = program.gas_params
+    eps_in = aux.exchange.eps_f[1][:, 0, :]
+    a = aux.dem
+    return dict(pressure_drop=pressure_drop(state, aux, program),
+                inlet_momentum_flux=inlet_momentum_excess(gp.U_in, eps_in, gp.rho_g),
+                wall_forces=jnp.stack([a.bottom_wall_force[1], a.top_wall_force[1]]))
 
 
 def gas_force(state, aux, program):
