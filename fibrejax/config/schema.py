@@ -235,6 +235,11 @@ class FidelitySection(Section):
     NAME: ClassVar[str] = "fidelity"
     precision: str = setting("float32", choices=("float32", "float64"),
                              doc="floating-point precision of every array")
+    compensated_positions: bool = setting(
+        True, doc="float32 only: every position stored as two float32 numbers x + x_lo "
+        "(fibrejax/dem/integrate.py), so that contact overlaps and drifts far below the "
+        "float32 spacing of the coordinate (7.5e-9 m at 0.12 m) are resolved as in float64; "
+        "ignored in float64 and for rigid fibres; false = plain float32 positions")
 
 
 @dataclasses.dataclass(frozen=True)

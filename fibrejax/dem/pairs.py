@@ -41,17 +41,24 @@ def _periodic(d, lengths):
 def pair_law(i, j, ok, hist, comps, params, model, dt):
     """Forces on i, torques and new histories of the pairs (i, j) (component tuples).
 
-    ``comps`` = (x, v, w) of every sphere as component tuples of [N] arrays; ``ok``
+    ``comps`` = (x, v, w) or (x, v, w, x_lo) of every sphere as component tuples of [N]
+    arrays (x_lo: the low parts of compensated positions, fibrejax.dem.integrate); ``ok``
     marks usable entries (others get zero force and an empty history); ``hist`` is the
     entries' History in component form. Returns (force on i, torque on i and on j,
     new History), each of the entries' shape.
     """
-    x, v, w = comps
+    x, v, w = comps[:3]
     take = lambda c, at: tuple(a[at] for a in c)
     gathered = (take(x, i), take(x, j), take(v, i), take(v, j), take(w, i), take(w, j))
-    xi, xj, vi, vj, wi, wj = vec.materialize(gathered)
+    if len(comps) > 3:
+        gathered += (take(comps[3], i), take(comps[3], j))
+    gathered = vec.materialize(gathered)
+    xi, xj, vi, vj, wi, wj = gathered[:6]
     r = params.radius
+    # the minimum image of the float32 parts, then their low parts: an exact separation
     d = _periodic(vec.sub(xj, xi), model.domain.lengths)
+    if len(comps) > 3:
+        d = vec.add(d, vec.sub(gathered[7], gathered[6]))
     dist2 = vec.dot(d, d)
     ok = ok & (dist2 > 0)
     dist = jnp.sqrt(jnp.where(ok, dist2, 1.0))
@@ -104,19 +111,21 @@ def _put(h_flat, at, new):
 
 
 def pair_contact_forces(x_flat, v_flat, w_flat, pairs: PairList, hist, params, model, dt,
-                        evaluate: str = "auto", acc=None):
+                        evaluate: str = "auto", acc=None, x_lo=None):
     """Contact forces (N) and torques (N m) of all pairs, and the new history.
 
     ``hist``: the list's History table (leading shape [N, K]); ``evaluate``: "active",
     "all" or "auto" (module docstring). Returns (acc [N, 6], new history): the force
     (columns 0-2) and torque (3-5) on every sphere, added to ``acc`` if given.
+    ``x_lo`` [N, 3]: the low parts of compensated positions (fibrejax.dem.integrate).
     """
     N, K = pairs.idx.shape
     M = N * K
     acc = jnp.zeros((N, 6), x_flat.dtype) if acc is None else acc
     if M == 0:
         return acc, hist
-    comps = tuple(vec.split(a) for a in (x_flat, v_flat, w_flat))
+    comps = tuple(vec.split(a) for a in (x_flat, v_flat, w_flat)
+                  + (() if x_lo is None else (x_lo,)))
     owner, partner = pairs.owner.reshape(-1), pairs.idx.reshape(-1)
     flat = _flat(hist)
     sign = jnp.asarray(_SIGN_J, x_flat.dtype)

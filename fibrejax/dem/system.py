@@ -41,7 +41,8 @@ from . import rigid as rigid_mod
 from . import walls as walls_mod
 from .pairs import pair_contact_forces
 from .tangential import empty_history
-from .integrate import Spheres, kinetic_energy, leapfrog_update, potential_energy
+from .integrate import (Spheres, kinetic_energy, leapfrog_update, potential_energy,
+                        split_positions)
 
 # Pair-list entries per sphere at allocation, at least: room for a bed inserted dilute to
 # settle, or a settled one to compact, without a regrowth (each regrowth recompiles the
@@ -134,7 +135,8 @@ def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
 
 
 def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
-               min_slots: int = MIN_SLOTS, params: DEMParams | None = None) -> DEMState:
+               min_slots: int = MIN_SLOTS, params: DEMParams | None = None,
+               compensated: bool | None = None) -> DEMState:
     """Initial state from positions x [F, n, 3] (m), on the host (allocates the list).
 
     The pair list gets K = max(min_slots, 1.5 x current pairs per sphere) +
@@ -143,8 +145,26 @@ def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
     A rigid-fibre model makes each fibre a rigid body of its spheres
     (:func:`rigid.bodies_from_spheres`); sphere velocities v, w then need ``params``
     (the sphere mass and inertia weigh them into the body's angular momentum).
+
+    ``compensated`` (default: whenever the precision is float32 and the fibres are not
+    rigid) stores the positions as float32 pairs x + x_lo
+    (:mod:`fibrejax.dem.integrate`), x_lo taken from the given positions' own
+    precision, so that contacts are resolved to float64's precision, not to the float32
+    spacing of the absolute position (7.5e-9 m at 0.12 m).
     """
-    x = jnp.asarray(x, dtype=jnp.result_type(float))
+    dtype = jnp.result_type(float)
+    if compensated is None:
+        compensated = dtype == jnp.float32 and not system.model.rigid
+    if compensated and system.model.rigid:
+        raise ValueError("compensated positions are for bonded fibres and spheres; a rigid "
+                         "fibre's spheres follow its body (compensated=False)")
+    x_lo = None
+    if compensated and dtype == jnp.float32:
+        hi, lo = split_positions(x)
+        x, x_lo = jnp.asarray(hi), jnp.asarray(lo)
+    elif compensated:
+        x_lo = jnp.zeros(np.shape(x), dtype)
+    x = jnp.asarray(x, dtype=dtype)
     F, n, _ = x.shape
     v = jnp.zeros_like(x) if v is None else jnp.asarray(v, x.dtype)
     w = jnp.zeros_like(x) if w is None else jnp.asarray(w, x.dtype)
@@ -167,7 +187,7 @@ def init_state(system: DEMSystem, x, v=None, w=None, extra_capacity: int = 0,
     nbrs = _build_lists(x_flat, system, caps)
     N = F * n
     state = DEMState(
-        spheres=Spheres(x=x, v=v, w=w),
+        spheres=Spheres(x=x, v=v, w=w, x_lo=x_lo),
         bonds=bonds_mod.init_bonds(F, n, dtype=x.dtype),
         contacts=empty_history(system.model.tangential, nbrs.idx.shape, dtype=x.dtype),
         walls=walls_mod.empty_wall_history(N, system.model.tangential, dtype=x.dtype),
@@ -238,9 +258,10 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
     sph = state.spheres
     F, n, _ = sph.x.shape
     x, v, w = (a.reshape(-1, 3) for a in (sph.x, sph.v, sph.w))
+    x_lo = None if sph.x_lo is None else sph.x_lo.reshape(-1, 3)
     with jax.named_scope("pairs"):
         acc, contacts = pair_contact_forces(x, v, w, state.nbrs, state.contacts, params, model,
-                                            dt, system.evaluate)
+                                            dt, system.evaluate, x_lo=x_lo)
     # walls and bonds of this device's block of spheres and fibres (all of them on one)
     d = multidevice.part_index() if D > 1 else 0
     block = lambda a, size: jax.lax.dynamic_slice_in_dim(a, d * size, size)
@@ -256,7 +277,7 @@ def total_forces(state: DEMState, system: DEMSystem, params: DEMParams, dt, f_ex
             N_b = x.shape[0] // D
             rows, walls, wall_load = walls_mod.wall_contact_forces(
                 block(x, N_b), block(v, N_b), block(w, N_b), state.walls, params, model, dt,
-                system.evaluate)
+                system.evaluate, x_lo=None if x_lo is None else block(x_lo, N_b))
             acc = add_block(acc, rows)
     bonds = state.bonds
     if model.has_bonds:
@@ -360,9 +381,11 @@ def _step_with_aux(state, system, params, dt, f_ext):
             bodies = rigid_mod.rigid_update(bodies, body_force, body_torque, m, J, dt)
             spheres = rigid_mod.sphere_kinematics(bodies, m, J)
         else:
-            flat = Spheres(*(vec.split(a.reshape(-1, 3)) for a in (sph.x, sph.v, sph.w)))
+            comp = lambda a: None if a is None else vec.split(a.reshape(-1, 3))
+            back = lambda c: None if c is None else vec.join(c).reshape(shape)
+            flat = Spheres(*(comp(a) for a in (sph.x, sph.v, sph.w, sph.x_lo)))
             new = vec.materialize(leapfrog_update(flat, force, torque, m, J, dt))
-            spheres = Spheres(*(vec.join(c).reshape(shape) for c in (new.x, new.v, new.w)))
+            spheres = Spheres(*(back(c) for c in (new.x, new.v, new.w, new.x_lo)))
     new = state.replace(spheres=spheres, contacts=contacts, walls=walls, bonds=bonds,
                         time=state.time + dt, bodies=bodies)
     return new, StepAux(bottom_wall_force=load[0], top_wall_force=load[1])

@@ -31,12 +31,16 @@ def empty_wall_history(n_spheres, model="thornton-yin", dtype=None):
     return empty_history(model, (int(n_spheres), 2), dtype)
 
 
-def wall_overlaps(y, radius, Ly):
+def wall_overlaps(y, radius, Ly, y_lo=None):
     """Overlaps (m) with the bottom wall y = 0 and the top wall y = Ly, [N, 2].
 
-    ``delta_bottom = r - y`` and ``delta_top = y + r - Ly``; positive in contact.
+    ``delta_bottom = r - y`` and ``delta_top = y + r - Ly``; positive in contact. With
+    compensated positions (y + y_lo, fibrejax.dem.integrate) the float32 difference
+    y - Ly near the top wall is exact and y_lo is added after it.
     """
-    return jnp.stack([radius - y, y + radius - Ly], axis=-1)
+    if y_lo is None:
+        return jnp.stack([radius - y, y + radius - Ly], axis=-1)
+    return jnp.stack([(radius - y) - y_lo, ((y - Ly) + y_lo) + radius], axis=-1)
 
 
 def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bool,
@@ -80,14 +84,15 @@ def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bo
 
 
 def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bool,
-                           dt, model="thornton-yin", normal_clamp=False):
+                           dt, model="thornton-yin", normal_clamp=False, y_lo=None):
     """:func:`wall_forces` on (x, y, z) component tuples of [...] arrays.
 
     ``radius`` and ``fibre_mass`` broadcast against the components; ``wall_hist`` is a
     History with leading shape [..., 2] in component form. Returns per wall (bottom,
     top) the force, torque (component tuples) and History (component form, leading
     shape [...]): (f_bottom, f_top), (t_bottom, t_top), (h_bottom, h_top); the top
-    wall's are zero and empty without a top wall.
+    wall's are zero and empty without a top wall. ``y_lo``: the low part of compensated
+    heights (:func:`wall_overlaps`).
     """
     e_star, g_star = effective_moduli(params)
     W = 2 if top_wall else 1
@@ -96,7 +101,7 @@ def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, t
     # the walls stacked along a new leading axis [W, ...]: one evaluation of the law
     stack = lambda per_wall: jnp.stack([per_wall(k) for k in range(W)])
     lift = lambda a: jnp.broadcast_to(a, (W,) + y.shape)
-    delta = stack(lambda k: wall_overlaps(y, radius, Ly)[..., k])
+    delta = stack(lambda k: wall_overlaps(y, radius, Ly, y_lo)[..., k])
     sgn = jnp.array([-1.0, 1.0][:W], y.dtype).reshape((W,) + (1,) * y.ndim)   # outward, y
     n = (lift(zero), jnp.broadcast_to(sgn, delta.shape), lift(zero))
     lever = vec.scale(lift(radius) - 0.5 * delta, n)                # centre -> contact point
@@ -118,7 +123,7 @@ def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, t
 
 
 def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
-                        evaluate: str = "auto", acc=None):
+                        evaluate: str = "auto", acc=None, x_lo=None):
     """Sphere-wall contact forces and torques of the DEM step (model: a DEMModel).
 
     ``evaluate="active"`` (CPU) evaluates only the spheres within r (1 + TOUCH_MARGIN) of
@@ -127,7 +132,8 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
     of :func:`wall_forces`. ``"all"`` (GPU) evaluates every sphere at once, with no loop
     and no conditional. Returns force [N, 3] (N), torque [N, 3] (N m), new wall history
     [N, 2], and the total force of the spheres on the bottom and on the top wall [2, 3]
-    (N), minus the sum of the walls' forces on the spheres.
+    (N), minus the sum of the walls' forces on the spheres. ``x_lo`` [N, 3]: the low
+    parts of compensated positions (fibrejax.dem.integrate).
     """
     N = x_flat.shape[0]
     r = params.radius
@@ -138,13 +144,16 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
     if N == 0:
         return acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)
     comps = tuple(vec.split(a) for a in (x_flat, v_flat, w_flat))
+    y_lo = None if x_lo is None else x_lo[:, 1]
 
     def law(at, live, h):
         """rows [B, 6] (force, torque on the spheres at ``at``), new History, wall loads."""
         take = lambda c: tuple(jnp.where(live, a[at], p) for a, p in zip(c, parked))
         xs, vs, ws = vec.materialize((take(comps[0]), take(comps[1]), take(comps[2])))
+        lo = None if y_lo is None else vec.materialize(jnp.where(live, y_lo[at], 0.0))
         f, t, new = wall_forces_components(xs, vs, ws, r, m_f, to_components(h), params, Ly,
-                                           top, dt, model.tangential, model.normal_clamp)
+                                           top, dt, model.tangential, model.normal_clamp,
+                                           y_lo=lo)
         f, t, new = vec.materialize((f, t, new))
         rows = jnp.stack(vec.add(f[0], f[1]) + vec.add(t[0], t[1]), axis=1)
         both = from_components(jax.tree.map(lambda *c: jnp.stack(c, axis=-1), *new))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax.numpy as jnp
+import numpy as np
 
 from ..config import Config
 from ..dem import system as dem
@@ -94,5 +95,7 @@ def build_scene(cfg: Config) -> Scene:
     x = insert_fibres(model.n_fibres, model.n_per_fibre, d, dom.size,
                       dom.insert_height or None, seed=cfg.scene.seed, shape=cfg.fibres.shape,
                       curvature=cfg.fibres.curvature)
-    state = dem.init_state(system, jnp.asarray(x), params=params)
+    compensated = (cfg.fidelity.precision == "float32" and cfg.fidelity.compensated_positions
+                   and not model.rigid)
+    state = dem.init_state(system, np.asarray(x), params=params, compensated=compensated)
     return Scene(cfg=cfg, system=system, params=params, dt=dt, state=state)
