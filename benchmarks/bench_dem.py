@@ -1,7 +1,7 @@
 """DEM throughput against LAMMPS on the identical bed, the split of a step, XLA op counts, scaling.
 
     python benchmarks/bench_dem.py [--scene peer[,settled,falling]] [--sizes 1e3,1e4,1e5]
-        [--steps 2000] [--repeat 3] [--precision float64,float32] [--devices 1[,2]]
+        [--steps 2000] [--repeat 3] [--precision float64,float32[,float32-plain]] [--devices 1[,2]]
         [--evaluate auto[,all]] [--peer-dir DIR] [--lammps-venv DIR] [--lammps-ranks 1,2]
         [--no-lammps] [--no-profile] [--cache DIR]
 
@@ -210,7 +210,9 @@ class FibrejaxRun:
 
     def __init__(self, label, x, v, w, lengths, params_fn, precision, steps, top_wall,
                  devices=1, evaluate="auto"):
-        set_precision(precision)
+        # "float32-plain": float32 without compensated positions (fibrejax/dem/integrate.py)
+        self.real = precision.split("-")[0]
+        set_precision(self.real)
         self.label, self.precision, self.steps = label, precision, steps
         self.devices, self.evaluate = devices, evaluate
         self.chunk = min(steps, 1000)
@@ -219,8 +221,9 @@ class FibrejaxRun:
         options = {k: v for k, v in (("evaluate", evaluate), ("devices", devices))
                    if v != {"evaluate": "auto", "devices": 1}[k]}   # (older versions: none)
         self.system = dem.make_system(self.model, params, skin=self.model.skin, **options)
-        dtype = jnp.result_type(float)
-        self.state0 = dem.init_state(self.system, *(jnp.asarray(a, dtype) for a in (x, v, w)))
+        comp = {} if precision == self.real else {"compensated": False}
+        self.state0 = dem.init_state(self.system, *(np.asarray(a, np.float64) for a in (x, v, w)),
+                                     **comp)
         self.params = params
         self.program = DEMProgram.create(self.system, params, DT_TARGET)
         self.N = int(np.prod(x.shape[:2]))
@@ -237,7 +240,7 @@ class FibrejaxRun:
         self.rebuilds = int(warm.n_rebuilds) - int(self.state0.n_rebuilds)
 
     def time_once(self):
-        set_precision(self.precision)
+        set_precision(self.real)
         t0 = time.perf_counter()
         out = advance(self.program, self.state0, self.steps, chunk=self.chunk).state
         jax.block_until_ready(out)
@@ -251,7 +254,7 @@ class FibrejaxRun:
 
     def split(self, steps=200):
         """ms per step of each named scope of the compiled chunk (profile_split)."""
-        set_precision(self.precision)
+        set_precision(self.real)
         jitted = jax.jit(lambda p, s: run_chunk(p, s, steps))
         jax.block_until_ready(jitted(self.program, self.state0))
         parts = xla_stats.profile_split(jitted, (self.program, self.state0), SCOPES)
@@ -259,13 +262,13 @@ class FibrejaxRun:
 
     def counts(self):
         """XLA op counts of one jitted dem.step on this bed."""
-        set_precision(self.precision)
+        set_precision(self.real)
         step = jax.jit(lambda s, p: dem.step(s, self.system, p, DT_TARGET))
         return xla_stats.hlo_counts(step, self.state0, self.params)
 
     def memory(self):
         """Bytes of XLA's buffers for one compiled chunk (arguments + outputs + temporaries)."""
-        set_precision(self.precision)
+        set_precision(self.real)
         fn = jax.jit(lambda p, s: run_chunk(p, s, self.chunk))
         m = fn.lower(self.program, self.state0).compile().memory_analysis()
         if m is None:
@@ -312,8 +315,10 @@ def parse(argv):
     if not args.scenes or any(s not in ("peer", "settled", "falling") for s in args.scenes):
         ap.error(f"--scene must be peer, settled and/or falling, got {args.scene!r}")
     args.precisions = [p for p in args.precision.split(",") if p]
-    if not args.precisions or any(p not in ("float32", "float64") for p in args.precisions):
-        ap.error(f"--precision must be float32 and/or float64, got {args.precision!r}")
+    if not args.precisions or any(p not in ("float32", "float64", "float32-plain")
+                                  for p in args.precisions):
+        ap.error("--precision must be float64, float32 (compensated positions) and/or "
+                 f"float32-plain, got {args.precision!r}")
     try:
         args.size_list = [int(float(t)) for t in args.sizes.split(",") if t]
         args.device_list = [int(t) for t in args.devices.split(",") if t]
