@@ -287,49 +287,6 @@ def test_float32_long_run_energy_drift_of_a_closed_box(_restore_float64):
         assert out[p][1][0] < 0.10 and out[p][1][1] < 2e-2, p
 
 
-FROZEN = ("float32 positions are absolute: a sphere at x = 0.12 m whose step v dt is below "
-          "ulp(x)/2 = 3.7e-9 m does not move at all (the pair never meets: e = -1) "
-          "; docs/accuracy.md")
-COARSE = ("float32 positions are absolute: an overlap of 8e-8 m is resolved to ulp(6 mm) = "
-          "4.7e-10 m, 0.6 %; docs/accuracy.md")
-FAR = ("float32 positions are absolute: at x = 0.12 m a per-step displacement of 3.7e-7 m is "
-       "rounded to ulp(x) = 7.5e-9 m (2 %); docs/accuracy.md")
-
-
-@pytest.mark.parametrize("speed,x_at", [
-    pytest.param(0.01, 0.003, marks=pytest.mark.xfail(strict=True, reason=COARSE)),
-    pytest.param(0.01, 0.12, marks=pytest.mark.xfail(strict=True, reason=FROZEN)),
-    (0.5, 0.003),
-    pytest.param(0.5, 0.12, marks=pytest.mark.xfail(strict=True, reason=FAR))])
-def test_float32_impact_at_the_paper_modulus(speed, x_at):
-    # Reference: the same impact computed in float64. E_c = 4.4e9 Pa, dt = 0.4 dt_R, a pair at
-    # 0.01 m/s (max overlap 7.9e-8 m, the scale of a settled bed's contacts) and at 0.5 m/s
-    # (1.8e-6 m), placed at x = 3 mm (y = z = 6 mm) and at x = 0.12 m (the far side of a wide
-    # bed), the arrays in float32. Target (issue 9): max overlap and restitution within 1e-3
-    # of float64. Positions are absolute, so float32 resolves ulp(x) = 1.2e-7 x; the cases
-    # that miss the target are strict xfails (they pass once positions are stored relative to
-    # a local origin, and then the map in docs/accuracy.md must change).
-    beta = 1.63e-2
-    dts = np.full(1, 0.4 * rayleigh_time_step(R, 500.0, 4.4e9, 0.3))
-    p64 = batch_params(1, radius=R, E_c=4.4e9, beta_c=beta, mu=0.0, gravity=(0.0, 0.0, 0.0))
-    x0, v0, w0 = normal_impact_states("pair", np.array([speed]), dts, R)
-    x0 = x0 + jnp.asarray([x_at, 0.006, 0.006])
-    to32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
-    out = {}
-    for name, conv in (("float64", lambda t: t), ("float32", to32)):
-        p = conv(p64)
-        o = simulate(p, conv(x0), conv(v0), conv(w0), conv(jnp.asarray(dts)),
-                     fibre_mass=p.sphere_mass, kind="pair", model="thornton-yin", n_steps=200)
-        assert o["v"].dtype == jnp.dtype(name)
-        v = np.asarray(o["v"], float)[0]
-        out[name] = ((v[1, 0] - v[0, 0]) / speed, float(np.asarray(o["delta"], float).max()))
-    (e64, d64), (e32, d32) = out["float64"], out["float32"]
-    print(f"\nv={speed} m/s at x={x_at} m: float64 e={e64:.6f} delta_max={d64:.3e} m; float32 "
-          f"e={e32:.4f} |de|={abs(e32 - e64):.2e}, |d delta|/delta={abs(d32 / d64 - 1):.2e}")
-    assert np.isfinite(e32)
-    assert abs(e32 - e64) < 1e-3 and abs(d32 / d64 - 1) < 1e-3
-
-
 # ---------------------------------------------------------------------------------------------
 # a scene straddling the periodic seams against the same scene shifted inside
 # ---------------------------------------------------------------------------------------------
