@@ -111,6 +111,7 @@ LIMIT = ("what is left is float32's relative precision of the separation itself:
          "within 5e-4)")
 
 
+@pytest.mark.slow           # ~90 s: 12 impacts compiled in a float32 interpreter
 @pytest.mark.parametrize("wall,speed,at", [
     pytest.param(*c, id=f"{'top-wall' if c[0] else 'pair'}-{c[1]}m/s-at-{c[2]}m",
                  marks=[pytest.mark.xfail(strict=True, reason=LIMIT)] if c[1] == 0.01 else [])
@@ -177,6 +178,7 @@ def test_compensated_leapfrog_accumulates_drift_below_the_spacing():
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
 
 
+@pytest.mark.slow           # ~25 s each
 @pytest.mark.parametrize("evaluate", ["active", "all"])
 def test_compensated_positions_change_nothing_in_float64(evaluate):
     # In float64 the compensated path (x_lo carried, zero to begin with) is the plain one
