@@ -90,6 +90,7 @@ _TWO_DEVICES = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_two_devices_match_one():
     # a fresh interpreter: the number of CPU devices is fixed when JAX starts
     code = _TWO_DEVICES.format(tests=os.path.dirname(os.path.abspath(__file__)))

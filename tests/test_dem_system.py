@@ -183,6 +183,7 @@ def _small_bed():
     return system, dem.init_state(system, jnp.asarray(x), jnp.asarray(v))
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_vmap_over_bond_modulus_matches_single_runs():
     # A batched sweep over E_b must equal the runs done one at a time (to round-off).
     system, s0 = _small_bed()
@@ -201,6 +202,7 @@ def test_vmap_over_bond_modulus_matches_single_runs():
     assert float(jnp.abs(batched[0] - batched[2]).max()) > 1e-9
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_grad_through_dem_steps_matches_finite_differences():
     # d(sum of y v_y after 300 steps)/d(beta_c) through contacts, walls and bonds, against a
     # central difference (float64; a relative step of 1e-4 gives ~1e-7 agreement, so 1e-5).
@@ -219,6 +221,7 @@ def test_grad_through_dem_steps_matches_finite_differences():
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-5)
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_step_with_aux_reports_the_wall_forces():
     # Leapfrog's kick is exact bookkeeping: P_{n+1/2} - P_{n-1/2} = dt (sum of all forces),
     # and contacts and bonds cancel in pairs, so every step the momentum of the spheres
@@ -286,6 +289,7 @@ def test_normal_clamp_option_in_the_assembled_step(clamp):
     np.testing.assert_allclose(vf[2, 1] / v0, e_ode, rtol=2e-4)
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_pad_table_keeps_the_pairs_and_their_history():
     # An ensemble widens its members' pair lists to one shape (runner/ensemble.py's
     # common_tables). The widened list must hold the same pairs at the same entries, with

@@ -36,6 +36,7 @@ def _checks(scene, bed, settled=True):
     return bed.porosity
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_friction_loosens_a_sphere_packing():
     # 240 spheres (d 3.969 mm), about 8 layers, the same insertion with and without friction
     # (contacts damped to e = 0.5 in both, so the frictionless bed, which only its normal

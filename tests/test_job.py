@@ -54,6 +54,7 @@ def _rows(res):
     return np.asarray(s["U"]), np.asarray(s["pressure_drop"])
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_plateau_equals_bed_weight(sphere_sweep):
     # Well fluidized points (U >= 1.6 U_mf) carry the buoyant bed weight per area W. Tolerance
     # 8 %: a 300-sphere bed in a 24 mm box bubbles one bubble at a time and, between bubbles,

@@ -56,6 +56,7 @@ def test_observers_at_their_cadence_follow_exact_leapfrog_free_fall():
     np.testing.assert_array_equal(np.asarray(out2.spheres.x), np.asarray(out.spheres.x))
 
 
+@pytest.mark.slow      # 25-50 s: CI's slow pass (the default suite stays near 10 min)
 def test_floor_carries_the_weight_of_a_resting_sphere():
     # One sphere dropped from 0.1 mm, strongly damped (beta_c 0.3): at rest it pushes on the
     # floor with its weight m g, to the Hertz oscillation's residual (1e-6 relative).
