@@ -243,3 +243,23 @@ def normal_impact_states(kind, speeds, dts, r):
         x0[:, 0, 1] = r + gap
         v0[:, 0, 1] = -speeds
     return jnp.asarray(x0), jnp.asarray(v0), jnp.zeros_like(jnp.asarray(x0))
+
+
+def wall_forces_and_momentum(system, params, state, dt, n_steps):
+    """``n_steps`` DEM steps from ``state`` (one compiled scan): the force of the spheres on
+    the bottom and on the top wall at every step, [T, 3] each (N, the step's StepAux), and
+    the spheres' total momentum sum m_s v before and after every step, [T + 1, 3] (kg m/s):
+    what a per-step momentum budget compares."""
+    from fibrejax.dem import system as dem
+    m = float(params.sphere_mass)
+
+    @jax.jit
+    def run(s):
+        def one(s, _):
+            s, aux = dem.step_with_aux(s, system, params, dt)
+            return s, (aux.bottom_wall_force, aux.top_wall_force, m * jnp.sum(s.spheres.v, (0, 1)))
+        return jax.lax.scan(one, s, None, length=n_steps)
+
+    end, (bottom, top, P) = run(state)
+    P = np.concatenate([m * np.asarray(state.spheres.v).sum((0, 1))[None], np.asarray(P)])
+    return end, np.asarray(bottom), np.asarray(top), P

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from _drivers import damped_hertz_restitution, hertz_impact_theory
+from _drivers import damped_hertz_restitution, hertz_impact_theory, wall_forces_and_momentum
 from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
 from fibrejax.dem.tangential import TANGENTIAL_MODELS
@@ -236,17 +236,7 @@ def test_step_with_aux_reports_the_wall_forces():
     dt = 1e-6
     n_steps = 12000
     m = float(params.sphere_mass)
-
-    @jax.jit
-    def run(s):
-        def one(s, _):
-            s, aux = dem.step_with_aux(s, system, params, dt)
-            return s, (aux.bottom_wall_force, aux.top_wall_force, m * jnp.sum(s.spheres.v, (0, 1)))
-        return jax.lax.scan(one, s, None, length=n_steps)
-
-    s1, (bottom, top, P) = run(s0)
-    bottom, top, P = np.asarray(bottom), np.asarray(top), np.asarray(P)
-    P = np.concatenate([m * np.asarray(s0.spheres.v).sum((0, 1))[None], P])
+    s1, bottom, top, P = wall_forces_and_momentum(system, params, s0, dt, n_steps)
     weight = system.model.n_spheres * m * np.asarray(params.gravity)
     scale = m * np.abs(v).sum()
     np.testing.assert_allclose(np.diff(P, axis=0), dt * (weight - bottom - top), rtol=0,

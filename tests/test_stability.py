@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from _drivers import batch_params, normal_impact_states, simulate
+from _drivers import batch_params, normal_impact_states, simulate, wall_forces_and_momentum
 from fibrejax import config, set_precision
 from fibrejax.cfd import GasParams, Grid
 from fibrejax.cfd.projection import initial_gas_state
@@ -196,18 +196,10 @@ def test_damped_extremes_keep_the_momentum_budget(E_b, E_c):
     dt = choose_time_step(params, True, fraction=0.5)
     n_steps = 2000
     m = float(params.sphere_mass)
-
-    @jax.jit
-    def run(s):
-        def one(s, _):
-            s, aux = dem.step_with_aux(s, system, params, dt)
-            return s, (aux.bottom_wall_force + aux.top_wall_force, m * jnp.sum(s.spheres.v, (0, 1)))
-        return jax.lax.scan(one, s, None, length=n_steps)
-
-    s1, (walls, P) = run(s0)
+    s1, bottom, top, P = wall_forces_and_momentum(system, params, s0, dt, n_steps)
+    walls = bottom + top
     assert not dem.overflowed(s1)
     dem.check_finite(s1, n_steps)
-    P = np.concatenate([m * np.asarray(s0.spheres.v).sum((0, 1))[None], np.asarray(P)])
     weight = model.n_spheres * m * np.asarray(params.gravity)
     scale = m * np.abs(v).sum()
     np.testing.assert_allclose(np.diff(P, axis=0), dt * (weight - np.asarray(walls)), rtol=0,
