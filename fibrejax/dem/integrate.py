@@ -96,12 +96,6 @@ def leapfrog_update(spheres: Spheres, force, torque, mass, inertia, dt) -> Spher
     return Spheres(x=x, v=v, w=w, x_lo=x_lo)
 
 
-def separation(x_i, x_j, lo_i=None, lo_j=None):
-    """x_j - x_i (m), elementwise, with the low-order parts of compensated positions
-    when given: (x_j - x_i) + (lo_j - lo_i) (module docstring)."""
-    d = x_j - x_i
-    return d if lo_i is None else d + (lo_j - lo_i)
-
 
 def kinetic_energy(spheres: Spheres, mass, inertia):
     """Translational and rotational kinetic energy (J) from the stored velocities.
