@@ -7,6 +7,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from .fields import kind_of
+from .presets import apply_preset
 from .schema import MOVED, SECTIONS, Config
 
 
@@ -22,7 +23,9 @@ def _not_a_table(section: str, value) -> ConfigError:
 
 
 def from_dict(raw: dict) -> Config:
-    """Validate a nested dict {section: {key: value}} (parsed TOML); missing keys take defaults.
+    """Validate a nested dict {section: {key: value}} (parsed TOML); missing keys take
+    defaults, or the values of ``fidelity.preset`` where it names them
+    (:mod:`fibrejax.config.presets`).
 
     Raises ConfigError naming the first bad section or key.
     """
@@ -36,6 +39,7 @@ def from_dict(raw: dict) -> Config:
         for name in table:
             if name not in SECTIONS[section].keys():
                 raise _unknown_key(section, name)
+    raw = apply_preset(raw)
     return Config(**{s: SECTIONS[s](**table) for s, table in raw.items()})
 
 

@@ -233,6 +233,10 @@ class ProtocolSection(Section):
 @dataclasses.dataclass(frozen=True)
 class FidelitySection(Section):
     NAME: ClassVar[str] = "fidelity"
+    preset: str = setting("", choices=("", "paper", "balanced", "fast"),
+                          doc="a measured trade of accuracy for speed (docs/accuracy.md, "
+                          "fibrejax.config.presets): sets the keys it names that the file "
+                          "does not set itself; \"\" = none, every key its own default")
     precision: str = setting("float32", choices=("float32", "float64"),
                              doc="floating-point precision of every array")
     compensated_positions: bool = setting(
@@ -240,6 +244,18 @@ class FidelitySection(Section):
         "(fibrejax/dem/integrate.py), so that contact overlaps and drifts far below the "
         "float32 spacing of the coordinate (7.5e-9 m at 0.12 m) are resolved as in float64; "
         "ignored in float64 and for rigid fibres; false = plain float32 positions")
+    contact_modulus_cap: float = setting(
+        0.0, unit="Pa", lo=0.0, doc="the simulation uses min(material.E_c, this): a softer "
+        "contact buys a step ~ E^(-1/2) where the contacts set it (spheres, rigid and "
+        "flexible fibres); 0 = the material's E_c")
+    bond_modulus_cap: float = setting(
+        0.0, unit="Pa", lo=0.0, doc="the simulation uses min(material.E_b, this): a softer "
+        "bond buys a step ~ E_b^(-1/2) where eq 3.1 sets it (stiff bonded fibres); "
+        "0 = the material's E_b")
+    rigid_above: float = setting(
+        0.0, unit="Pa", lo=0.0, doc="bonded fibres whose E_b (after bond_modulus_cap) is at "
+        "least this run as rigid bodies (fibres.model = \"rigid\": no eq 3.1 step limit); "
+        "0 = never")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -45,7 +45,7 @@ from ..config.schema import SECTIONS
 from ..errors import ConfigError
 from ..io.results import write_ensemble
 from ..runner import Ensemble
-from ..scene.build import build_scene, check_scene, params_from_config, time_step
+from ..scene.build import build_scene, check_scene, fibre_model, params_from_config, time_step
 from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
 from ..scene.sizes import sphere_diameter
 from .deposition import Beds, DepositionJob
@@ -108,6 +108,11 @@ def member_scenes(cfgs: list[Config], key: str) -> list:
     """
     for c in cfgs:
         check_scene(c)
+    models = sorted({fibre_model(c) for c in cfgs})
+    if len(models) > 1:
+        raise ConfigError("fidelity.rigid_above", f"splits the members between "
+                          f"{' and '.join(models)} fibres (by their simulated E_b); "
+                          "the members share one program: set it outside the varied range, or 0")
     if key == "scene.seed":
         scenes = [build_scene(c) for c in cfgs]
     else:

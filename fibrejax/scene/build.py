@@ -16,7 +16,7 @@ from .fibres import check_fits, insert_fibres
 from .shapes import FIBRE_SHAPES
 from .sizes import sphere_diameter
 
-__all__ = ["Scene", "sphere_diameter", "params_from_config", "model_from_config", "time_step",
+__all__ = ["Scene", "sphere_diameter", "simulated_moduli", "fibre_model", "params_from_config", "model_from_config", "time_step",
            "check_scene", "build_scene"]
 
 
@@ -35,9 +35,29 @@ class Scene:
         return self.system.model
 
 
+def simulated_moduli(cfg: Config) -> tuple[float, float]:
+    """(E_c, E_b) in Pa that the simulation uses: [material]'s, capped by
+    ``fidelity.contact_modulus_cap`` and ``fidelity.bond_modulus_cap`` (0 = no cap)."""
+    fid, mat = cfg.fidelity, cfg.material
+    cap = lambda E, c: min(E, c) if c > 0 else E
+    return cap(mat.E_c, fid.contact_modulus_cap), cap(mat.E_b, fid.bond_modulus_cap)
+
+
+def fibre_model(cfg: Config) -> str:
+    """How the fibres are simulated: ``fibres.model``, or "rigid" for bonded fibres whose
+    simulated E_b reaches ``fidelity.rigid_above`` (> 0)."""
+    above = cfg.fidelity.rigid_above
+    if (cfg.fibres.model == "bonded" and cfg.fibres.spheres_per_fibre > 1 and above > 0
+            and simulated_moduli(cfg)[1] >= above):
+        return "rigid"
+    return cfg.fibres.model
+
+
 def params_from_config(cfg: Config) -> DEMParams:
-    """DEMParams of the scene: every [material] key under its engine name (SI units)."""
+    """DEMParams of the scene: every [material] key under its engine name (SI units), the
+    moduli as the simulation uses them (:func:`simulated_moduli`)."""
     material = dataclasses.asdict(cfg.material)
+    material["E_c"], material["E_b"] = simulated_moduli(cfg)
     return DEMParams.create(radius=sphere_diameter(cfg) / 2.0,
                             gravity=(0.0, -cfg.domain.gravity, 0.0), **material)
 
@@ -47,12 +67,12 @@ def model_from_config(cfg: Config) -> DEMModel:
     return DEMModel(n_fibres=f.n_fibres, n_per_fibre=f.spheres_per_fibre,
                     domain=Domain(lengths=tuple(cfg.domain.size), top_wall=True),
                     tangential=d.tangential, skin=d.skin * sphere_diameter(cfg), walls=True,
-                    fibre_model=f.model)
+                    fibre_model=fibre_model(cfg))
 
 
 def time_step(cfg: Config, params: DEMParams) -> float:
     """The DEM step (s) of ``params`` under the config's [dem] rule (eq 3.1 / Rayleigh)."""
-    bonded = cfg.fibres.spheres_per_fibre > 1 and cfg.fibres.model == "bonded"
+    bonded = cfg.fibres.spheres_per_fibre > 1 and fibre_model(cfg) == "bonded"
     return choose_time_step(params, bonded,
                             fraction=cfg.dem.dt_fraction, dt=cfg.dem.dt or None)
 
