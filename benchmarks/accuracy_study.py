@@ -23,9 +23,11 @@ with the stiffest bonded run of the kind that was affordable (reference_of), ``r
 with ``E4.4e6``.
 
 Per member (seed) it records U_mf (where the Ergun-shaped fit of the packed branch meets
-W/A: umf_from_weight; the job's own data-defined U_mf beside it), the packed-bed pressure
+W/A: fibrejax.analysis.fluidization.umf_weight_intersection; the job's own data-defined
+U_mf beside it), the packed-bed pressure
 drop at 0.6 m/s over W/A, the mean pressure drop over W/A of the fluidized rows
-(U >= U_mf), the initial porosity, H/H_mf at 1.5 U_mf, the vertical fraction and the mixing
+(U >= U_mf), the initial porosity, H/H_mf at the top velocity (1.8 m/s: 1.5 U_mf is above
+the sweep for AR 6), the vertical fraction and the mixing
 rate (means over the fluidized rows), S_mean (mean over all rows), and the cost: wall
 seconds per member (the job's wall time less XLA compilation, over the members), per
 simulated second, and sphere-steps
@@ -33,8 +35,9 @@ per second. The costs of finished runs are kept in OUT/costs.csv and the runs' r
 files in OUT/KIND/RUN; finished runs are not rerun (a stopped study goes on).
 
 ``--report`` prints, per kind, each run's mean +- standard deviation over the seeds, its
-difference from its reference in units of the noise floor (the two runs' seed-to-seed
-standard errors of the mean, combined in quadrature), and writes OUT/pareto.png (cost against error).
+DEM steps and measured wall time relative to its reference, its difference from the
+reference in units of the noise floor z (the two runs' seed-to-seed standard errors of the
+mean, combined in quadrature) and the largest |z| over DECISION, and writes OUT/pareto.png (cost against error).
 """
 from __future__ import annotations
 
@@ -82,6 +85,8 @@ RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
 BASE5 = "E4.4e5"
+# runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones
+ALSO_AGAINST_STIFF = ("rigid@5",)
 
 
 def reference_of(run: str, present: set) -> str | None:
@@ -131,49 +136,27 @@ COSTS = ["kind", "run", "seed", "n_spheres", "dt_dem", "sim_time", "wall_per_mem
 COST_FILES = ("costs.csv", "rows.csv")      # rows.csv: the first runs' file (same columns)
 
 
-def umf_from_weight(U, dp, W) -> float:
-    """U_mf (m/s) where an Ergun-shaped fit a U + b U^2 of the packed branch (the points
-    below the pressure-drop peak, least squares) reaches the bed weight W/A (Pa): the
-    classic intersection of the packed line with the fluidized level. The study uses it
-    The packed branch ends at the first peak (the first point followed by a lower one).
-    The study uses it because its short holds (0.1 s windows of slugging beds) rarely give the job's
-    data-defined plateau two points; the job's own U_mf is kept beside it."""
-    import numpy as np
-    falls = np.nonzero(np.diff(dp) < 0)[0]
-    k = int(falls[0]) if len(falls) else len(dp) - 1          # the first peak
-    u, p = U[:k], dp[:k]
-    if len(u) == 0:
-        return math.nan
-    if len(u) == 1:
-        a, b = p[0] / u[0], 0.0
-    else:
-        A = np.stack([u, u * u], axis=1)
-        a, b = np.linalg.lstsq(A, p, rcond=None)[0]
-    if b == 0.0:
-        return float(W / a)
-    disc = a * a + 4.0 * b * W
-    return float((-a + math.sqrt(disc)) / (2.0 * b)) if disc >= 0 else math.nan
-
-
 def member_metrics(m: dict) -> dict:
     """The study's numbers of one member of a results file (read_results' dict): U_mf by
-    the weight intersection (umf_from_weight) and the job's own (data-defined plateau;
-    NaN where it found none); the fluidized rows are U >= that U_mf."""
+    the weight intersection (umf_weight_intersection: the study's short holds of slugging
+    beds rarely give the job's data-defined plateau two points) and the job's own (NaN
+    where it found no plateau); the fluidized rows are U >= the first."""
     import numpy as np
+
+    from fibrejax.analysis.fluidization import umf_weight_intersection
     a, s = m["attrs"], m["summary"]
     U = np.asarray(s["U"], float)
     W = float(a["bed_weight_per_area"])
     dp = np.asarray(s["pressure_drop_plenum"], float)
-    U_mf = umf_from_weight(U, dp, W)
+    U_mf = umf_weight_intersection(U, dp, W)
     fl = U >= U_mf if math.isfinite(U_mf) else np.zeros_like(U, bool)
     mean = lambda k: float(np.nanmean(np.asarray(s[k], float)[fl])) if fl.any() else math.nan
     H = np.asarray(s["bed_height"], float)
     H_mf = float(np.interp(U_mf, U, H)) if math.isfinite(U_mf) else math.nan
-    at15 = (float(np.interp(1.5 * U_mf, U, H)) / H_mf if math.isfinite(U_mf)
-            and 1.5 * U_mf <= U[-1] else math.nan)
+    top = float(H[-1]) / H_mf if math.isfinite(H_mf) else math.nan
     return {"U_mf": U_mf, "U_mf_job": float(a["U_mf"]),
             "plateau_over_W": float(np.mean(dp[fl])) / W if fl.any() else math.nan,
-            "porosity": float(a["porosity_initial"]), "H_over_Hmf_1.5": at15,
+            "porosity": float(a["porosity_initial"]), "H_over_Hmf_top": top,
             "vertical_fraction": mean("vertical_fraction"), "mixing_rate": mean("mixing_rate"),
             "S_mean": float(np.nanmean(np.asarray(s["S_mean"], float))),
             "dp_packed_over_W": float(dp[1]) / W,
@@ -233,8 +216,15 @@ def append_rows(path: str, rows: list[dict]) -> None:
 
 
 # --- the report ---------------------------------------------------------------------------
-METRICS = ["U_mf", "dp_packed_over_W", "plateau_over_W", "porosity", "H_over_Hmf_1.5", "vertical_fraction",
+METRICS = ["U_mf", "dp_packed_over_W", "plateau_over_W", "porosity", "H_over_Hmf_top", "vertical_fraction",
            "mixing_rate", "S_mean"]
+
+
+# the metrics a knob's verdict is taken over: the mixing rate of 0.1 s windows is quantized
+# (one fibre crossing the bed's middle is 8.7 %/s here) and S_mean is 0 for rigid fibres by
+# construction, so both are shown but left out of the largest |z|
+DECISION = ["U_mf", "dp_packed_over_W", "plateau_over_W", "porosity", "H_over_Hmf_top",
+            "vertical_fraction"]
 
 
 def read_rows(out: str) -> dict:
@@ -276,7 +266,8 @@ def compare(run: dict, ref: dict, metric: str):
     m, _, se = stats(run[metric])
     m0, _, se0 = stats(ref[metric])
     rel = (m - m0) / abs(m0) if m0 else math.nan
-    z = (m - m0) / math.hypot(se, se0) if math.hypot(se, se0) > 0 else math.nan
+    floor = math.hypot(se, se0)
+    z = (m - m0) / floor if floor > 1e-9 * max(abs(m0), 1e-300) else math.nan
     return rel, z
 
 
@@ -300,10 +291,13 @@ def report(out: str) -> None:
                   f" | {np.median(d['wall_per_sim_s']):.3g} | "
                   f"{np.median(d['sphere_steps_per_s']):.3g} |")
         print(f"\n{kind}: against the reference (relative difference; in noise-floor units z)\n")
-        print("| run | against | speed-up | " + " | ".join(METRICS) + " | largest \\|z\\| |")
-        print("|---|---|---|" + "---|" * (len(METRICS) + 1))
-        for r in runs:
-            ref = reference_of(r, {q for q in runs})
+        print("| run | against | DEM steps | wall speed-up | " + " | ".join(METRICS) +
+              " | largest \\|z\\| |")
+        print("|---|---|---|---|" + "---|" * (len(METRICS) + 1))
+        pairs = [(r, reference_of(r, set(runs))) for r in runs]
+        # the presets' combinations measured against the stiff reference as well
+        pairs += [(r, "E4.4e6") for r in ALSO_AGAINST_STIFF if r in runs and "E4.4e6" in runs]
+        for r, ref in pairs:
             if ref is None or (kind, ref) not in data:
                 continue
             d, d0 = data[(kind, r)], data[(kind, ref)]
@@ -312,10 +306,12 @@ def report(out: str) -> None:
             for mname in METRICS:
                 rel, z = compare(d, d0, mname)
                 cells.append(f"{100 * rel:+.1f} % ({z:+.1f})")
-                if math.isfinite(z):
+                if math.isfinite(z) and mname in DECISION:
                     zs.append(abs(z))
             zmax = max(zs) if zs else math.nan
-            print(f"| {r} | {ref} | {speed:.2f}x | " + " | ".join(cells) + f" | {zmax:.1f} |")
+            steps = float(np.median(d0["dt_dem"]) / np.median(d["dt_dem"]))
+            print(f"| {r} | {ref} | {steps:.3g}x | {speed:.2f}x | " + " | ".join(cells) +
+                  f" | {zmax:.1f} |")
             rel_umf, _ = compare(d, d0, "U_mf")
             pareto.append((kind, r, ref, speed, abs(rel_umf), zmax))
     if pareto:
@@ -338,12 +334,52 @@ def write_pareto(out: str, points: list) -> None:
     for ax in axes:
         ax.set_xscale("log")
         ax.set_xlabel("speed-up (reference wall s per simulated s / the run's)")
-    fig.suptitle("fibrejax accuracy study: marker = bed kind (o spheres, s AR 3, D AR 6, "
-                 "^ AR 6 flexible); blue: moduli vs the stiffest run, orange: knobs at 4.4e5 Pa")
+    fig.suptitle("fibrejax accuracy study (benchmarks/accuracy_study.py): o spheres, s AR 3, "
+                 "D AR 6, ^ AR 6 flexible\nblue: moduli against the stiffest affordable run; "
+                 "orange: knobs at 4.4e5 Pa against E4.4e5", fontsize=9)
     fig.tight_layout()
     path = os.path.join(out, "pareto.png")
     fig.savefig(path, dpi=120)
     print(f"\nwrote {path}")
+
+
+def extrapolate(rates: dict, gas_ms: float) -> None:
+    """What each preset makes of the paper's case 10 (10,368 spheres, AR 6) and case 1 (864
+    spheres): DEM and gas steps of the whole run (deposition.time + every velocity's hold,
+    configs/paper/), and the wall time at the measured DEM throughput ``rates``
+    (sphere-steps/s per bed size class, "small" < 5,000 spheres, and precision, from
+    bench_dem.py) plus ``gas_ms`` per gas step."""
+    from fibrejax import config
+    from fibrejax.scene.build import fibre_model, params_from_config, time_step
+    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+                                         grid_from_config)
+    from fibrejax.scene.sizes import sphere_diameter
+    print("| case | preset | precision | fibres | DEM step (s) | DEM steps | gas steps | "
+          "DEM sphere-steps/s used | wall (h) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for case in ("case10", "case01"):
+        path = os.path.join(ROOT, "configs", "paper", f"{case}.toml")
+        base = config.load(path)
+        for preset in ("", "paper", "balanced", "fast"):
+            raw = config.to_dict(base)
+            from fibrejax.config.presets import PRESETS
+            for key in PRESETS.get(preset or "paper", {}):      # the file's own keys give way
+                section, name = key.split(".")
+                raw[section].pop(name, None)
+            raw["fidelity"]["preset"] = preset
+            cfg = config.from_dict(raw) if preset else base
+            params = params_from_config(cfg)
+            dt = time_step(cfg, params)
+            grid = grid_from_config(cfg, sphere_diameter(cfg))
+            dt_gas, n_sub = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt)
+            T = cfg.deposition.time + len(cfg.protocol.velocities) * cfg.protocol.hold_time
+            N = cfg.fibres.n_fibres * cfg.fibres.spheres_per_fibre
+            steps, gas_steps = T / dt, T / dt_gas
+            rate = rates[("small" if N < 5000 else "large", cfg.fidelity.precision)]
+            wall = steps * N / rate + gas_steps * gas_ms * 1e-3
+            print(f"| {case[4:]} | {preset or '(config as written)'} | "
+                  f"{cfg.fidelity.precision} | {fibre_model(cfg) if cfg.fibres.spheres_per_fibre > 1 else 'spheres'} | {dt:.3g} | {steps:.3g} | "
+                  f"{gas_steps:.3g} | {rate:.3g} | {wall / 3600:.3g} |")
 
 
 def main(argv=None):
@@ -354,9 +390,28 @@ def main(argv=None):
     ap.add_argument("--host-devices", type=int, default=2)
     ap.add_argument("--out", default=os.path.join("runs", "accuracy"))
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--extrapolate", action="store_true",
+                    help="print each preset's steps and wall time for paper cases 10 and 1")
+    ap.add_argument("--rate-float64", type=float, default=3.85e6,
+                    help="DEM sphere-steps/s in float64 (default: bench_dem.py, peer bed, "
+                    "this CPU, benchmarks/README.md)")
+    ap.add_argument("--rate-float32", type=float, default=4.97e6,
+                    help="the same in float32")
+    ap.add_argument("--rate-small", type=float, default=1.66e6,
+                    help="DEM sphere-steps/s of a ~1,000-sphere bed (default: bench_dem.py "
+                    "--scene falling --sizes 1000, float64; used for both precisions, float32 "
+                    "not measured at that size)")
+    ap.add_argument("--gas-ms", type=float, default=2.5,
+                    help="ms per gas step, mapping included (default: bench_coupled.py, "
+                    "1,000 cells)")
     a = ap.parse_args(argv)
     if a.report:
         report(a.out)
+        return
+    if a.extrapolate:
+        extrapolate({("large", "float64"): a.rate_float64, ("large", "float32"): a.rate_float32,
+                     ("small", "float64"): a.rate_small, ("small", "float32"): a.rate_small},
+                    a.gas_ms)
         return
     kinds = [k for k in a.kinds.split(",") if k]
     runs = [r for r in a.runs.split(",") if r]
@@ -367,6 +422,7 @@ def main(argv=None):
     if a.host_devices > 1:
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_"
                                    f"platform_device_count={a.host_devices}")
+    from fibrejax.errors import SimulationError
     os.makedirs(a.out, exist_ok=True)
     path = os.path.join(a.out, COST_FILES[0])
     seeds = list(range(1, a.seeds + 1))
@@ -378,7 +434,12 @@ def main(argv=None):
             if (kind, run) in done_runs(a.out):
                 continue
             t0 = time.perf_counter()
-            rows = run_one(kind, run, seeds, a.out)
+            try:
+                rows = run_one(kind, run, seeds, a.out)
+            except SimulationError as e:                  # the study goes on; said here
+                print(f"{kind} {run}: FAILED after {time.perf_counter() - t0:.0f} s: {e}",
+                      flush=True)
+                continue
             append_rows(path, rows)
             u = [f"{r['U_mf']:.3f}" for r in rows]
             print(f"{kind} {run}: {time.perf_counter() - t0:.0f} s, U_mf {u}, porosity "

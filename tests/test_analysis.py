@@ -398,6 +398,27 @@ def test_umf_from_a_synthetic_curve():
         96.0 / a_lin, rel=1e-12)
 
 
+def test_umf_from_the_weight_intersection_of_a_slugging_sweep():
+    """fibrejax.analysis.fluidization.umf_weight_intersection against the quadratic formula:
+    the packed points are exact Ergun values, so the fit and its root are exact (round-off,
+    1e-9), whatever the noisy, slugging points after the first peak do."""
+    from fibrejax.analysis.fluidization import umf_weight_intersection
+    U = np.arange(0.2, 2.01, 0.2)
+    dp, U_true, a, b = synthetic_sweep(U)
+    k = int(np.argmax(U > U_true))                 # the first point past U_mf: an overshoot
+    dp = dp.copy()
+    dp[k] = 1.1 * 96.0
+    dp[k + 1:] = 96.0 * np.resize([0.8, 1.3, 0.7, 1.2, 0.9, 1.0], U.size - k - 1)
+    assert umf_weight_intersection(U, dp, 96.0) == pytest.approx(U_true, rel=1e-9)
+    # one packed point: the line through the origin, U_mf = W / (dp_0 / U_0)
+    assert umf_weight_intersection(U[:3], np.array([40.0, 120.0, 90.0]), 96.0) == pytest.approx(
+        0.2 * 96.0 / 40.0, rel=1e-12)
+    # no point before the peak, or a branch that never reaches W: NaN
+    assert math.isnan(umf_weight_intersection(U[:3], np.array([120.0, 90.0, 80.0]), 96.0))
+    # a packed branch levelling off at ~12 Pa (a concave fit, b < 0): it never reaches 96
+    assert math.isnan(umf_weight_intersection(U[:4], np.array([10.0, 12.0, 12.2, 5.0]), 96.0))
+
+
 def test_umf_band_bias_and_errors():
     # A branch point inside the rel_tol band is counted as plateau: the documented bound
     # U_true - rel_tol P m / (m + n_p) / slope <= U_mf <= U_true must hold.

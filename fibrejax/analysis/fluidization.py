@@ -101,6 +101,33 @@ def find_umf(U, dp, dp_std):
         "fluctuation (analysis.fluidization.plateau_points; the bed weight is not used)")
 
 
+def umf_weight_intersection(U, dp, weight_per_area: float) -> float:
+    """U_mf (m/s) where an Ergun-shaped least-squares fit a U + b U^2 of the packed branch
+    meets the bed weight per area W/A (Pa): the classic intersection of the packed line
+    with the level a fluidized bed must carry. The packed branch is every point before the
+    first peak (the first point followed by a lower one); one point gives the line a U.
+
+    Unlike :func:`find_umf` it presumes the fluidized level (W/A) instead of measuring it,
+    so it is defined for short or slugging sweeps whose plateau has too few points; NaN
+    when no point precedes the peak or the fit never reaches W/A.
+    """
+    U, dp = np.asarray(U, float), np.asarray(dp, float)
+    falls = np.nonzero(np.diff(dp) < 0)[0]
+    k = int(falls[0]) if len(falls) else len(dp) - 1
+    u, p = U[:k], dp[:k]
+    if len(u) == 0:
+        return math.nan
+    if len(u) == 1:
+        a, b = p[0] / u[0], 0.0
+    else:
+        a, b = np.linalg.lstsq(np.stack([u, u * u], axis=1), p, rcond=None)[0]
+    if b == 0.0:
+        return float(weight_per_area / a) if a > 0 else math.nan
+    disc = a * a + 4.0 * b * weight_per_area
+    root = (-a + math.sqrt(disc)) / (2.0 * b) if disc >= 0 else math.nan
+    return float(root) if root > 0 else math.nan
+
+
 def momentum_budget_columns(summary: dict, *, area: float, weight_per_area: float) -> dict:
     """Per-U closure of the vertical momentum budget of the gas and the bed (dict of [n_U]).
 

@@ -5,15 +5,22 @@ step fraction, the gas cell size, the mapping kernel, the tangential model). It 
 those the config file does not set itself: a key written in the file always wins, so
 ``preset = "fast"`` with ``precision = "float64"`` is the fast preset in float64.
 
-The values are the ones benchmarks/accuracy_study.py measured inside the seed-to-seed
-noise floor of its reference (docs/accuracy.md, "The trade table"), never guesses:
+The values are what benchmarks/accuracy_study.py measured (docs/accuracy.md, "The trade
+table"), never guesses:
 
-- ``paper``: the seed paper's settings (float64, the material moduli, bonded fibres,
-  0.4 of the critical step, cells of 2 sphere diameters, CIC, Thornton-Yin).
-- ``balanced``: what the study found to change no result beyond the noise floor at a
-  step the paper's settings allow.
-- ``fast``: adds the modulus caps (the largest step), where the study measured the
-  change (documented per result): the setting for exploratory sweeps.
+- ``paper``: the seed paper's settings: float64, the material moduli, bonded fibres, 0.4 of
+  the critical step, cells of 2 sphere diameters, CIC, Thornton-Yin.
+- ``balanced``: the contact modulus capped at 4.4e6 Pa (a step sqrt(1000) = 32x larger than
+  at the paper's 4.4e9) and fibres with E_b >= 4.4e6 Pa as rigid bodies (no eq 3.1 limit).
+  Spheres at 4.4e6 against 4.4e9: every result within the seed-to-seed noise floor
+  (|z| <= 0.7), 9.5x faster; AR 6 rigid against bonded fibres at 4.4e6: within it
+  (|z| <= 1.2), 2.3x faster; the deposited porosity of AR 6 fibres is the same from 4.4e9 to
+  4.4e6 Pa (docs/configs.md). float64: float32 failed in a fluidized bed of bonded AR 6
+  fibres (docs/accuracy.md). Flexible fibres (E_b < 4.4e6) keep their bonds.
+- ``fast``: the contact modulus capped at 4.4e5 Pa, stiff fibres rigid, 0.5 of the critical
+  step. Spheres: U_mf 3.3 % and the porosity 2.2 % below the paper modulus' (|z| 3-4,
+  outside the noise floor: said so), 16x faster; for exploratory sweeps, not for numbers
+  to publish.
 """
 from __future__ import annotations
 
@@ -30,9 +37,9 @@ PAPER = {
 
 PRESETS: dict[str, dict] = {
     "paper": PAPER,
-    "balanced": {**PAPER, "fidelity.precision": "float32"},
-    "fast": {**PAPER, "fidelity.precision": "float32",
-             "fidelity.contact_modulus_cap": 4.4e6, "fidelity.bond_modulus_cap": 4.4e6},
+    "balanced": {**PAPER, "fidelity.contact_modulus_cap": 4.4e6, "fidelity.rigid_above": 4.4e6},
+    "fast": {**PAPER, "fidelity.contact_modulus_cap": 4.4e5, "fidelity.rigid_above": 4.4e6,
+             "dem.dt_fraction": 0.5},
 }
 
 

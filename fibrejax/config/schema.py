@@ -230,6 +230,12 @@ class ProtocolSection(Section):
                         "starts again from the deposited bed (independent)")
 
 
+def _modulus_cap(modulus: str, limit: str):
+    return setting(0.0, unit="Pa", lo=0.0, doc=f"the simulation uses min(material.{modulus}, "
+                   f"this): a softer modulus buys a step ~ {modulus}^(-1/2) where {limit} "
+                   f"set it; 0 = the material's {modulus}")
+
+
 @dataclasses.dataclass(frozen=True)
 class FidelitySection(Section):
     NAME: ClassVar[str] = "fidelity"
@@ -244,14 +250,9 @@ class FidelitySection(Section):
         "(fibrejax/dem/integrate.py), so that contact overlaps and drifts far below the "
         "float32 spacing of the coordinate (7.5e-9 m at 0.12 m) are resolved as in float64; "
         "ignored in float64 and for rigid fibres; false = plain float32 positions")
-    contact_modulus_cap: float = setting(
-        0.0, unit="Pa", lo=0.0, doc="the simulation uses min(material.E_c, this): a softer "
-        "contact buys a step ~ E^(-1/2) where the contacts set it (spheres, rigid and "
-        "flexible fibres); 0 = the material's E_c")
-    bond_modulus_cap: float = setting(
-        0.0, unit="Pa", lo=0.0, doc="the simulation uses min(material.E_b, this): a softer "
-        "bond buys a step ~ E_b^(-1/2) where eq 3.1 sets it (stiff bonded fibres); "
-        "0 = the material's E_b")
+    contact_modulus_cap: float = _modulus_cap("E_c", "the contacts (spheres, rigid and "
+                                              "flexible fibres)")
+    bond_modulus_cap: float = _modulus_cap("E_b", "eq 3.1 (stiff bonded fibres)")
     rigid_above: float = setting(
         0.0, unit="Pa", lo=0.0, doc="bonded fibres whose E_b (after bond_modulus_cap) is at "
         "least this run as rigid bodies (fibres.model = \"rigid\": no eq 3.1 step limit); "
