@@ -13,8 +13,8 @@ table"), never guesses:
 - ``balanced``: the contact modulus capped at 4.4e6 Pa (a step sqrt(1000) = 32x larger than
   at the paper's 4.4e9) and fibres with E_b >= 4.4e6 Pa as rigid bodies (no eq 3.1 limit).
   Spheres at 4.4e6 against 4.4e9: every result within the seed-to-seed noise floor
-  (|z| <= 0.7), 9.5x faster; AR 6 rigid against bonded fibres at 4.4e6: within it
-  (|z| <= 1.2), 2.3x faster; the deposited porosity of AR 6 fibres is the same from 4.4e9 to
+  (|z| <= 0.7), 9.5x faster; rigid against bonded fibres at 4.4e6: within it
+  (AR 6 |z| <= 1.2, 2.3x faster; AR 3 |z| <= 1.1, 1.7x); the deposited porosity of AR 6 fibres is the same from 4.4e9 to
   4.4e6 Pa (docs/configs.md). float64: float32 failed in a fluidized bed of bonded AR 6
   fibres (docs/accuracy.md). Flexible fibres (E_b < 4.4e6) keep their bonds.
 - ``fast``: the contact modulus capped at 4.4e5 Pa, stiff fibres rigid, 0.5 of the critical
