@@ -350,6 +350,7 @@ def extrapolate(rates: dict, gas_ms: float) -> None:
     (sphere-steps/s per bed size class, "small" < 5,000 spheres, and precision, from
     bench_dem.py) plus ``gas_ms`` per gas step."""
     from fibrejax import config
+    from fibrejax.config.presets import PRESETS
     from fibrejax.scene.build import fibre_model, params_from_config, time_step
     from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
                                          grid_from_config)
@@ -362,7 +363,6 @@ def extrapolate(rates: dict, gas_ms: float) -> None:
         base = config.load(path)
         for preset in ("", "paper", "balanced", "fast"):
             raw = config.to_dict(base)
-            from fibrejax.config.presets import PRESETS
             for key in PRESETS.get(preset or "paper", {}):      # the file's own keys give way
                 section, name = key.split(".")
                 raw[section].pop(name, None)

@@ -18,9 +18,11 @@ table"), never guesses:
   4.4e6 Pa (docs/configs.md). float64: float32 failed in a fluidized bed of bonded AR 6
   fibres (docs/accuracy.md). Flexible fibres (E_b < 4.4e6) keep their bonds.
 - ``fast``: the contact modulus capped at 4.4e5 Pa, stiff fibres rigid, 0.5 of the critical
-  step. Spheres: U_mf 3.3 % and the porosity 2.2 % below the paper modulus' (|z| 3-4,
-  outside the noise floor: said so), 16x faster; for exploratory sweeps, not for numbers
-  to publish.
+  step. Spheres at the 4.4e5 cap: U_mf 3.3 % and the porosity 2.2 % below the paper
+  modulus' (|z| 3-4, outside the noise floor: said so), 16x faster; AR 6 rigid at 4.4e5
+  against bonded at 4.4e6: within the floor; the 0.5 step alone: within it for AR 6, one
+  spheres result +1.7 %. Each part was measured alone, not the combination. For
+  exploratory sweeps, not for numbers to publish.
 """
 from __future__ import annotations
 
@@ -47,7 +49,8 @@ def apply_preset(raw: dict) -> dict:
     """``raw`` (a nested dict of sections) with the keys of its ``fidelity.preset`` that it
     does not set itself filled in; unchanged without a preset. The preset's name was
     checked by the schema's choices first (an unknown name is refused there)."""
-    name = raw.get("fidelity", {}).get("preset", "") if isinstance(raw.get("fidelity"), dict) else ""
+    fidelity = raw.get("fidelity")
+    name = fidelity.get("preset", "") if isinstance(fidelity, dict) else ""
     if not name or name not in PRESETS:
         return raw
     out = {s: dict(t) if isinstance(t, dict) else t for s, t in raw.items()}
