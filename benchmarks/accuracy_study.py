@@ -76,10 +76,12 @@ KNOBS = {
     "tsc": {"gas.kernel": "tsc"},
     "mindlin": {"dem.tangential": "mindlin-coulomb"},
     "rigid": {"fibres.model": "rigid"},
+    "damp": {"gas.advection_damping": 1.0},
 }
 # the modulus runs: E4.4e5 ... E4.4e9 (E_c, and E_b of the stiff kinds)
 RUNS = {f"E{E:.1e}".replace("e+0", "e"): {"E": E} for E in (SOFT_E, 4.4e6, 4.4e7, PAPER_E)}
 RUNS.update({f"{k}@5": {"E": SOFT_E, **v} for k, v in KNOBS.items()})
+RUNS["float32-damp@5"] = {"E": SOFT_E, **KNOBS["float32"], **KNOBS["damp"]}
 RUNS["rigid@6"] = {"E": 4.4e6, **KNOBS["rigid"]}
 RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set

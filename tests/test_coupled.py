@@ -640,3 +640,28 @@ def test_coupled_packed_bed_below_u_mf_stays_packed(shallow_bed):
         gas_side = float(jnp.sum(vols[a] * (ex.beta_face[a] * (out.gas.velocity[a] - ex.vs_face[a])
                                             + (1 - ex.eps_f[a]) * (tau_f[a] - gp_f[a]))))
         assert float(F[:, a].sum()) == pytest.approx(gas_side, abs=2e-12 * scale)
+
+
+def test_a_non_finite_gas_field_stops_with_the_setting_to_change():
+    """The host check of a coupled chunk: a non-finite gas field alone names the gas and
+    gas.advection_damping (with damping already on: gas.cfl); with a non-finite sphere too
+    the sphere message comes first and the gas is named after it (either can poison the
+    other through the drag within one chunk)."""
+    from fibrejax.errors import SimulationError
+    system, params, dstate, grid = _small_bed_scene()
+    gp, dfp = GasParams.create(U_in=0.2), DiFeliceParams.create()
+    for kappa, hint in ((0.0, "gas.advection_damping = 1"), (1.0, "reduce gas.cfl")):
+        csys = make_coupled_system(system, grid, advection_damping=kappa)
+        program = CoupledProgram.create(csys, params, gp, dfp, 1e-3)
+        state = init_coupled(dstate, csys, params, gp)
+        program.check(state, 0)                              # a sane state passes
+        bad_gas = state.replace(gas=state.gas.replace(v=state.gas.v.at[0, 3, 0].set(jnp.nan)))
+        with pytest.raises(SimulationError, match="non-finite gas field v") as e:
+            program.check(bad_gas, 7)
+        assert hint in str(e.value)
+        sph = bad_gas.dem.spheres
+        both = bad_gas.replace(dem=bad_gas.dem.replace(
+            spheres=sph.replace(x=sph.x.at[0, 0, 1].set(jnp.nan))))
+        with pytest.raises(SimulationError, match="non-finite sphere state") as e:
+            program.check(both, 7)
+        assert "gas field v is non-finite too" in str(e.value) and hint in str(e.value)

@@ -383,19 +383,25 @@ def test_time_step_is_inside_rk3_stability_region():
     T = np.stack(np.meshgrid(theta, theta, theta, indexing="ij"))
     amp = lambda z: np.abs(1 + z + z ** 2 / 2 + z ** 3 / 6)  # any 3-stage 3rd-order RK
 
-    def worst(grid, params, u_max, cfl, vn, scale=1.0):
+    def worst(grid, params, u_max, cfl, vn, scale=1.0, kappa=0.0):
         dx = np.array(grid.spacing)
         dirs = [np.array(d, float) / np.linalg.norm(d)
                 for d in ([1, 0, 0], [0, 1, 0], [1, 1, 0], [1, 1, 1], 1 / dx)]
         dt = scale * float(gas_time_step(grid, params, u_max, cfl=cfl, viscous_number=vn))
         nu = float(params.nu_g)
         diff = -nu * sum(4 / dx[i] ** 2 * np.sin(T[i] / 2) ** 2 for i in range(3))
-        return max(amp(dt * (diff + 1j * sum(u_max * d[i] / dx[i] * np.sin(T[i]) for i in range(3))))
+        # gas.advection_damping: kappa |a_i| (2 - 2 cos theta_i)^2 / (12 dx_i) per direction
+        damp = lambda d: -kappa * sum(u_max * abs(d[i]) / (12 * dx[i])
+                                      * (2 - 2 * np.cos(T[i])) ** 2 for i in range(3))
+        return max(amp(dt * (diff + damp(d)
+                             + 1j * sum(u_max * d[i] / dx[i] * np.sin(T[i]) for i in range(3))))
                    .max() for d in dirs)
 
     for grid in (Grid((10, 20, 5), (0.02, 0.05, 0.012)), Grid((8, 8, 8), (0.02, 0.02, 0.02))):
         for mu in (1e-9, 1.8e-5, 1e-3, 1e-1):             # advection- to diffusion-dominated
-            assert worst(grid, GasParams.create(mu_g=mu), 2.0, 1.0, 0.6) <= 1 + 1e-12
+            for kappa in (0.0, 0.5, 1.0):                 # with the advection damping too
+                assert worst(grid, GasParams.create(mu_g=mu), 2.0, 1.0, 0.6,
+                             kappa=kappa) <= 1 + 1e-12
     # the limits are not loose: on cubic cells, pure advection with 15% more dt is unstable
     cubic = Grid((8, 8, 8), (0.02, 0.02, 0.02))
     assert worst(cubic, GasParams.create(mu_g=1e-12), 2.0, 1.0, 0.6, scale=1.15) > 1 + 1e-6

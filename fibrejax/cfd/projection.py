@@ -153,44 +153,94 @@ def _lap_periodic(f, axis, d):
     return (jnp.roll(f, -1, axis=axis) - 2.0 * f + jnp.roll(f, 1, axis=axis)) / d ** 2
 
 
-def advection_term(vel, grid: Grid, bc: GasBC):
+def _d4_periodic(f, axis):
+    """Fourth difference f[i+2] - 4 f[i+1] + 6 f[i] - 4 f[i-1] + f[i-2] along a periodic axis."""
+    r = lambda k: jnp.roll(f, k, axis=axis)
+    return r(-2) - 4.0 * r(-1) + 6.0 * f - 4.0 * r(1) + r(2)
+
+
+def _d4_rows(f):
+    """The fourth difference along y (axis 1) where its five-point stencil lies inside the
+    array; zero in the two rows at each end (next to the inlet and the outlet), and
+    everywhere in an array of fewer than five rows."""
+    if f.shape[1] < 5:
+        return jnp.zeros_like(f)
+    inner = f[:, 4:] - 4.0 * f[:, 3:-1] + 6.0 * f[:, 2:-2] - 4.0 * f[:, 1:-3] + f[:, :-4]
+    edge = jnp.zeros_like(f[:, :2])
+    return jnp.concatenate([edge, inner, edge], axis=1)
+
+
+def advecting_velocities(vel, grid: Grid, bc: GasBC):
+    """The velocity that carries each face family: for the x-faces (u, v at u, w at u), the
+    y-faces (u at v, v, w at v) and the z-faces (u at w, v at w, w) (m/s). Components not
+    stored on a face are four-point averages; the y-face entries are faces 0..ny, with
+    face 0 (the prescribed inlet) 0 in the averaged components."""
+    u, v, w = vel
+    ny = grid.shape[1]
+    up, wp = pad_tangential(u, bc), pad_tangential(w, bc)
+    sv = v + jnp.roll(v, 1, axis=0)
+    v_at_u = 0.25 * (sv[:, :-1] + sv[:, 1:])
+    sw = w + jnp.roll(w, 1, axis=0)
+    w_at_u = 0.25 * (sw + jnp.roll(sw, -1, axis=2))
+    su = u + jnp.roll(u, 1, axis=2)
+    u_at_w = 0.25 * (su + jnp.roll(su, -1, axis=0))
+    sv = v + jnp.roll(v, 1, axis=2)
+    v_at_w = 0.25 * (sv[:, :-1] + sv[:, 1:])
+    su = up + jnp.roll(up, -1, axis=0)
+    sw = wp + jnp.roll(wp, -1, axis=2)
+    at_v = lambda s: jnp.concatenate(
+        [jnp.zeros_like(v[:, :1]), 0.25 * (s[:, 1:ny + 1] + s[:, 2:ny + 2])], axis=1)
+    return (u, v_at_u, w_at_u), (at_v(su), v, at_v(sw)), (u_at_w, v_at_w, w)
+
+
+def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0):
     """u.grad u on the faces (m/s^2), advective form, second-order central.
 
-    The velocity components not stored on a face are four-point averages.
-    y-faces: values on faces 1..ny (the inlet entry is 0; a wall lid entry is
-    unused). Ghost rows from :mod:`fibrejax.cfd.boundary`.
+    The velocity components not stored on a face are four-point averages
+    (:func:`advecting_velocities`). y-faces: values on faces 1..ny (the inlet entry is
+    0; a wall lid entry is unused). Ghost rows from :mod:`fibrejax.cfd.boundary`.
+
+    ``damping`` (static, kappa in [0, 1]) adds the fourth-difference dissipation of a
+    third-order upwind scheme (Kawamura & Kuwahara 1984 use 3 x this), per direction j
+
+        kappa |a_j| dx_j^3 / 12  d^4 phi / dx_j^4  ~  kappa |a_j| delta_j^4 phi / (12 dx_j),
+
+    a the advecting velocity of the face: with kappa = 1, central plus this term is the
+    third-order upwind-biased derivative less its fourth-order central part. It removes
+    energy at the grid scale only (a mode of wavelength 2 dx loses kappa 4|a|/(3 dx) per
+    second, one of 10 dx 0.1 % of that), so resolved flow keeps the central scheme's
+    accuracy, while under-resolved shear layers (cell Reynolds numbers ~ 1e3 in a
+    freeboard) cannot pile energy up at the grid scale until the step is unstable
+    (docs/gas.md). In y it acts where its five-point stencil lies inside the domain.
+    kappa <= 1 leaves the RK3 step stable up to cfl = 1 (gas_time_step).
     """
     u, v, w = vel
     dx, dy, dz = grid.spacing
     ny = grid.shape[1]
     up, wp, vp = pad_tangential(u, bc), pad_tangential(w, bc), pad_normal(v, bc)
+    (_, v_at_u, w_at_u), (u_at_v, _, w_at_v), (u_at_w, v_at_w, _) = advecting_velocities(
+        vel, grid, bc)
 
-    # x-faces
-    sv = v + jnp.roll(v, 1, axis=0)
-    v_at_u = 0.25 * (sv[:, :-1] + sv[:, 1:])
-    sw = w + jnp.roll(w, 1, axis=0)
-    w_at_u = 0.25 * (sw + jnp.roll(sw, -1, axis=2))
     adv_u = (u * _c(u, 0) / (2 * dx) + v_at_u * (up[:, 2:] - up[:, :-2]) / (2 * dy)
              + w_at_u * _c(u, 2) / (2 * dz))
-
-    # z-faces
-    su = u + jnp.roll(u, 1, axis=2)
-    u_at_w = 0.25 * (su + jnp.roll(su, -1, axis=0))
-    sv = v + jnp.roll(v, 1, axis=2)
-    v_at_w = 0.25 * (sv[:, :-1] + sv[:, 1:])
     adv_w = (u_at_w * _c(w, 0) / (2 * dx) + v_at_w * (wp[:, 2:] - wp[:, :-2]) / (2 * dy)
              + w * _c(w, 2) / (2 * dz))
-
-    # y-faces 1..ny
-    su = up + jnp.roll(up, -1, axis=0)
-    u_at_v = 0.25 * (su[:, 1:ny + 1] + su[:, 2:ny + 2])
-    sw = wp + jnp.roll(wp, -1, axis=2)
-    w_at_v = 0.25 * (sw[:, 1:ny + 1] + sw[:, 2:ny + 2])
     vi = v[:, 1:]
-    adv_vi = (u_at_v * _c(vi, 0) / (2 * dx) + vi * (vp[:, 2:ny + 2] - vp[:, 0:ny]) / (2 * dy)
-              + w_at_v * _c(vi, 2) / (2 * dz))
+    adv_vi = (u_at_v[:, 1:] * _c(vi, 0) / (2 * dx) + vi * (vp[:, 2:ny + 2] - vp[:, 0:ny]) / (2 * dy)
+              + w_at_v[:, 1:] * _c(vi, 2) / (2 * dz))
     adv_v = jnp.concatenate([jnp.zeros_like(v[:, :1]), adv_vi], axis=1)
-    return adv_u, adv_v, adv_w
+    if not damping:
+        return adv_u, adv_v, adv_w
+
+    def dissipation(f, a):
+        ax, ay, az = a
+        return damping / 12.0 * (jnp.abs(ax) * _d4_periodic(f, 0) / dx
+                                 + jnp.abs(ay) * _d4_rows(f) / dy
+                                 + jnp.abs(az) * _d4_periodic(f, 2) / dz)
+
+    carriers = advecting_velocities(vel, grid, bc)
+    return (adv_u + dissipation(u, carriers[0]), adv_v + dissipation(v, carriers[1]),
+            adv_w + dissipation(w, carriers[2]))
 
 
 def _viscous_interior(vel, grid: Grid, mu, bc: GasBC):
@@ -245,9 +295,11 @@ def pressure_gradient(p, grid: Grid, params: GasParams | None = None, bc: GasBC 
     return gx, gy, gz
 
 
-def explicit_acceleration(vel, grid: Grid, params: GasParams, bc: GasBC):
-    """N = -u.grad u + div(tau)/rho_g on the faces (m/s^2): the explicit part of (M)."""
-    adv = advection_term(vel, grid, bc)
+def explicit_acceleration(vel, grid: Grid, params: GasParams, bc: GasBC,
+                          advection_damping: float = 0.0):
+    """N = -u.grad u + div(tau)/rho_g on the faces (m/s^2): the explicit part of (M)
+    (``advection_damping``: :func:`advection_term`'s kappa)."""
+    adv = advection_term(vel, grid, bc, advection_damping)
     tx, ty_i, tz = _viscous_interior(vel, grid, params.mu_g, bc)
     ty = jnp.concatenate([jnp.zeros_like(ty_i[:, :1]), ty_i], axis=1)
     rho = params.rho_g
@@ -262,7 +314,8 @@ def _zeros_if_none(x, grid):
 
 def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new, eps_face,
              beta_face, vs_face, f_face, dt, *, bc: GasBC | None = None, tol=None,
-             maxiter: int = 200, preconditioner: str = "levels", tridiagonal: str = "auto"):
+             maxiter: int = 200, preconditioner: str = "levels", tridiagonal: str = "auto",
+             advection_damping: float = 0.0):
     """Advance the gas by dt (s): eqs 2.14-2.15 in the form (M), (C) of the module docstring.
 
     Args:
@@ -275,6 +328,8 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
       f_face: face tuple of extra explicit force per unit volume on the gas (N/m^3); None = 0.
       dt: time step (s), traced; stay under :func:`gas_time_step`.
       bc: boundary conditions (default: GasBC.from_params(params), the seed paper's).
+      advection_damping: static kappa in [0, 1] of the grid-scale dissipation added to
+        the central advection (:func:`advection_term`); 0 = central alone.
       tol, maxiter, preconditioner, tridiagonal: pressure solver options
         (fibrejax.cfd.poisson.solve_pressure);
         tol is the relative residual ||D(eps u) + deps/dt||_2 / ||rhs||_2 per stage.
@@ -307,7 +362,7 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
         # stage (and of its pressure solve) in the compiled program
         vel, p, n_prev = carry
         gamma, zeta = coef[0], coef[1]
-        n_now = explicit_acceleration(vel, grid, params, bc)
+        n_now = explicit_acceleration(vel, grid, params, bc, advection_damping)
         h = (gamma + zeta) * dt
         u_hat, coeff, corr = [], [], []
         for c in range(3):

@@ -162,7 +162,7 @@ def gas_exchange(gas: GasState, eps_c_old, geom: BedGeometry, sphere_velocity, r
                         drag_params)
     gas_new, info = gas_step(gas, grid, gas_params, eps_c_old, geom.eps_c, geom.eps_f,
                              out.beta_face, out.vs_face, None, dt_gas, bc=bc, tol=csys.gas_tol,
-                             maxiter=csys.maxiter)
+                             maxiter=csys.maxiter, advection_damping=csys.advection_damping)
     force, drag = gas_force_with_coefficient(gas_new, geom.weights, out.eps, out.coefficient,
                                              sphere_velocity, radius, gas_params, grid, bc)
     ex = Exchange(eps_f=geom.eps_f, beta_face=out.beta_face, vs_face=out.vs_face, force=force,

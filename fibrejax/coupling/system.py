@@ -48,6 +48,8 @@ class CoupledSystem:
         :data:`fibrejax.cfd.outlets.OUTLETS` ("pressure" or "wall").
       porosity: (volume_scale, scale, offset) of the mapped porosity
         (:class:`fibrejax.coupling.mapping.PorosityKnobs`); (1, 1, 0) = none.
+      advection_damping: kappa in [0, 1] of the gas's grid-scale advection dissipation
+        (:func:`fibrejax.cfd.projection.advection_term`); 0 = central differences alone.
     """
 
     dem: dem.DEMSystem = static()
@@ -62,6 +64,7 @@ class CoupledSystem:
     inlet_tangential: str = static(default="no-slip")
     outlet: str = static(default="pressure")
     porosity: tuple = static(default=NO_KNOBS)
+    advection_damping: float = static(default=0.0)
 
     @property
     def dry(self) -> bool:
@@ -107,7 +110,8 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
                         kernel: str = "cic", n_sub: int = 1, frozen_bed: bool = False,
                         eps_min: float = EPS_MIN, gas_tol: float | None = None,
                         maxiter: int = 200, inlet_tangential: str = "no-slip",
-                        outlet: str = "pressure", porosity=NO_KNOBS) -> CoupledSystem:
+                        outlet: str = "pressure", porosity=NO_KNOBS,
+                        advection_damping: float = 0.0) -> CoupledSystem:
     """Check and bundle the static pieces of a coupled scene.
 
     The gas grid must span the DEM domain exactly (same Lx, Ly, Lz), because
@@ -127,6 +131,9 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
         raise ValueError(f"maxiter must be an integer >= 1, got {maxiter!r}")
     if gas_tol is not None and not (isinstance(gas_tol, (int, float)) and 0.0 < gas_tol < 1.0):
         raise ValueError(f"gas_tol must be None or in (0, 1), got {gas_tol!r}")
+    if (isinstance(advection_damping, bool) or not isinstance(advection_damping, (int, float))
+            or not 0.0 <= advection_damping <= 1.0):
+        raise ValueError(f"advection_damping must be a number in [0, 1], got {advection_damping!r}")
     porosity = tuple(float(v) for v in porosity)
     if len(porosity) != 3 or not (porosity[0] > 0 and porosity[1] > 0
                                   and all(np.isfinite(porosity))):
@@ -143,7 +150,8 @@ def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str 
     return CoupledSystem(dem=dem_system, grid=grid, drag=drag, kernel=kernel, n_sub=int(n_sub),
                          frozen_bed=bool(frozen_bed), eps_min=float(eps_min),
                          gas_tol=None if gas_tol is None else float(gas_tol), maxiter=maxiter,
-                         inlet_tangential=inlet_tangential, outlet=outlet, porosity=porosity)
+                         inlet_tangential=inlet_tangential, outlet=outlet, porosity=porosity,
+                         advection_damping=float(advection_damping))
 
 
 __all__ = ["CoupledSystem", "CoupledState", "make_coupled_system", "NO_KNOBS"]

@@ -79,7 +79,8 @@ class FluidizationSetup:
         self.csys = make_coupled_system(self.scene.system, self.grid, drag=cfg.drag.law,
                                         kernel=cfg.gas.kernel, n_sub=self.n_sub,
                                         frozen_bed=cfg.gas.frozen_bed,
-                                        porosity=porosity_from_config(cfg))
+                                        porosity=porosity_from_config(cfg),
+                                        advection_damping=cfg.gas.advection_damping)
         self.steps_per_chunk = max(1, int(round(cfg.output.series_interval / self.dt_gas)))
         chunk_time = self.steps_per_chunk * self.dt_gas
         self.chunks_per_hold = max(2, int(math.ceil(cfg.protocol.hold_time / chunk_time)))

@@ -165,15 +165,24 @@ class CoupledProgram:
         return ok
 
     def check(self, state: CoupledState, step_index: int) -> None:
+        bad = [] if state.gas is None else [
+            n for n in ("u", "v", "w", "p") if not np.isfinite(np.asarray(getattr(state.gas, n))).all()]
+        hint = ("set gas.advection_damping = 1 (grid-scale dissipation for the freeboard's "
+                "under-resolved shear layers, docs/gas.md), or reduce gas.cfl"
+                if not self.csys.advection_damping else "reduce gas.cfl (or gas.dt)")
         if not self.csys.frozen_bed:
-            dem.check_finite(state.dem, step_index)
-        if state.gas is not None:
-            bad = [n for n in ("u", "v", "w", "p")
-                   if not np.isfinite(np.asarray(getattr(state.gas, n))).all()]
-            if bad:
-                raise SimulationError(
-                    f"non-finite gas field {'/'.join(bad)} by gas step {step_index} "
-                    f"(t = {float(state.time):.4g} s): reduce gas.cfl (or gas.dt)")
+            try:
+                dem.check_finite(state.dem, step_index)
+            except SimulationError as e:
+                if not bad:
+                    raise
+                # within a chunk either can poison the other through the drag
+                raise SimulationError(f"{e}; the gas field {'/'.join(bad)} is non-finite too: "
+                                      f"if the gas went first, {hint}") from None
+        if bad:
+            raise SimulationError(
+                f"non-finite gas field {'/'.join(bad)} by gas step {step_index} "
+                f"(t = {float(state.time):.4g} s): the gas flow went unstable; {hint}")
         if math.isfinite(self.max_kinetic_energy) and not self.csys.frozen_bed:
             e = dem.energies(state.dem, self.csys.dem, self.dem_params)
             ke = float(e["kinetic_translational"] + e["kinetic_rotational"])
