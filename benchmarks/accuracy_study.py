@@ -67,7 +67,7 @@ SOFT_E = 4.4e5
 # E_c (and E_b of the stiff kinds, "E" below) as a value; the fall is at min(E, 4.4e6).
 PAPER = {"fidelity.precision": "float64", "dem.tangential": "thornton-yin",
          "dem.dt_fraction": 0.4, "grid.cell_size": 2.0, "gas.kernel": "cic",
-         "fibres.model": "bonded"}
+         "fibres.model": "bonded", "gas.advection_damping": 0.0}
 KNOBS = {
     "float32": {"fidelity.precision": "float32"},
     "dt0.5": {"dem.dt_fraction": 0.5},
@@ -86,16 +86,31 @@ RUNS["rigid@6"] = {"E": 4.4e6, **KNOBS["rigid"]}
 RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
+# the same comparisons again with the gas's freeboard damping on both sides (``+damp``;
+# ``damp@5`` is E4.4e5 with it): the damping tightens the AR 6 noise floor
+for _base in ("E4.4e6", "rigid@6", "rigid@5", "mindlin@5", "dt0.5@5"):
+    RUNS[_base + "+damp"] = {**RUNS[_base], **KNOBS["damp"]}
 BASE5 = "E4.4e5"
-# runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones
-ALSO_AGAINST_STIFF = ("rigid@5",)
+# runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones,
+# and the soft modulus against the stiff one with the freeboard damping on both sides
+EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
+               ("damp@5", "E4.4e6+damp"))
+
+
+def damped(run: str) -> str:
+    """The name of ``run`` with the freeboard damping on (``damp@5`` for E4.4e5)."""
+    return "damp@5" if run == BASE5 else run + "+damp"
 
 
 def reference_of(run: str, present: set) -> str | None:
     """The run ``run`` is compared with: a knob at 4.4e5 Pa with E4.4e5 (the same modulus,
     every other knob at the paper's setting); a modulus (and rigid@6/9) with the stiffest
     bonded paper-setting run of the kind that is present (the paper's 4.4e9 where it was
-    affordable)."""
+    affordable). A ``+damp`` run is compared with the damped version of its base's reference."""
+    if run.endswith("+damp"):
+        undamped = {r for r in RUNS if damped(r) in present}
+        ref = reference_of(run[:-len("+damp")], undamped)
+        return damped(ref) if ref else None
     if run.endswith("@5"):
         return BASE5
     if run == "rigid@6":
@@ -298,7 +313,7 @@ def report(out: str) -> None:
         print("|---|---|---|---|" + "---|" * (len(METRICS) + 1))
         pairs = [(r, reference_of(r, set(runs))) for r in runs]
         # the presets' combinations measured against the stiff reference as well
-        pairs += [(r, "E4.4e6") for r in ALSO_AGAINST_STIFF if r in runs and "E4.4e6" in runs]
+        pairs += [(r, ref) for r, ref in EXTRA_PAIRS if r in runs and ref in runs]
         for r, ref in pairs:
             if ref is None or (kind, ref) not in data:
                 continue

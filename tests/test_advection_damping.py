@@ -130,3 +130,26 @@ def test_damping_outside_zero_one_is_refused():
     assert from_dict({"gas": {"advection_damping": 1.0}}).gas.advection_damping == 1.0
     with pytest.raises(ValueError, match="advection_damping"):
         make_coupled_system(None, None, advection_damping=-0.1)
+
+
+def test_damping_acts_only_where_the_gas_is_dilute():
+    """The weight is 0 for face porosities <= 0.9 and 1 at eps = 1 (linear between): a gas
+    step through a uniform bed of eps 0.6 with kappa = 1 is bit-for-bit the central one,
+    while in empty gas (eps = 1) the same random field is damped."""
+    from fibrejax.cfd.projection import damping_weight
+    weights = damping_weight((jnp.asarray([0.5, 0.9, 0.95, 1.0]),))[0]
+    np.testing.assert_allclose(np.asarray(weights), [0.0, 0.0, 0.5, 1.0], atol=1e-12)
+    grid = Grid((8, 10, 6), (0.035, 0.044, 0.026))
+    params = GasParams.create(U_in=0.5)
+    rng = np.random.default_rng(1)
+    vel = [jnp.asarray(2.0 * rng.standard_normal(s)) for s in grid.face_shapes]
+    gas = GasState(u=vel[0], v=vel[1], w=vel[2], p=jnp.zeros(grid.shape))
+    dt = float(gas_time_step(grid, params, 6.0, cfl=0.5))
+    for eps, same in ((0.6, True), (1.0, False)):
+        eps_c, eps_f = jnp.full(grid.shape, eps), grid.full_faces(eps)
+        beta = grid.full_faces(0.0)
+        step = lambda kappa: gas_step(gas, grid, params, eps_c, eps_c, eps_f, beta, None, None,
+                                      dt, advection_damping=kappa)[0]
+        a, b = step(0.0), step(1.0)
+        diff = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(a.velocity, b.velocity))
+        assert (diff == 0.0) if same else (diff > 1e-3)

@@ -46,6 +46,9 @@ RK3_GAMMA = (8.0 / 15.0, 5.0 / 12.0, 3.0 / 4.0)
 RK3_ZETA = (0.0, -17.0 / 60.0, -5.0 / 12.0)
 
 MAX_CFL = 1.0
+# the advection damping acts where the gas is dilute: its weight rises from 0 at this face
+# porosity to 1 at eps = 1 (damping_weight)
+DAMPING_EPS_START = 0.9
 MAX_VISCOUS_NUMBER = 0.6
 
 
@@ -170,6 +173,15 @@ def _d4_rows(f):
     return jnp.concatenate([edge, inner, edge], axis=1)
 
 
+def damping_weight(eps_face, eps_start: float = DAMPING_EPS_START):
+    """Where the advection damping acts: w_f = clip((eps_f - eps_start) / (1 - eps_start), 0, 1)
+    per face, 0 inside a bed (eps <= 0.9), 1 in the freeboard (eps = 1). Inside a bed the
+    implicit drag already damps grid-scale gas modes, and damping them there too changes
+    a bubbling bed (docs/gas.md: the plateau of a bed of spheres -4 %, H/H_mf +8 %); above
+    it nothing else does."""
+    return tuple(jnp.clip((e - eps_start) / (1.0 - eps_start), 0.0, 1.0) for e in eps_face)
+
+
 def advecting_velocities(vel, grid: Grid, bc: GasBC):
     """The velocity that carries each face family: for the x-faces (u, v at u, w at u), the
     y-faces (u at v, v, w at v) and the z-faces (u at w, v at w, w) (m/s). Components not
@@ -193,7 +205,7 @@ def advecting_velocities(vel, grid: Grid, bc: GasBC):
     return (u, v_at_u, w_at_u), (at_v(su), v, at_v(sw)), (u_at_w, v_at_w, w)
 
 
-def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0):
+def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0, weight=None):
     """u.grad u on the faces (m/s^2), advective form, second-order central.
 
     The velocity components not stored on a face are four-point averages
@@ -212,7 +224,8 @@ def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0):
     accuracy, while under-resolved shear layers (cell Reynolds numbers ~ 1e3 in a
     freeboard) cannot pile energy up at the grid scale until the step is unstable
     (docs/gas.md). In y it acts where its five-point stencil lies inside the domain.
-    kappa <= 1 leaves the RK3 step stable up to cfl = 1 (gas_time_step).
+    kappa <= 1 leaves the RK3 step stable up to cfl = 1 (gas_time_step). ``weight``: a face
+    tuple multiplying the dissipation (gas_step passes :func:`damping_weight`), None = 1.
     """
     u, v, w = vel
     dx, dy, dz = grid.spacing
@@ -239,8 +252,10 @@ def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0):
                                  + jnp.abs(az) * _d4_periodic(f, 2) / dz)
 
     carriers = advecting_velocities(vel, grid, bc)
-    return (adv_u + dissipation(u, carriers[0]), adv_v + dissipation(v, carriers[1]),
-            adv_w + dissipation(w, carriers[2]))
+    diss = [dissipation(f, a) for f, a in zip((u, v, w), carriers)]
+    if weight is not None:
+        diss = [wt * d for wt, d in zip(weight, diss)]
+    return adv_u + diss[0], adv_v + diss[1], adv_w + diss[2]
 
 
 def _viscous_interior(vel, grid: Grid, mu, bc: GasBC):
@@ -296,10 +311,10 @@ def pressure_gradient(p, grid: Grid, params: GasParams | None = None, bc: GasBC 
 
 
 def explicit_acceleration(vel, grid: Grid, params: GasParams, bc: GasBC,
-                          advection_damping: float = 0.0):
+                          advection_damping: float = 0.0, damping_weight=None):
     """N = -u.grad u + div(tau)/rho_g on the faces (m/s^2): the explicit part of (M)
     (``advection_damping``: :func:`advection_term`'s kappa)."""
-    adv = advection_term(vel, grid, bc, advection_damping)
+    adv = advection_term(vel, grid, bc, advection_damping, damping_weight)
     tx, ty_i, tz = _viscous_interior(vel, grid, params.mu_g, bc)
     ty = jnp.concatenate([jnp.zeros_like(ty_i[:, :1]), ty_i], axis=1)
     rho = params.rho_g
@@ -329,7 +344,8 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
       dt: time step (s), traced; stay under :func:`gas_time_step`.
       bc: boundary conditions (default: GasBC.from_params(params), the seed paper's).
       advection_damping: static kappa in [0, 1] of the grid-scale dissipation added to
-        the central advection (:func:`advection_term`); 0 = central alone.
+        the central advection (:func:`advection_term`) where the gas is dilute
+        (:func:`damping_weight` of eps_face); 0 = central alone.
       tol, maxiter, preconditioner, tridiagonal: pressure solver options
         (fibrejax.cfd.poisson.solve_pressure);
         tol is the relative residual ||D(eps u) + deps/dt||_2 / ||rhs||_2 per stage.
@@ -356,13 +372,14 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
     deps_dt = (eps_c_new - eps_c_old) / dt
     eps_y = eps_face[1]
     vel = (gas.u, apply_velocity_bc(gas.v, eps_y, bc), gas.w)
+    weight = damping_weight(eps_face) if advection_damping else None
 
     def stage(carry, coef):
         # one RK3 stage; a lax.scan over the three stages keeps one copy of the
         # stage (and of its pressure solve) in the compiled program
         vel, p, n_prev = carry
         gamma, zeta = coef[0], coef[1]
-        n_now = explicit_acceleration(vel, grid, params, bc, advection_damping)
+        n_now = explicit_acceleration(vel, grid, params, bc, advection_damping, weight)
         h = (gamma + zeta) * dt
         u_hat, coeff, corr = [], [], []
         for c in range(3):
