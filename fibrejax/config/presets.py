@@ -15,8 +15,9 @@ table"), never guesses:
   Spheres at 4.4e6 against 4.4e9: every result within the seed-to-seed noise floor
   (|z| <= 0.7), 9.5x faster; rigid against bonded fibres at 4.4e6: within it
   (AR 6 |z| <= 1.2, 2.3x faster; AR 3 |z| <= 1.1, 1.7x); the deposited porosity of AR 6 fibres is the same from 4.4e9 to
-  4.4e6 Pa (docs/configs.md). float64: float32 failed in a fluidized bed of bonded AR 6
-  fibres (docs/accuracy.md). Flexible fibres (E_b < 4.4e6) keep their bonds.
+  4.4e6 Pa (docs/configs.md). float64: float32 was measured only at
+  4.4e5 Pa (within the noise floor on spheres, and on bonded AR 6 fibres with the gas's
+  freeboard damping, docs/accuracy.md). Flexible fibres (E_b < 4.4e6) keep their bonds.
 - ``fast``: the contact modulus capped at 4.4e5 Pa, stiff fibres rigid, 0.5 of the critical
   step. Spheres at the 4.4e5 cap: U_mf 3.3 % and the porosity 2.2 % below the paper
   modulus' (|z| 3-4, outside the noise floor: said so), 16x faster; AR 6 rigid at 4.4e5

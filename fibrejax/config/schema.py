@@ -159,12 +159,15 @@ class GasSection(Section):
     cfl: float = setting(0.3, lo=0.0, lo_open=True, hi=1.0,
                          doc="CFL number of the gas step (advective and viscous limits)")
     advection_damping: float = setting(
-        0.0, lo=0.0, hi=1.0,
+        1.0, lo=0.0, hi=1.0,
         doc="kappa of the grid-scale (fourth-difference) dissipation added to the central "
-        "advection: 1 = that of a third-order upwind scheme, 0 = central alone (the "
-        "measured tables' setting). Set 1 when a sweep stops with a non-finite gas field: "
-        "the freeboard's under-resolved shear layers (cell Reynolds ~1e3) can grow until "
-        "the central scheme is unstable (docs/gas.md, docs/accuracy.md)")
+        "advection where the gas is dilute (face porosity above 0.9: the freeboard): 1 = that "
+        "of a third-order upwind scheme, 0 = central alone (the setting the trade table was "
+        "measured with). Without it the freeboard's under-resolved shear layers (cell Reynolds "
+        "~1e3) can grow until the step is unstable (a bonded AR 6 bed at 1.8 m/s went "
+        "non-finite); with it every result of the accuracy study's sphere and AR 6 beds stayed "
+        "within the seed-to-seed noise floor of the central scheme's (docs/gas.md, "
+        "docs/accuracy.md)")
     dt: float = setting(0.0, unit="s", lo=0.0,
                         doc="explicit gas step instead; rounded down to a whole number of DEM "
                         "steps; refused above the grid's stability limit (CFL 1 and the largest "
