@@ -231,8 +231,8 @@ def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0, weight=None
     dx, dy, dz = grid.spacing
     ny = grid.shape[1]
     up, wp, vp = pad_tangential(u, bc), pad_tangential(w, bc), pad_normal(v, bc)
-    (_, v_at_u, w_at_u), (u_at_v, _, w_at_v), (u_at_w, v_at_w, _) = advecting_velocities(
-        vel, grid, bc)
+    carriers = advecting_velocities(vel, grid, bc)
+    (_, v_at_u, w_at_u), (u_at_v, _, w_at_v), (u_at_w, v_at_w, _) = carriers
 
     adv_u = (u * _c(u, 0) / (2 * dx) + v_at_u * (up[:, 2:] - up[:, :-2]) / (2 * dy)
              + w_at_u * _c(u, 2) / (2 * dz))
@@ -251,7 +251,6 @@ def advection_term(vel, grid: Grid, bc: GasBC, damping: float = 0.0, weight=None
                                  + jnp.abs(ay) * _d4_rows(f) / dy
                                  + jnp.abs(az) * _d4_periodic(f, 2) / dz)
 
-    carriers = advecting_velocities(vel, grid, bc)
     diss = [dissipation(f, a) for f, a in zip((u, v, w), carriers)]
     if weight is not None:
         diss = [wt * d for wt, d in zip(weight, diss)]
