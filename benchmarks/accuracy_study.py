@@ -93,8 +93,10 @@ for _base in ("E4.4e6", "rigid@6", "rigid@5", "mindlin@5", "dt0.5@5"):
 BASE5 = "E4.4e5"
 # runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones,
 # and the soft modulus against the stiff one with the freeboard damping on both sides
+# (and the presets, which run with the job's default damping, against the damped stiff run)
 EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
-               ("damp@5", "E4.4e6+damp"))
+               ("damp@5", "E4.4e6+damp"), ("preset-balanced", "E4.4e6+damp"),
+               ("preset-fast", "E4.4e6+damp"))
 
 
 def damped(run: str) -> str:

@@ -22,8 +22,9 @@ table"), never guesses:
   step. Spheres at the 4.4e5 cap: U_mf 3.3 % and the porosity 2.2 % below the paper
   modulus' (|z| 3-4, outside the noise floor: said so), 16x faster; AR 6 rigid at 4.4e5
   against bonded at 4.4e6: within the floor; the 0.5 step alone: within it for AR 6, one
-  spheres result +1.7 %. Each part was measured alone, not the combination. For
-  exploratory sweeps, not for numbers to publish.
+  spheres result +1.7 %. Run as a preset: AR 6 within the floor of bonded fibres at
+  4.4e6 (|z| <= 1.9), 4.2x; spheres outside it as the cap alone was (U_mf -3.1 %,
+  porosity -2.1 %), 16x. For exploratory sweeps, not for numbers to publish.
 """
 from __future__ import annotations
 
