@@ -49,7 +49,9 @@ class CoupledSystem:
       porosity: (volume_scale, scale, offset) of the mapped porosity
         (:class:`fibrejax.coupling.mapping.PorosityKnobs`); (1, 1, 0) = none.
       advection_damping: kappa in [0, 1] of the gas's grid-scale advection dissipation
-        (:func:`fibrejax.cfd.projection.advection_term`); 0 = central differences alone.
+        (:func:`fibrejax.cfd.projection.advection_term`), acting where the gas is dilute
+        (:func:`fibrejax.cfd.projection.damping_weight`); 0 = central differences alone
+        (the engine's default; a job's is 1, ``gas.advection_damping``).
     """
 
     dem: dem.DEMSystem = static()
