@@ -4,8 +4,8 @@ Most entries of the pair list (and most spheres, for the walls) hold no contact:
 the list reaches 2 r + skin, a contact needs < 2 r. On a CPU the contact passes
 therefore evaluate the law only on the *active* entries, those that touch now or
 touched at the last step, and give every other entry exactly the zero force and
-empty history the law gives for delta <= 0. The active entries are ranked
-(:func:`running_count`, :func:`active_entries`) and taken in fixed-size chunks by a two-level ``lax.scan``
+empty history the law gives for delta <= 0. The active entries are listed
+in order (:func:`active_index`: a running count and one scatter) and taken in fixed-size chunks by a two-level ``lax.scan``
 whose chunks beyond the number of active entries are skipped by ``lax.cond``
 (:func:`chunked`), so any number of contacts is handled with static shapes, the
 cost follows the contact count, and the step stays differentiable (scan and cond,
@@ -86,23 +86,26 @@ def prefix_sum(a, columns: int = 16):
     return (jnp.stack(along, axis=1) + before[:, None]).reshape(-1)[:M]
 
 
-def active_entries(running, first, size: int):
-    """Indices of the active entries of rank first .. first + size - 1 (ascending).
+def active_index(select, size: int, n_chunks: int):
+    """The indices of the True entries of ``select`` [M], ascending, padded to
+    size * n_chunks with the out-of-range index M; and their number.
 
-    The p-th active entry is the first entry whose running count exceeds p (an
-    unrolled bisection: gathers only, no loop); ranks past the last active entry get
-    the out-of-range index len(running).
+    One scatter: the active entry of running count c goes to slot c - 1. Chunk k of the
+    pass reads slots k size .. (k + 1) size - 1 (:func:`chunk_of`), so an entry is found
+    without a search (a bisection per chunk cost ~20x more here).
     """
-    M = running.shape[0]
-    p = first + jnp.arange(size, dtype=jnp.int32)
-    lo = jnp.zeros((size,), jnp.int32)            # running[lo - 1] <= p < running[hi]
-    hi = jnp.full((size,), M, jnp.int32)
-    for _ in range(max(1, int(np.ceil(np.log2(M + 1))))):
-        mid = (lo + hi) // 2
-        right = running[jnp.minimum(mid, M - 1)] <= p
-        lo = jnp.where(right, mid + 1, lo)
-        hi = jnp.where(right, hi, mid)
-    return jnp.where(p < running[-1], lo, M)
+    M = select.shape[0]
+    running = running_count(select)
+    total = size * n_chunks
+    slot = jnp.where(select, running - 1, total)
+    index = jnp.full((total,), M, jnp.int32).at[slot].set(
+        jnp.arange(M, dtype=jnp.int32), mode="drop", unique_indices=True)
+    return index, running[-1]
+
+
+def chunk_of(index, k, size: int):
+    """Entries of chunk k of an :func:`active_index` (``size`` slots from k size)."""
+    return jax.lax.dynamic_slice_in_dim(index, k * size, size)
 
 
 def chunked(carry, count, size: int, n_chunks: int, compute):

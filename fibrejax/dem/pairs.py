@@ -183,12 +183,11 @@ def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sig
     size, n_chunks = act.chunking(M)
     select = _selection(owner, partner, flat.mode, comps[0], params.radius,
                         model.domain.lengths, pairs, size, n_chunks)
-    running = act.running_count(select)
-    count = running[-1]
+    index, count = act.active_index(select, size, n_chunks)
 
     def compute(carry, k):
         acc, h_flat = carry
-        s = act.active_entries(running, k * size, size)
+        s = act.chunk_of(index, k, size)
         live = s < M
         sc = jnp.minimum(s, M - 1)
         i, j = owner[sc], partner[sc]

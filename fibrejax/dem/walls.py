@@ -173,12 +173,12 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
     if top:
         near = near | (y > Ly - reach)
     select = near | jnp.any(wall_hist.mode != 0, axis=1)
-    running = act.running_count(select)
     size, n_chunks = act.chunking(N)
+    index, count = act.active_index(select, size, n_chunks)
 
     def compute(carry, k):
         acc, h_all, load = carry
-        s = act.active_entries(running, k * size, size)
+        s = act.chunk_of(index, k, size)
         live = s < N
         sc = jnp.minimum(s, N - 1)
         h = vec.materialize(jax.tree_util.tree_map(lambda a: a[sc], h_all))
@@ -187,5 +187,5 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
         h_all = jax.tree_util.tree_map(lambda a, b: a.at[s].set(b, mode="drop"), h_all, new)
         return acc, h_all, load + dload
 
-    return act.chunked((acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)), running[-1], size,
+    return act.chunked((acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)), count, size,
                        n_chunks, compute)
