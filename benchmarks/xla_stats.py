@@ -81,12 +81,16 @@ def profile_split(jitted, args, scopes, repeats: int = 1) -> dict:
 
     ``jitted`` must already be compiled for ``args`` (call it once first). Control-flow
     operations (while, conditional, call) are containers: only the operations they run
-    are counted, so that nothing is counted twice.
+    are counted, so that nothing is counted twice; a CPU "small call" (a loop XLA compiles
+    as one function, whose insides the profiler does not see) counts as one operation.
     """
     text = compiled_text(jitted, *args)
     owner = _op_scopes(text, set(scopes))
-    containers = {name for name, kind, _ in _instructions(text)
-                  if kind in ("while", "conditional", "call")}
+    # a loop XLA hoists into a "small call" is compiled as one function: the profiler sees
+    # the call only, so it is counted as an operation, not as a container
+    containers = {name for name, kind, line in _instructions(text)
+                  if kind in ("while", "conditional")
+                  or (kind == "call" and "xla_cpu_small_call" not in line)}
     tmp = tempfile.mkdtemp(prefix="fibrejax-prof-")
     try:
         with jax.profiler.trace(tmp, create_perfetto_trace=True):

@@ -59,6 +59,22 @@ def test_every_entry_path_matches_the_active_path():
     assert np.array_equal(np.asarray(a.contacts.mode), np.asarray(b.contacts.mode))
 
 
+@pytest.mark.parametrize("M, p", [(5000, 0.1), (5000, 0.0), (5000, 1.0), (7, 0.5)])
+def test_active_index_lists_the_selected_entries_in_order(M, p):
+    """The active path's list of entries (one scatter of the running count) is exactly
+    numpy's nonzero, padded with the out-of-range index M; the chunks tile it."""
+    from fibrejax.dem import active as act
+    mask = np.random.default_rng(M).random(M) < p
+    size, n_chunks = act.chunking(M)
+    index, count = act.active_index(jnp.asarray(mask), size, n_chunks)
+    want = np.full(size * n_chunks, M)
+    want[:mask.sum()] = np.nonzero(mask)[0]
+    assert int(count) == mask.sum()
+    assert np.array_equal(np.asarray(index), want)
+    chunks = [np.asarray(act.chunk_of(index, jnp.int32(k), size)) for k in range(n_chunks)]
+    assert np.array_equal(np.concatenate(chunks), want)
+
+
 def test_every_entry_path_has_no_loop_or_conditional_in_its_forces():
     system, params, s0 = _scene("all")
     x, v, w = (a.reshape(-1, 3) for a in (s0.spheres.x, s0.spheres.v, s0.spheres.w))
