@@ -96,7 +96,7 @@ BASE5 = "E4.4e5"
 # (and the presets, which run with the job's default damping, against the damped stiff run)
 EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
                ("damp@5", "E4.4e6+damp"), ("preset-balanced", "E4.4e6+damp"),
-               ("preset-fast", "E4.4e6+damp"))
+               ("preset-fast", "E4.4e6+damp"), ("float32-damp@5", "damp@5"))
 
 
 def damped(run: str) -> str:
@@ -411,16 +411,16 @@ def main(argv=None):
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--extrapolate", action="store_true",
                     help="print each preset's steps and wall time for paper cases 10 and 1")
-    ap.add_argument("--rate-float64", type=float, default=3.85e6,
+    ap.add_argument("--rate-float64", type=float, default=4.76e6,
                     help="DEM sphere-steps/s in float64 (default: bench_dem.py, peer bed, "
-                    "this CPU, benchmarks/README.md)")
-    ap.add_argument("--rate-float32", type=float, default=4.97e6,
+                    "one device, this CPU, benchmarks/README.md)")
+    ap.add_argument("--rate-float32", type=float, default=6.10e6,
                     help="the same in float32")
-    ap.add_argument("--rate-small", type=float, default=1.66e6,
+    ap.add_argument("--rate-small", type=float, default=2.58e6,
                     help="DEM sphere-steps/s of a ~1,000-sphere bed (default: bench_dem.py "
                     "--scene falling --sizes 1000, float64; used for both precisions, float32 "
                     "not measured at that size)")
-    ap.add_argument("--gas-ms", type=float, default=2.5,
+    ap.add_argument("--gas-ms", type=float, default=2.0,
                     help="ms per gas step, mapping included (default: bench_coupled.py, "
                     "1,000 cells)")
     a = ap.parse_args(argv)

@@ -32,7 +32,8 @@ neighbour rebuilds included) from that state. Reported per configuration:
   best and median sphere-steps/s and ms/step over the repeats, rebuilds per step;
   the split of a step (xla_stats.profile_split: the compiled chunk run under the JAX
   profiler, every XLA operation's time added to the named scope it belongs to: rebuild,
-  pairs, walls, bonds, integrate; "other" is gravity, the rebuild check, the scan);
+  pairs, walls, bonds, integrate; "other" is gravity, the rebuild check, the scan; core
+  time summed over XLA's threads, so the parts can add up to more than the wall time);
   the XLA op counts of one jitted dem.step (fusions = kernel launches on a GPU, while
   loops and conditionals = device-host round trips on a GPU);
   memory: XLA's buffers for one compiled chunk (arguments, outputs, temporaries) per
