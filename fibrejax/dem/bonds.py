@@ -33,7 +33,8 @@ Numerical notes:
   axis and keeps their magnitude), followed by a turn about the axis by the
   pair's mean spin, ((w_i + w_j)/2 . n) dt. A rigidly moving fibre therefore
   keeps its loads fixed in the body frame and builds no spurious load.
-* Cost on a CPU (the step's largest part for fibres): the two turns share one sine and
+* Cost on a CPU (the largest part of a step in a dilute fibre bed, the second after the
+  pair contacts in a settled one: benchmarks/README.md): the two turns share one sine and
   one cosine (of half the twist, :func:`twist_turns`), each unit axis and each turn
   costs one division, and the per-sphere arrays are read once, into the per-bond
   differences and means (a slice of a reshaped component array costs index arithmetic
