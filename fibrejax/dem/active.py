@@ -6,8 +6,8 @@ therefore evaluate the law only on the *active* entries, those that touch now or
 touched at the last step, and give every other entry exactly the zero force and
 empty history the law gives for delta <= 0. The active entries are listed in order
 (:func:`active_index`: a running count and one scatter) and taken in fixed-size chunks by
-a two-level ``lax.scan`` whose chunks beyond the number of active entries are skipped by ``lax.cond``
-(:func:`chunked`), so any number of contacts is handled with static shapes, the
+a two-level ``lax.scan`` whose chunks beyond the number of active entries are skipped by
+``lax.cond`` (:func:`chunked`), so any number of contacts is handled with static shapes, the
 cost follows the contact count, and the step stays differentiable (scan and cond,
 no while loop). Under ``vmap`` (an ensemble) the conds test the batch's largest count
 (:func:`fibrejax.batching.batch_max`), so they stay conds: the batch runs the chunks its
