@@ -98,7 +98,9 @@ def active_index(select, size: int, n_chunks: int):
     M = select.shape[0]
     running = running_count(select)
     total = size * n_chunks
-    slot = jnp.where(select, running - 1, total)
+    # an unselected entry goes to a slot of its own past the end (dropped), so that the
+    # scatter's indices are unique, as it declares
+    slot = jnp.where(select, running - 1, total + jnp.arange(M, dtype=jnp.int32))
     index = jnp.full((total,), M, jnp.int32).at[slot].set(
         jnp.arange(M, dtype=jnp.int32), mode="drop", unique_indices=True)
     return index, running[-1]
