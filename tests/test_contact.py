@@ -225,6 +225,23 @@ def segment(a, b, k):
 K_SEG = 1000   # steps per d* of path; explicit first-order integration error ~ 0.17/K mu N
 
 
+
+def test_cube_root_of_the_stick_ratio_matches_numpy():
+    """theta = x^(1/3) of the Thornton-Yin law (exp/log and one Newton step, not XLA's
+    slower cbrt): within 4 ulp of numpy's cbrt over [1e-12, 1] in float64, 0 at and
+    below 1e-12, and its derivative 1 / (3 x^(2/3)) to 1e-12 (float64: 4 ulp is the
+    exp/log's error after the Newton step; the derivative's is the same relative)."""
+    from fibrejax.dem.vectors import safe_cbrt01
+    x = np.concatenate([np.logspace(-11.99, 0, 3000),
+                        np.random.default_rng(3).random(3000)])
+    y = np.asarray(safe_cbrt01(jnp.asarray(x)))
+    np.testing.assert_allclose(y, np.cbrt(x), rtol=4 * np.finfo(float).eps, atol=0)
+    assert float(safe_cbrt01(jnp.asarray(1e-12))) == 0.0
+    assert float(safe_cbrt01(jnp.asarray(0.0))) == 0.0
+    grad = np.asarray(jax.vmap(jax.grad(safe_cbrt01))(jnp.asarray(x)))
+    np.testing.assert_allclose(grad, 1.0 / (3.0 * np.cbrt(x) ** 2), rtol=1e-12)
+    assert float(jax.grad(safe_cbrt01)(jnp.asarray(0.0))) == 0.0
+
 def test_thornton_yin_loading_loop_and_sliding():
     """Virgin loading, unloading, reloading (closing the loop), gross sliding vs the
     closed-form Mindlin-Deresiewicz curves."""

@@ -75,6 +75,25 @@ def test_active_index_lists_the_selected_entries_in_order(M, p):
     assert np.array_equal(np.concatenate(chunks), want)
 
 
+
+@pytest.mark.parametrize("M, count, p", [(5000, 1700, 0.3), (5000, 0, 0.5), (5000, 5000, 1.0),
+                                         (7, 5, 0.5)])
+def test_selected_index_lists_a_compact_lists_entries_chunk_by_chunk(M, count, p):
+    """The pair pass's list of entries, built chunk by chunk over the first ``count`` of M
+    only (chunks past it skipped), is numpy's nonzero of the whole mask (no True past
+    ``count``), under jit as well."""
+    from fibrejax.dem import active as act
+    mask = (np.random.default_rng(count).random(M) < p) & (np.arange(M) < count)
+    size, n_chunks = act.chunking(M)
+    padded = jnp.asarray(np.pad(mask, (0, size * n_chunks - M)))
+    test = lambda k: jax.lax.dynamic_slice_in_dim(padded, k * size, size)
+    run = jax.jit(lambda c: act.selected_index(test, c, size, n_chunks, M))
+    index, n = run(jnp.int32(count))
+    want = np.full(size * n_chunks, M)
+    want[:mask.sum()] = np.nonzero(mask)[0]
+    assert int(n) == mask.sum()
+    assert np.array_equal(np.asarray(index), want)
+
 def test_every_entry_path_has_no_loop_or_conditional_in_its_forces():
     system, params, s0 = _scene("all")
     x, v, w = (a.reshape(-1, 3) for a in (s0.spheres.x, s0.spheres.v, s0.spheres.w))

@@ -93,7 +93,8 @@ def _take(h_flat, at):
     (a vector field is gathered as three columns: 1-D gathers are the fast ones)."""
     def take(leaf):
         if leaf.ndim == 2:
-            return tuple(leaf[:, c][at] for c in range(leaf.shape[1]))
+            rows = leaf[at]
+            return tuple(rows[:, c] for c in range(leaf.shape[1]))
         return leaf[at]
     return jax.tree_util.tree_map(take, h_flat)
 
@@ -103,9 +104,7 @@ def _put(h_flat, at, new):
     (entries >= the table's length are dropped)."""
     def put(leaf, rec):
         if leaf.ndim == 2:
-            for c, col in enumerate(rec):
-                leaf = leaf.at[at, c].set(col, mode="drop")
-            return leaf
+            return leaf.at[at].set(jnp.stack(rec, axis=1), mode="drop")
         return leaf.at[at].set(rec, mode="drop")
     return jax.tree_util.tree_map(put, h_flat, new)
 
@@ -156,8 +155,9 @@ def _near(owner, partner, x, radius, lengths):
     return (partner < N) & (vec.dot(d, d) < lim)
 
 
-def _selection(owner, partner, mode, x, radius, lengths, pairs, size, n_chunks):
-    """The active entries (touching now or live) of the list, as a mask over its entries.
+def _active_entries(owner, partner, mode, x, radius, lengths, pairs, size, n_chunks):
+    """The active entries (touching now or live) of the list, listed in order
+    (:func:`fibrejax.dem.active.selected_index`), and their number.
 
     Tested chunk by chunk, only on the chunks that hold pairs (the entries beyond the
     list's count are unused, with empty histories).
@@ -167,13 +167,11 @@ def _selection(owner, partner, mode, x, radius, lengths, pairs, size, n_chunks):
     pad = lambda a, v: jnp.pad(a, (0, total - M), constant_values=v)
     o, p, m = pad(owner, N), pad(partner, N), pad(mode, MODE_NONE)
 
-    def test(mask, k):
+    def test(k):
         part = lambda a: jax.lax.dynamic_slice_in_dim(a, k * size, size)
-        sel = _near(part(o), part(p), x, radius, lengths) | (part(m) != MODE_NONE)
-        return jax.lax.dynamic_update_slice_in_dim(mask, sel, k * size, 0)
+        return _near(part(o), part(p), x, radius, lengths) | (part(m) != MODE_NONE)
 
-    mask = act.chunked(jnp.zeros((total,), bool), pairs.count, size, n_chunks, test)
-    return mask[:M]
+    return act.selected_index(test, pairs.count, size, n_chunks, M)
 
 
 def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sign):
@@ -181,9 +179,8 @@ def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sig
     M = owner.shape[0]
     N = acc.shape[0]
     size, n_chunks = act.chunking(M)
-    select = _selection(owner, partner, flat.mode, comps[0], params.radius,
-                        model.domain.lengths, pairs, size, n_chunks)
-    index, count = act.active_index(select, size, n_chunks)
+    index, count = _active_entries(owner, partner, flat.mode, comps[0], params.radius,
+                                   model.domain.lengths, pairs, size, n_chunks)
 
     def compute(carry, k):
         acc, h_flat = carry

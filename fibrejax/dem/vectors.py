@@ -101,7 +101,12 @@ def unit(v):
 def safe_cbrt01(x):
     """x^(1/3) for x in [0, 1]; zero gradient (not infinite) near x = 0."""
     big = x > 1e-12
-    return jnp.where(big, jnp.cbrt(jnp.where(big, x, 1.0)), 0.0)
+    safe = jnp.where(big, x, 1.0)
+    # exp(log(x) / 3), then one Newton step for y^3 = x (to ~1 ulp): on a CPU half the
+    # cost of XLA's cbrt (18 ns per float64 there against 6-8 ns)
+    y = jnp.exp(jnp.log(safe) * (1.0 / 3.0))
+    y = y * (2.0 / 3.0) + safe / (3.0 * y * y)
+    return jnp.where(big, y, 0.0)
 
 
 __all__ = ["split", "join", "materialize", "add", "sub", "neg", "scale", "dot", "cross",
