@@ -5,7 +5,8 @@ the list reaches 2 r + skin, a contact needs < 2 r. On a CPU the contact passes
 therefore evaluate the law only on the *active* entries, those that touch now or
 touched at the last step, and give every other entry exactly the zero force and
 empty history the law gives for delta <= 0. The active entries are listed in order
-(:func:`active_index`: a running count and one scatter) and taken in fixed-size chunks by
+(:func:`active_index`: a running count and one scatter; :func:`selected_index`, the same
+chunk by chunk over the pairs of a compact list) and taken in fixed-size chunks by
 a two-level ``lax.scan`` whose chunks beyond the number of active entries are skipped by
 ``lax.cond`` (:func:`chunked`), so any number of contacts is handled with static shapes, the
 cost follows the contact count, and the step stays differentiable (scan and cond,
@@ -123,7 +124,8 @@ def selected_index(test, count, size: int, n_chunks: int, M: int):
     ``test(k)`` is the mask [size] of the entries k size .. (k + 1) size - 1 (False past
     ``count`` and M); chunks past ``count`` are skipped (:func:`chunked`), so neither the
     test nor the running count and scatter touch the unused part of the list (on the
-    peer bed 17k of its 62k entries: the list pass 0.48 -> 0.2x ms per step).
+    peer bed 17k of its 62k entries: 0.35 -> 0.19 ms per step against the mask of all 62k
+    entries and one scatter of its running count, float64, one device).
     """
     empty = jnp.full((size * n_chunks,), M, jnp.int32)
 
