@@ -28,8 +28,8 @@ import numpy as np
 from ..batching import batch_max
 
 EVALUATIONS = ("active", "all")
-MIN_CHUNK = 1024       # entries per chunk (the law's intermediates stay in cache) ...
-MAX_CHUNKS = 64        # ... and at most this many chunks
+MIN_CHUNK = 256        # entries per chunk (the law's ~100 intermediates stay in cache) ...
+MAX_CHUNKS = 4096      # ... and at most this many chunks
 # Entries closer than 2 r (1 + TOUCH_MARGIN) are selected: the selection uses a cheaper
 # formula than the force law's, so it keeps a margin (the law itself decides contact).
 TOUCH_MARGIN = 1e-4
