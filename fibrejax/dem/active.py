@@ -124,7 +124,7 @@ def selected_index(test, count, size: int, n_chunks: int, M: int):
     ``test(k)`` is the mask [size] of the entries k size .. (k + 1) size - 1 (False past
     ``count`` and M); chunks past ``count`` are skipped (:func:`chunked`), so neither the
     test nor the running count and scatter touch the unused part of the list (on the
-    peer bed 17k of its 62k entries: 0.35 -> 0.19 ms per step against the mask of all 62k
+    peer bed 17k of its 62k entries: 0.32 -> 0.13 ms per step against the mask of all 62k
     entries and one scatter of its running count, float64, one device).
     """
     empty = jnp.full((size * n_chunks,), M, jnp.int32)
