@@ -411,12 +411,12 @@ def main(argv=None):
     ap.add_argument("--report", action="store_true")
     ap.add_argument("--extrapolate", action="store_true",
                     help="print each preset's steps and wall time for paper cases 10 and 1")
-    ap.add_argument("--rate-float64", type=float, default=4.76e6,
+    ap.add_argument("--rate-float64", type=float, default=6.49e6,
                     help="DEM sphere-steps/s in float64 (default: bench_dem.py, peer bed, "
                     "one device, this CPU, benchmarks/README.md)")
-    ap.add_argument("--rate-float32", type=float, default=6.10e6,
+    ap.add_argument("--rate-float32", type=float, default=8.31e6,
                     help="the same in float32")
-    ap.add_argument("--rate-small", type=float, default=2.58e6,
+    ap.add_argument("--rate-small", type=float, default=6.83e6,
                     help="DEM sphere-steps/s of a ~1,000-sphere bed (default: bench_dem.py "
                     "--scene falling --sizes 1000, float64; used for both precisions, float32 "
                     "not measured at that size)")
