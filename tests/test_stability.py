@@ -39,7 +39,8 @@ from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps
 from fibrejax.cfd.projection import viscous_term
 from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
-from fibrejax.dem.timestep import choose_time_step, critical_time_step, rayleigh_time_step
+from fibrejax.dem.timestep import (choose_time_step, critical_time_step, hertz_contact_time,
+                                   rayleigh_time_step)
 from fibrejax.errors import ConfigError
 from fibrejax.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import DEMProgram, SaveAt, advance
@@ -240,6 +241,42 @@ def test_impact_restitution_at_half_the_rayleigh_step():
     paper = np.array([c[0] == 4.4e9 for c in cases])
     assert err[paper].max() < 1e-2               # the paper's modulus: within 1 % up to 5 m/s
 
+
+
+def test_contact_time_step_rule_resolves_fast_soft_impacts():
+    # Reference: Hertz's duration of an elastic head-on impact of two equal spheres,
+    # t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5), and the restitution of eq 2.7's correlation. With
+    # `dem.impact_speed` = v and `dem.contact_steps` = 20 the step is capped at t_c(v) / 20,
+    # so the impact the stability limit resolves with 2 steps (E_c 4.4e5 at 5 m/s: the test
+    # above) lasts ~20. Bounds: the elastic impact's measured duration within 1.5 steps of
+    # t_c / dt (a step's worth from counting whole steps in contact, plus the start and end
+    # inside a step); the damped restitution within 1 / n_c^2 = 2.5e-3 (the second-order bound
+    # of the test above), which the 0.5 dt_R step misses by 30x at 5 m/s.
+    cases = [(E, v) for E in (4.4e5, 4.4e9) for v in (1.0, 5.0)]
+    for beta, check in ((0.0, "duration"), (1.63e-2, "restitution")):
+        params = batch_params(len(cases), per_run={"E_c": [E for E, _ in cases]}, radius=R,
+                              beta_c=beta, mu=0.0, gravity=(0.0, 0.0, 0.0))
+        dts, t_cs = [], []
+        for E, v in cases:
+            p = DEMParams.create(radius=R, rho=500.0, E_c=E, E_b=E, nu_c=0.3)
+            dt = choose_time_step(p, False, fraction=0.5, impact_speed=v, contact_steps=20)
+            assert dt <= 0.5 * critical_time_step(p, False)
+            dts.append(dt)
+            t_cs.append(hertz_contact_time(R, 500.0, E, 0.3, v))
+        dts, t_cs = np.array(dts), np.array(t_cs)
+        v = np.array([c[1] for c in cases])
+        x0, v0, w0 = normal_impact_states("pair", v, dts, R)
+        out = simulate(params, x0, v0, w0, dts, kind="pair", model="thornton-yin", n_steps=120)
+        n_c = (np.asarray(out["delta"]) > 0).sum(1)
+        assert (np.asarray(out["delta"])[:, -1] <= 0).all()
+        if check == "duration":
+            print("steps in contact", n_c, "t_c / dt", t_cs / dts)
+            np.testing.assert_allclose(n_c, t_cs / dts, rtol=0, atol=1.5)
+        else:
+            e_ref = math.exp(-math.pi * beta / math.sqrt(1 - beta ** 2))
+            e_num = (np.asarray(out["v"])[:, 1, 0] - np.asarray(out["v"])[:, 0, 0]) / v
+            print("steps in contact", n_c, "|e - e_ref|", np.abs(e_num - e_ref))
+            assert np.all(np.abs(e_num - e_ref) < 2.5e-3)
 
 # ---------------------------------------------------------------------------------------------
 # float32 long runs

@@ -74,3 +74,33 @@ def test_refuses_steps_above_half_critical():
     with pytest.raises(ConfigError, match=r"dem.dt_fraction"):
         choose_time_step(p, True, fraction=0.7)
     assert choose_time_step(p, True, dt=0.5 * crit) == pytest.approx(0.5 * crit)
+
+
+def test_impact_speed_caps_the_step_at_the_hertz_contact_time():
+    """`dem.impact_speed` > 0 caps the step at t_c(v) / `dem.contact_steps` (t_c: Hertz's
+    impact duration, 2.868 (m*^2 / (R* E*^2 v))^(1/5)), and only where that is below the
+    stability step; a negative speed is refused naming the key. From the job's config too."""
+    from fibrejax import config
+    from fibrejax.dem.timestep import hertz_contact_time
+    from fibrejax.scene.build import params_from_config, time_step
+    p = DEMParams.create(radius=R, rho=500.0, E_c=4.4e5, E_b=4.4e5, nu_c=0.3)
+    t_c = hertz_contact_time(R, 500.0, 4.4e5, 0.3, 5.0)
+    m = 500.0 * 4.0 / 3.0 * math.pi * R ** 3
+    E_star = 4.4e5 / (2.0 * (1.0 - 0.3 ** 2))
+    assert t_c == pytest.approx(2.868 * ((m / 2) ** 2 / (R / 2 * E_star ** 2 * 5.0)) ** 0.2,
+                                rel=1e-12)
+    stable = choose_time_step(p, False, fraction=0.4)
+    assert choose_time_step(p, False, fraction=0.4, impact_speed=5.0,
+                            contact_steps=20) == pytest.approx(t_c / 20, rel=1e-12)
+    assert t_c / 20 < stable
+    assert choose_time_step(p, False, fraction=0.4, impact_speed=1e-6) == stable  # t_c long
+    with pytest.raises(ConfigError, match="dem.impact_speed"):
+        choose_time_step(p, False, impact_speed=-1.0)
+    import os
+    base = config.load(os.path.join(os.path.dirname(__file__), "..", "configs", "quickstart.toml"))
+    fast = config.replace(base, "dem.impact_speed", 3.0)
+    dt0, dt1 = (time_step(c, params_from_config(c)) for c in (base, fast))
+    assert dt1 < dt0
+    pc = params_from_config(fast)
+    assert dt1 == pytest.approx(hertz_contact_time(float(pc.radius), float(pc.rho),
+                                                   float(pc.E_c), float(pc.nu_c), 3.0) / 20)

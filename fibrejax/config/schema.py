@@ -114,6 +114,13 @@ class DemSection(Section):
                                  "limit, Hertz/Rayleigh limit)")
     dt: float = setting(0.0, unit="s", lo=0.0, doc="explicit DEM step instead; refused above "
                         "0.5 dt_crit; 0 = use `dem.dt_fraction`")
+    impact_speed: float = setting(0.0, unit="m/s", lo=0.0,
+                                  doc="the fastest impact speed expected; > 0 also caps the "
+                                  "step at the Hertz contact time of a head-on impact at that "
+                                  "speed over `dem.contact_steps` (soft contacts hit fast "
+                                  "outlast only a few stable steps: docs/accuracy.md); 0 = off")
+    contact_steps: int = setting(20, lo=2, doc="steps per contact at `dem.impact_speed` (the "
+                                 "restitution error falls as 1 / steps^2: 20 gives ~1e-3)")
     skin: float = setting(0.2, unit="sphere diameters", lo=0.0, lo_open=True, hi=2.0,
                           doc="neighbour-list skin: pairs closer than 2 r + skin are listed; "
                           "the list is rebuilt when a sphere has moved more than skin / 2")

@@ -2,7 +2,10 @@
 
 dt_crit = min(dt_bond, dt_Rayleigh). The default step is 0.4 dt_crit; a step
 above 0.5 dt_crit is refused (the paper uses "a small fraction (<0.5)").
-These run on the host with concrete numbers.
+Optionally (an impact speed given) the step also resolves the Hertz contact time of
+a head-on impact at that speed with a given number of steps, which the stability
+limits do not: soft contacts hit fast last only a few of their steps
+(:func:`hertz_contact_time`). These run on the host with concrete numbers.
 """
 from __future__ import annotations
 
@@ -27,6 +30,19 @@ def rayleigh_time_step(radius: float, rho: float, E_c: float, nu_c: float) -> fl
     return math.pi * radius * math.sqrt(rho / G) / (0.1631 * nu_c + 0.8766)
 
 
+def hertz_contact_time(radius: float, rho: float, E_c: float, nu_c: float,
+                       speed: float) -> float:
+    """Duration (s) of an elastic Hertz impact of two equal spheres at ``speed`` (m/s):
+    t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) with m* = m/2, R* = r/2 and
+    E* = E_c / (2 (1 - nu_c^2)) (Hertz 1882; Johnson, Contact Mechanics, 1985, eq 11.24).
+    A sphere on a wall of the same material lasts 2^(1/5) longer: the pair is the bound.
+    The sphere's own mass is used, the shortest case (a sphere of a stiff fibre pushes with
+    more of the fibre behind it)."""
+    m = rho * 4.0 / 3.0 * math.pi * radius ** 3
+    e_star = E_c / (2.0 * (1.0 - nu_c ** 2))
+    return 2.868 * ((0.5 * m) ** 2 / (0.5 * radius * e_star ** 2 * speed)) ** 0.2
+
+
 def critical_time_step(params, has_bonds: bool) -> float:
     """dt_crit = min(eq 3.1 if the fibres have bonds, Rayleigh limit) (s)."""
     r, rho = float(params.radius), float(params.rho)
@@ -37,8 +53,12 @@ def critical_time_step(params, has_bonds: bool) -> float:
 
 
 def choose_time_step(params, has_bonds: bool, fraction: float | None = None,
-                     dt: float | None = None) -> float:
-    """The DEM step: ``fraction`` x dt_crit (default 0.4), or an explicit ``dt``.
+                     dt: float | None = None, impact_speed: float = 0.0,
+                     contact_steps: int = 20) -> float:
+    """The DEM step: ``fraction`` x dt_crit (default 0.4), or an explicit ``dt``; with an
+    ``impact_speed`` (m/s) > 0, at most t_c / ``contact_steps`` as well (t_c the Hertz
+    contact time at that speed, :func:`hertz_contact_time`), so that the fastest expected
+    impacts last that many steps.
 
     Raises ConfigError if the step exceeds 0.5 dt_crit, naming the limit.
     """
@@ -58,4 +78,11 @@ def choose_time_step(params, has_bonds: bool, fraction: float | None = None,
         raise ConfigError(
             "dem.dt_fraction", f"must be in (0, {MAX_FRACTION}] of the critical step "
             f"dt_crit = {crit:.4g} s, got {fraction}")
-    return fraction * crit
+    if impact_speed < 0:
+        raise ConfigError("dem.impact_speed", f"must be >= 0 m/s, got {impact_speed}")
+    step = fraction * crit
+    if impact_speed > 0:
+        t_c = hertz_contact_time(float(params.radius), float(params.rho), float(params.E_c),
+                                 float(params.nu_c), impact_speed)
+        step = min(step, t_c / contact_steps)
+    return step

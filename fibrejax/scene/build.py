@@ -74,7 +74,9 @@ def time_step(cfg: Config, params: DEMParams) -> float:
     """The DEM step (s) of ``params`` under the config's [dem] rule (eq 3.1 / Rayleigh)."""
     bonded = cfg.fibres.spheres_per_fibre > 1 and fibre_model(cfg) == "bonded"
     return choose_time_step(params, bonded,
-                            fraction=cfg.dem.dt_fraction, dt=cfg.dem.dt or None)
+                            fraction=cfg.dem.dt_fraction, dt=cfg.dem.dt or None,
+                            impact_speed=cfg.dem.impact_speed,
+                            contact_steps=cfg.dem.contact_steps)
 
 
 def check_scene(cfg: Config) -> None:
