@@ -88,7 +88,7 @@ RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
 # the same comparisons again with the gas's freeboard damping on both sides (``+damp``;
 # ``damp@5`` is E4.4e5 with it): the damping tightens the AR 6 noise floor
-for _base in ("E4.4e6", "rigid@6", "rigid@5", "mindlin@5", "dt0.5@5"):
+for _base in ("E4.4e6", "E4.4e7", "rigid@6", "rigid@5", "mindlin@5", "dt0.5@5"):
     RUNS[_base + "+damp"] = {**RUNS[_base], **KNOBS["damp"]}
 BASE5 = "E4.4e5"
 # runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones,
