@@ -84,6 +84,8 @@ RUNS.update({f"{k}@5": {"E": SOFT_E, **v} for k, v in KNOBS.items()})
 RUNS["float32-damp@5"] = {"E": SOFT_E, **KNOBS["float32"], **KNOBS["damp"]}
 RUNS["rigid@6"] = {"E": 4.4e6, **KNOBS["rigid"]}
 RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
+# float32 at the paper modulus (compensated positions): against E4.4e9
+RUNS["float32@9"] = {"E": PAPER_E, **KNOBS["float32"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
 # the same comparisons again with the gas's freeboard damping on both sides (``+damp``;
