@@ -58,11 +58,16 @@ def shared_cond(pred, true_fn, false_fn, operand):
     (a select); when none holds only ``false_fn`` runs. ``false_fn`` should be cheap
     (it runs in both branches), e.g. the identity.
     """
-    def either(o):
-        a, b = true_fn(o), false_fn(o)
-        return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+    return jax.lax.cond(batch_any(pred), lambda o: select(pred, true_fn, false_fn, o),
+                        false_fn, operand)
 
-    return jax.lax.cond(batch_any(pred), either, false_fn, operand)
+
+def select(pred, true_fn, false_fn, operand):
+    """``lax.cond(pred, ...)`` without a conditional: both branches run and ``jnp.where``
+    keeps ``true_fn``'s result where ``pred`` holds (per member under ``vmap``). For an
+    accelerator, where a conditional costs a device-host round trip."""
+    a, b = true_fn(operand), false_fn(operand)
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
 
 
 def _broadcast(a, batched: bool, size: int):

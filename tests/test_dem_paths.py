@@ -51,6 +51,7 @@ def test_every_entry_path_matches_the_active_path():
     assert int(jnp.sum(a.contacts.mode != 0)) > 10          # contacts did happen
     assert int(jnp.sum(a.walls.mode != 0)) > 0
     assert int(a.n_rebuilds) > 0
+    assert int(a.n_rebuilds) == int(b.n_rebuilds)      # the select rebuilds when the cond does
     for name in ("x", "v", "w"):
         p, q = (np.asarray(getattr(s.spheres, name)) for s in (a, b))
         np.testing.assert_allclose(p, q, rtol=0, atol=1e-9 * np.abs(p).max())
@@ -94,12 +95,15 @@ def test_selected_index_lists_a_compact_lists_entries_chunk_by_chunk(M, count, p
     assert int(n) == mask.sum()
     assert np.array_equal(np.asarray(index), want)
 
-def test_every_entry_path_has_no_loop_or_conditional_in_its_forces():
-    system, params, s0 = _scene("all")
-    x, v, w = (a.reshape(-1, 3) for a in (s0.spheres.x, s0.spheres.v, s0.spheres.w))
-    fn = jax.jit(lambda s: dem.total_forces(s, system, params, 1e-6))
-    text = fn.lower(s0).compile().as_text()
-    assert " while(" not in text and " conditional(" not in text
+def test_every_entry_path_has_no_loop_or_conditional_in_its_step():
+    """The accelerator path's whole step, the neighbour rebuild included (a select, not a
+    cond), compiles to straight-line code; the CPU path keeps its conds (a check that the
+    test sees them)."""
+    for evaluate, straight in (("all", True), ("active", False)):
+        system, params, s0 = _scene(evaluate)
+        fn = jax.jit(lambda s: dem.step(s, system, params, 1e-6))
+        text = fn.lower(s0).compile().as_text()
+        assert (" while(" not in text and " conditional(" not in text) == straight, evaluate
 
 
 _TWO_DEVICES = textwrap.dedent("""

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass, static
-from ..batching import member_cond, shared_cond
+from ..batching import member_cond, select, shared_cond
 from ..errors import SimulationError
 from ..params import DEMModel, DEMParams
 from . import active as act
@@ -319,7 +319,10 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
     each new pair) and then the state moved onto it. Under vmap (an ensemble) each member
     builds its own list only when it needs one (fibrejax.batching.member_cond), and the
     cheap move runs once for the batch, each member keeping its own choice
-    (fibrejax.batching.shared_cond).
+    (fibrejax.batching.shared_cond). On the accelerator path (``evaluate="all"``) neither
+    is a conditional: the list is rebuilt at every step and kept only where it is needed
+    (fibrejax.batching.select), so the step has no conditional at all (a rebuild costs
+    about what the force pass does; a conditional, a device-host round trip per step).
     """
     x_flat = state.spheres.x.reshape(-1, 3)
     need = nb.needs_rebuild(x_flat, state.x_ref, system.spec)
@@ -335,9 +338,12 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
         none = old.idx * 0         # (from the list: on several devices it varies as theirs)
         return old.idx, old.owner, old.start, old.overflow, none, none != 0
 
+    every = act.resolve(system.evaluate) == "all"
     with jax.named_scope("rebuild"):
-        idx, owner, start, overflow, src, found = member_cond(need, table, same,
-                                                              (x_flat, state.nbrs))
+        operand = (x_flat, state.nbrs)
+        idx, owner, start, overflow, src, found = (
+            select(need, table, same, jax.lax.stop_gradient(operand)) if every
+            else member_cond(need, table, same, operand))
 
         def move(s):
             nbrs = dataclasses.replace(s.nbrs, idx=idx, owner=owner, start=start,
@@ -347,7 +353,7 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
                              n_rebuilds=s.n_rebuilds + 1)
 
         # under vmap: the move runs when any member rebuilds; each member keeps its own choice
-        return shared_cond(need, move, lambda s: s, state)
+        return (select if every else shared_cond)(need, move, lambda s: s, state)
 
 
 def step_with_aux(state: DEMState, system: DEMSystem, params: DEMParams, dt,
