@@ -90,7 +90,8 @@ def _flat(hist):
 
 def _take(h_flat, at):
     """The records of the entries ``at`` of a flat History table, in component form
-    (a vector field is gathered as three columns: 1-D gathers are the fast ones)."""
+    (a vector field is gathered as rows [B, 3] and then split into its columns: on the
+    peer bed faster than three 1-D gathers, benchmarks/README.md)."""
     def take(leaf):
         if leaf.ndim == 2:
             rows = leaf[at]

@@ -321,8 +321,9 @@ def maybe_rebuild(state: DEMState, system: DEMSystem) -> DEMState:
     cheap move runs once for the batch, each member keeping its own choice
     (fibrejax.batching.shared_cond). On the accelerator path (``evaluate="all"``) neither
     is a conditional: the list is rebuilt at every step and kept only where it is needed
-    (fibrejax.batching.select), so the step has no conditional at all (a rebuild costs
-    about what the force pass does; a conditional, a device-host round trip per step).
+    (fibrejax.batching.select), so the step has no conditional at all: a conditional
+    costs a device-host round trip per step there (what the rebuild at every step costs on
+    a GPU instead is not measured: no GPU was at hand).
     """
     x_flat = state.spheres.x.reshape(-1, 3)
     need = nb.needs_rebuild(x_flat, state.x_ref, system.spec)

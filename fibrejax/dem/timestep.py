@@ -34,7 +34,8 @@ def hertz_contact_time(radius: float, rho: float, E_c: float, nu_c: float,
                        speed: float) -> float:
     """Duration (s) of an elastic Hertz impact of two equal spheres at ``speed`` (m/s):
     t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) with m* = m/2, R* = r/2 and
-    E* = E_c / (2 (1 - nu_c^2)) (Hertz 1882; Johnson, Contact Mechanics, 1985, eq 11.24).
+    E* = E_c / (2 (1 - nu_c^2)), the E* of the Hertz force 4/3 E* sqrt(R*) delta^(3/2)
+    (Hertz 1882; Johnson, Contact Mechanics, 1985).
     A sphere on a wall of the same material lasts 2^(1/5) longer: the pair is the bound.
     The sphere's own mass is used, the shortest case (a sphere of a stiff fibre pushes with
     more of the fibre behind it)."""
