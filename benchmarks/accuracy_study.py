@@ -20,7 +20,7 @@ stiffened, as configs/paper/ do. ``x@5`` is knob x alone at E = 4.4e5 Pa, compar
 ``E4.4e5`` (knobs that leave the step alone cost the same at any modulus, and at 4.4e5 a
 run takes 1/100 of the paper modulus' steps); the moduli, and ``rigid@9``, are compared
 with the stiffest bonded run of the kind that was affordable (reference_of), ``rigid@6``
-with ``E4.4e6``.
+with ``E4.4e6``, ``float32@7`` and ``float32@9`` with float64 at the same modulus.
 
 Per member (seed) it records U_mf (where the Ergun-shaped fit of the packed branch meets
 W/A: fibrejax.analysis.fluidization.umf_weight_intersection; the job's own data-defined
@@ -84,13 +84,15 @@ RUNS.update({f"{k}@5": {"E": SOFT_E, **v} for k, v in KNOBS.items()})
 RUNS["float32-damp@5"] = {"E": SOFT_E, **KNOBS["float32"], **KNOBS["damp"]}
 RUNS["rigid@6"] = {"E": 4.4e6, **KNOBS["rigid"]}
 RUNS["rigid@9"] = {"E": PAPER_E, **KNOBS["rigid"]}
-# float32 at the paper modulus (compensated positions): against E4.4e9
+# float32 at a stiff modulus (compensated positions): against float64 at the same modulus
 RUNS["float32@9"] = {"E": PAPER_E, **KNOBS["float32"]}
+RUNS["float32@7"] = {"E": 4.4e7, **KNOBS["float32"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
 # the same comparisons again with the gas's freeboard damping on both sides (``+damp``;
 # ``damp@5`` is E4.4e5 with it): the damping tightens the AR 6 noise floor
-for _base in ("E4.4e6", "E4.4e7", "rigid@6", "rigid@5", "mindlin@5", "dt0.5@5"):
+for _base in ("E4.4e6", "E4.4e7", "E4.4e9", "rigid@6", "rigid@9", "rigid@5", "mindlin@5",
+              "dt0.5@5", "float32@7"):
     RUNS[_base + "+damp"] = {**RUNS[_base], **KNOBS["damp"]}
 BASE5 = "E4.4e5"
 # runs also compared with E4.4e6: rigid fibres with soft contacts against stiff bonded ones,
@@ -98,7 +100,9 @@ BASE5 = "E4.4e5"
 # (and the presets, which run with the job's default damping, against the damped stiff run)
 EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
                ("damp@5", "E4.4e6+damp"), ("preset-balanced", "E4.4e6+damp"),
-               ("preset-fast", "E4.4e6+damp"), ("float32-damp@5", "damp@5"))
+               ("preset-fast", "E4.4e6+damp"), ("float32-damp@5", "damp@5"),
+               ("preset-balanced", "E4.4e9+damp"), ("preset-fast", "E4.4e9+damp"),
+               ("E4.4e6+damp", "E4.4e7+damp"), ("rigid@9+damp", "E4.4e7+damp"))
 
 
 def damped(run: str) -> str:
@@ -119,6 +123,8 @@ def reference_of(run: str, present: set) -> str | None:
         return BASE5
     if run == "rigid@6":
         return "E4.4e6"
+    if run.startswith("float32@"):                # float64 at the same modulus
+        return {"float32@7": "E4.4e7", "float32@9": "E4.4e9"}[run]
     ladder = [r for r in ("E4.4e9", "E4.4e7", "E4.4e6", "E4.4e5") if r in present]
     top = ladder[0] if ladder else None
     return None if run == top else top
