@@ -89,6 +89,10 @@ RUNS["float32@9"] = {"E": PAPER_E, **KNOBS["float32"]}
 RUNS["float32@7"] = {"E": 4.4e7, **KNOBS["float32"]}
 # the presets (fibrejax.config.presets) on the paper's moduli: only the preset is set
 RUNS.update({f"preset-{p}": {"E": PAPER_E, "fidelity.preset": p} for p in ("balanced", "fast")})
+# the balanced preset as it was first chosen (contact modulus capped at 4.4e6 Pa), kept for
+# the comparison that moved its cap to 4.4e7 (docs/accuracy.md, "AR 6 at the paper's modulus")
+RUNS["preset-balanced@cap6"] = {"E": PAPER_E, "fidelity.preset": "balanced",
+                                "fidelity.contact_modulus_cap": 4.4e6}
 # the same comparisons again with the gas's freeboard damping on both sides (``+damp``;
 # ``damp@5`` is E4.4e5 with it): the damping tightens the AR 6 noise floor
 for _base in ("E4.4e6", "E4.4e7", "E4.4e9", "rigid@6", "rigid@9", "rigid@5", "mindlin@5",
@@ -102,6 +106,7 @@ EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
                ("damp@5", "E4.4e6+damp"), ("preset-balanced", "E4.4e6+damp"),
                ("preset-fast", "E4.4e6+damp"), ("float32-damp@5", "damp@5"),
                ("preset-balanced", "E4.4e9+damp"), ("preset-fast", "E4.4e9+damp"),
+               ("preset-balanced@cap6", "E4.4e9+damp"), ("preset-balanced@cap6", "E4.4e6+damp"),
                ("E4.4e6+damp", "E4.4e7+damp"), ("rigid@9+damp", "E4.4e7+damp"))
 
 
