@@ -107,7 +107,9 @@ EXTRA_PAIRS = (("rigid@5", "E4.4e6"), ("rigid@5+damp", "E4.4e6+damp"),
                ("preset-fast", "E4.4e6+damp"), ("float32-damp@5", "damp@5"),
                ("preset-balanced", "E4.4e9+damp"), ("preset-fast", "E4.4e9+damp"),
                ("preset-balanced@cap6", "E4.4e9+damp"), ("preset-balanced@cap6", "E4.4e6+damp"),
-               ("E4.4e6+damp", "E4.4e7+damp"), ("rigid@9+damp", "E4.4e7+damp"))
+               ("E4.4e6+damp", "E4.4e7+damp"), ("rigid@9+damp", "E4.4e7+damp"),
+               ("damp@5", "E4.4e9+damp"), ("dt0.5@5+damp", "E4.4e9+damp"),
+               ("mindlin@5+damp", "E4.4e9+damp"))
 
 
 def damped(run: str) -> str:
