@@ -162,6 +162,8 @@ def _job_parser(sub, name: str, help: str, overwrite_help: str):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="fibrejax", description=__doc__.splitlines()[0])
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"fibrejax {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     r = _job_parser(sub, "run", "build, deposit (and later fluidize) a scene from a TOML config",
                     "replace the run in DIR (its results, checkpoint and plots)")
