@@ -25,7 +25,21 @@ from .errors import ConfigError, SimulationError
 
 def cmd_run(args) -> int:
     from . import config as config_mod
-    return _run(config_mod.load(args.config, args.set or []), args)
+    cfg, sources = config_mod.load_with_sources(args.config, args.set or [])
+    return _run(cfg, args, sources=sources)
+
+
+def say_knobs(sources: dict, out=None) -> None:
+    """Print each fidelity knob's effective value and where it came from, and a warning for
+    each knob the config file pins against its preset (fibrejax.config.presets)."""
+    from .config.presets import preset_conflicts
+    out = out or sys.stdout
+    width = max(len(k) for k in sources)
+    print("fidelity knobs (value: from)", file=out)
+    for key, (value, source) in sources.items():
+        print(f"  {key:<{width}}  {value!r}: {source}", file=out)
+    for line in preset_conflicts(sources):
+        print(f"fibrejax: warning: {line}", file=sys.stderr)
 
 
 def parse_vary(text: str) -> tuple[str, list[float]]:
@@ -56,7 +70,7 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
 
 def cmd_sweep(args) -> int:
     from . import config as config_mod
-    cfg = config_mod.load(args.config, args.set or [])
+    cfg, sources = config_mod.load_with_sources(args.config, args.set or [])
     if args.vary:
         if len(args.vary) > 1:
             raise ConfigError("--vary", "one key per sweep (give --vary once)")
@@ -66,10 +80,10 @@ def cmd_sweep(args) -> int:
         raise ConfigError("--vary", "give --vary KEY=v1,v2,... (or an [ensemble] section with "
                                     "vary and values in the config)")
     cfg = config_mod.replace(cfg, "scene.job", "ensemble")
-    return _run(cfg, args, members=len(cfg.ensemble.values))
+    return _run(cfg, args, members=len(cfg.ensemble.values), sources=sources)
 
 
-def _run(cfg, args, members: int = 1) -> int:
+def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     from . import config as config_mod
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
@@ -87,10 +101,14 @@ def _run(cfg, args, members: int = 1) -> int:
     if cfg.scene.job == "calibration":
         from .experiments.calibration import check_calibration
         check_calibration(cfg)
-    return _run_in(cfg, out, job_for(cfg).name, resume=args.resume, overwrite=args.overwrite)
+    if sources is not None:
+        say_knobs(sources)
+    return _run_in(cfg, out, job_for(cfg).name, resume=args.resume, overwrite=args.overwrite,
+                   knob_sources=sources)
 
 
-def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool) -> int:
+def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
+            knob_sources: dict | None = None) -> int:
     """Run ``job`` into ``out`` behind the folder guard; a folder this made is removed again
     if the run fails before writing anything in it."""
     from .experiments import JOBS, RunFolder, run_job
@@ -100,7 +118,8 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool) -> int:
     from .progress import TqdmMeter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, meter=TqdmMeter(), resume=resume, overwrite=overwrite, job=job)
+        run_job(cfg, out, meter=TqdmMeter(), resume=resume, overwrite=overwrite, job=job,
+                knob_sources=knob_sources)
     except ConfigError:
         if created:
             shutil.rmtree(out, ignore_errors=True)   # nothing half-made is left behind

@@ -1,4 +1,5 @@
 """Command line: bad input gets one line naming the key, exit status 2, and no output left."""
+import json
 import os
 import time
 
@@ -89,6 +90,11 @@ def test_dry_deposition_writes_results(tmp_path, capsys):
     assert "bed height (eq 4.1)" in text and "porosity" in text
     with h5py.File(out / "results.h5") as f:
         assert "config" in f.attrs
+        # each fidelity knob's value and where it came from (TINY writes the precision only)
+        sources = json.loads(f.attrs["fidelity_sources"])
+        assert sources["fidelity.precision"] == {"value": "float64", "source": "file"}
+        assert sources["dem.dt_fraction"] == {"value": 0.4, "source": "default"}
+        assert sources["fidelity.preset"] == {"value": "", "source": "default"}
         assert f["particles/00000/position"].shape == (24, 3)
         assert f["particles/00000/position"].attrs["units"] == "m"
         assert f["deposition"].attrs["bed_height"] > 0 and "time" in f["deposition"]

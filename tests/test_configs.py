@@ -106,7 +106,8 @@ def test_paper_case_matches_table_1(case):
     assert cfg.gas.rho_g == pytest.approx(PAPER_RHO_G, rel=1e-12)
     assert cfg.drag.law == "di_felice"  # eqs 2.17-2.20
     assert cfg.drag.constants == ()     # with the paper's (Di Felice's) constants
-    assert cfg.fidelity.precision == "float32"
+    # the fidelity knobs come from the paper preset (tests/test_knob_sources.py)
+    assert cfg.fidelity.preset == "paper" and cfg.fidelity.precision == "float64"
 
 
 def test_paper_damping_coefficients_follow_restitution():

@@ -21,10 +21,11 @@ from .schema import (ENSEMBLE_KEYS, SECTIONS, CalibrationSection, Config, DemSec
                      DepositionSection, DomainSection, DragSection, EnsembleSection,
                      FibresSection, FidelitySection, GasSection, GridSection, MaterialSection,
                      OutputSection, ProtocolSection, SceneSection)
-from .tomlfile import load, loads, to_toml
+from .tomlfile import load, load_with_sources, loads, to_toml
 
 __all__ = [
-    "ConfigError", "Config", "SECTIONS", "Meta", "Section", "setting", "load", "loads",
+    "ConfigError", "Config", "SECTIONS", "Meta", "Section", "setting", "load", "load_with_sources",
+    "loads",
     "from_dict", "to_dict", "to_toml", "replace", "replace_keys", "parse_override", "output_dir",
     "SceneSection", "FibresSection", "MaterialSection", "DomainSection", "DemSection",
     "DepositionSection", "GasSection", "DragSection", "GridSection", "ProtocolSection",

@@ -37,10 +37,23 @@ def load(path: str, overrides=()) -> Config:
 
     Raises ConfigError (one line, naming the file or the key) on any bad input.
     """
+    return load_with_sources(path, overrides)[0]
+
+
+def load_with_sources(path: str, overrides=()) -> tuple[Config, dict]:
+    """:func:`load`, and where each fidelity knob's value came from:
+    ``{knob: (value, "file" | "--set" | "preset <name>" | "default")}``
+    (:func:`fibrejax.config.presets.knob_sources`)."""
+    from .presets import knob_sources
     raw = _read(path)
+    file_raw = {s: dict(t) if isinstance(t, dict) else t for s, t in raw.items()}
+    set_keys = []
     for text in overrides:
-        set_key(raw, *parse_override(text))
-    return from_dict(raw)
+        key, value = parse_override(text)
+        set_key(raw, key, value)
+        set_keys.append(key)
+    cfg = from_dict(raw)
+    return cfg, knob_sources(cfg, file_raw, set_keys)
 
 
 def toml_string(text: str) -> str:

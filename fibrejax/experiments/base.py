@@ -6,7 +6,8 @@ every job keeps:
 
 - **Nothing is destroyed.** :class:`RunFolder` refuses a folder that holds a run
   (a results.h5 or checkpoint.h5) unless the user says ``--resume`` (continue
-  it) or ``--overwrite`` (replace it).
+  it) or ``--overwrite`` (replace it), and a folder another run is writing; the
+  old run's files stay until the new run has written its own (:meth:`RunFolder.claim`).
 - **Nothing is lost.** :class:`Checkpointer` writes the job's state atomically
   every ``output.checkpoint_interval`` wall-clock seconds, at phase ends and on
   Ctrl-C / SIGTERM (the runner stops at a chunk boundary); ``--resume`` refuses a
@@ -14,6 +15,7 @@ every job keeps:
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -26,6 +28,7 @@ import numpy as np
 from ..config import Config, loads, to_dict, to_toml
 from ..errors import ConfigError
 from ..io import checkpoint as ckpt
+from ..io.runlock import OverwriteBackup, lock_folder, remove_orphans
 from ..progress import NullMeter
 
 RESULTS = "results.h5"
@@ -101,14 +104,57 @@ class RunFolder:
             raise ConfigError("--out", f"{self.path} holds a run ({', '.join(held)}): {cont}"
                                        "replace it with --overwrite, or choose another folder")
 
-    def prepare(self, resume: bool, overwrite: bool, inputs=()) -> None:
-        """:meth:`check`, then make the folder; with ``overwrite`` remove the old run's files."""
+    @contextlib.contextmanager
+    def claim(self, resume: bool, overwrite: bool, inputs=()):
+        """The folder for the length of one run (a context manager; fibrejax.io.runlock).
+
+        :meth:`check` first (nothing is made for a refused run); then the folder is made
+        if missing and locked until the run ends: a second run into it meanwhile is refused
+        (FolderInUse, naming the pid), the lock of a run that died is taken over. Under the
+        lock the ``.tmp-*`` files of atomic writes a killed run left are removed, and with
+        ``overwrite`` the old run's files are moved aside, not deleted: they are put back if
+        the new run stops before it writes a run file of its own (a refusal found while it
+        starts, Ctrl-C, or, by the next run into the folder, ``kill -9``) and deleted once
+        it has. A folder this made is removed again if the run leaves nothing in it.
+        """
         self.check(resume, overwrite, inputs)
-        if overwrite:
-            for name in self.outputs:
-                if os.path.exists(self.file(name)):
-                    os.remove(self.file(name))
-        os.makedirs(self.path, exist_ok=True)
+        parent = os.path.dirname(os.path.abspath(self.path))
+        os.makedirs(parent, exist_ok=True)
+        try:
+            os.mkdir(self.path)
+            made = True
+        except FileExistsError:
+            made = False
+        try:
+            lock = lock_folder(self.path)
+        except BaseException:
+            if made:
+                _remove_if_empty(self.path)
+            raise
+        try:
+            backup = OverwriteBackup(self.path, self.run_files)
+            backup.recover()
+            remove_orphans(self.path)
+            self.check(resume, overwrite, inputs)      # again, now that no one else writes
+            if overwrite:
+                backup.move_aside(self.outputs)
+            try:
+                yield self
+            except BaseException:
+                backup.finish()              # the old run back unless the new one wrote
+                raise
+            backup.finish(restore=False)
+        finally:
+            lock.release()
+            if made:
+                _remove_if_empty(self.path)
+
+
+def _remove_if_empty(path: str) -> None:
+    try:
+        os.rmdir(path)
+    except OSError:
+        pass
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
@@ -187,6 +233,9 @@ class JobContext:
       resume: continue from the folder's checkpoint.
       interrupt: the InterruptFlag of the run (set by Ctrl-C / SIGTERM), or None.
       quiet: no summary table on stdout.
+      knob_sources: ``{knob: (value, source)}`` of the fidelity knobs
+        (:func:`fibrejax.config.presets.knob_sources`), or None (a config built in Python:
+        every source is then "config").
     """
 
     folder: RunFolder
@@ -194,10 +243,24 @@ class JobContext:
     resume: bool = False
     interrupt: Any = None
     quiet: bool = False
+    knob_sources: dict | None = None
 
     def say(self, text: str) -> None:
         if not self.quiet:
             self.meter.message(text)
+
+    def provenance_attrs(self, cfg: Config) -> dict:
+        """Root attributes of a results file that say how it was made: ``fidelity_sources``,
+        JSON ``{knob: {"value": v, "source": s}}`` (docs/output.md)."""
+        import json
+
+        from ..config.presets import KNOBS
+        sources = self.knob_sources
+        if sources is None:
+            sources = {k: (getattr(getattr(cfg, k.split(".")[0]), k.split(".")[1]), "config")
+                       for k in ("fidelity.preset",) + KNOBS}
+        return dict(fidelity_sources=json.dumps(
+            {k: {"value": v, "source": src} for k, (v, src) in sources.items()}))
 
 
 class Job:

@@ -462,6 +462,7 @@ class DepositionJob(Job):
         recorders = [ResultsRecorder() for _ in beds.scenes]
         for rec, sc in zip(recorders, beds.scenes):
             rec.set_attrs(static_attrs(sc.cfg, sc))
+            rec.set_attrs(self.ctx.provenance_attrs(sc.cfg))
         phase = DepositionPhase(self, beds, recorders, lambda ps: self._save(ps, phase))
         progress = None
         if self.ctx.resume:

@@ -148,6 +148,7 @@ class SweepProgress:
     k: int = 0                   # index of the current U
     chunks_done: int = 0         # chunks done in the current hold
     next_snapshot: float = 0.0   # simulated time of the next snapshot (s)
+    hold_wall: float = 0.0       # wall-clock seconds spent on the current hold so far
     samples: list = dataclasses.field(default_factory=lambda: [[]])  # per member: this hold's
     rows: list = dataclasses.field(default_factory=lambda: [[]])     # per member: finished rows
 
@@ -158,7 +159,7 @@ class SweepProgress:
 
     def meta(self) -> dict:
         return dict(k=self.k, chunks_done=self.chunks_done, next_snapshot=self.next_snapshot,
-                    samples=[_samples_meta(s) for s in self.samples],
+                    hold_wall=self.hold_wall, samples=[_samples_meta(s) for s in self.samples],
                     rows=[[{k: np.asarray(v) for k, v in r.items()} for r in rows]
                           for rows in self.rows])
 
@@ -168,6 +169,7 @@ class SweepProgress:
                 for member in meta["rows"]]
         return SweepProgress(k=int(meta["k"]), chunks_done=int(meta["chunks_done"]),
                              next_snapshot=float(meta["next_snapshot"]),
+                             hold_wall=float(meta.get("hold_wall", 0.0)),
                              samples=[_samples_from_meta(a) for a in meta["samples"]], rows=rows)
 
 
@@ -245,6 +247,7 @@ class FluidizationJob(Job):
         self.recorders = [ResultsRecorder() for _ in self.setups]
         for m, rec in enumerate(self.recorders):
             rec.set_attrs(self._static_attrs(m))
+            rec.set_attrs(self.ctx.provenance_attrs(self.cfg))
         # members whose beds cannot differ deposit one bed for all (copied after the phase)
         n_dep = 1 if self.shared_deposition() else len(self.setups)
         beds = Beds(scenes=[s.scene for s in self.setups[:n_dep]],
@@ -298,8 +301,10 @@ class FluidizationJob(Job):
                 U = [s.velocities[prog.k] for s in setups]
                 runner.set_live([True] * K)            # failed members stay out
                 current = {"states": list(states)}
+                t_hold = time.perf_counter() - prog.hold_wall
 
                 def after_chunk(report, U=U):
+                    prog.hold_wall = time.perf_counter() - t_hold
                     snap = False
                     for m in runner.live_members():
                         st = runner.member(report.state, m)
@@ -334,8 +339,9 @@ class FluidizationJob(Job):
                                  "(continue with --resume)")
                     raise
                 states = current["states"]
+                prog.hold_wall = time.perf_counter() - t_hold
                 self._end_hold(prog, U)
-                prog.samples, prog.chunks_done = [[] for _ in range(K)], 0
+                prog.samples, prog.chunks_done, prog.hold_wall = [[] for _ in range(K)], 0, 0.0
                 prog.k += 1
                 if prog.k < n_U and cfg.protocol.mode == "independent":
                     states = [s.start_state(d, s.velocities[prog.k])
@@ -353,7 +359,8 @@ class FluidizationJob(Job):
         for m, samples in enumerate(prog.samples):
             if m not in self.runner.failed:
                 t_end = samples[-1].time
-                rows[m] = dict(summarize_window(samples, t_end - avg, t_end), U=U[m])
+                rows[m] = dict(summarize_window(samples, t_end - avg, t_end), U=U[m],
+                               wall_time=prog.hold_wall)
         like = next(iter(rows.values()))
         for m in range(len(prog.rows)):
             prog.rows[m].append(rows.get(m) or failed_row(like, U[m]))

@@ -26,7 +26,8 @@ def job_class(cfg: Config, job: str | None = None):
 
 
 def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
-            overwrite: bool = False, quiet: bool = False, job: str | None = None) -> dict:
+            overwrite: bool = False, quiet: bool = False, job: str | None = None,
+            knob_sources: dict | None = None) -> dict:
     """Run the job of ``cfg`` (or the registered job named ``job``) into ``out_dir``;
     returns its summary dict.
 
@@ -35,11 +36,13 @@ def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
     the run at the next chunk boundary with a checkpoint written (or, for a calibration,
     with the best parameters so far; fibrejax.runner.Interrupted, a KeyboardInterrupt, is
     raised then). ``meter`` is a progress meter (fibrejax.progress; default: none).
+    ``knob_sources``: where each fidelity knob came from
+    (:func:`fibrejax.config.load_with_sources`), written into the results.
     """
     job_cls = job_class(cfg, job)
     folder = RunFolder.for_job(out_dir, job_cls)
-    folder.prepare(resume=resume, overwrite=overwrite, inputs=job_cls.inputs(cfg))
-    with deferred_interrupts() as flag:
+    with folder.claim(resume=resume, overwrite=overwrite, inputs=job_cls.inputs(cfg)), \
+            deferred_interrupts() as flag:
         ctx = JobContext(folder=folder, meter=meter or NullMeter(), resume=resume,
-                         interrupt=flag, quiet=quiet)
+                         interrupt=flag, quiet=quiet, knob_sources=knob_sources)
         return job_cls(cfg, ctx).run()
