@@ -89,7 +89,7 @@ def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     from .scene.budget import check_memory
     check_memory(cfg, members)  # before the engine is imported: a scene too big is refused at once
     configs = [cfg]
-    if cfg.ensemble.vary:
+    if cfg.ensemble.vary or cfg.scene.job == "ensemble":
         from .experiments.ensemble import member_configs
         configs = member_configs(cfg)   # refuses a key or value the members cannot take
     from .precision import set_precision
@@ -112,14 +112,17 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
     """Run ``job`` into ``out`` behind the folder guard; a folder this made is removed again
     if the run fails before writing anything in it."""
     from .experiments import JOBS, RunFolder, run_job
+    from .io.runlock import FolderInUse
     job_cls = JOBS.get(job)
     RunFolder.for_job(out, job_cls).check(resume=resume, overwrite=overwrite,
                                           inputs=job_cls.inputs(cfg))
-    from .progress import TqdmMeter
+    from .progress import console_meter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, meter=TqdmMeter(), resume=resume, overwrite=overwrite, job=job,
+        run_job(cfg, out, meter=console_meter(), resume=resume, overwrite=overwrite, job=job,
                 knob_sources=knob_sources)
+    except FolderInUse:
+        raise                 # the folder of a run that is going: not this run's to remove
     except ConfigError:
         if created:
             shutil.rmtree(out, ignore_errors=True)   # nothing half-made is left behind
