@@ -116,10 +116,10 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
     job_cls = JOBS.get(job)
     RunFolder.for_job(out, job_cls).check(resume=resume, overwrite=overwrite,
                                           inputs=job_cls.inputs(cfg))
-    from .progress import TqdmMeter
+    from .progress import console_meter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, meter=TqdmMeter(), resume=resume, overwrite=overwrite, job=job,
+        run_job(cfg, out, meter=console_meter(), resume=resume, overwrite=overwrite, job=job,
                 knob_sources=knob_sources)
     except FolderInUse:
         raise                 # the folder of a run that is going: not this run's to remove
