@@ -37,7 +37,8 @@ class SceneSection(Section):
                        doc="the job `fibrejax run` runs: \"auto\" = `deposition` when "
                        "`gas.enabled` is false, else `fluidization` (a frozen bed with "
                        "`gas.frozen_bed`); or a job's name from the registry "
-                       "(fibrejax/experiments/__init__.py)")
+                       "(fibrejax/experiments/__init__.py); \"fluidization\" needs "
+                       "`gas.enabled` = true")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,8 +98,9 @@ class DomainSection(Section):
         "in x and z, walls at y = 0 (gas inlet) and y = Ly (outlet)")
     insert_height: float = setting(0.0, unit="m", lo=0.0, doc="fibres are inserted at random "
                                    "in 0 < y < insert_height; 0 = the whole box")
-    gravity: float = setting(9.81, unit="m/s^2", lo=0.0, doc="gravitational acceleration, "
-                             "along -y")
+    gravity: float = setting(9.81, unit="m/s^2", lo=0.0, lo_open=True,
+                             doc="gravitational acceleration, along -y; > 0 (without it no "
+                             "bed settles and none is fluidized)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,7 +179,7 @@ class GasSection(Section):
         "docs/accuracy.md)")
     dt: float = setting(0.0, unit="s", lo=0.0,
                         doc="explicit gas step instead; rounded down to a whole number of DEM "
-                        "steps; refused above the grid's stability limit (CFL 1 and the largest "
+                        "steps (refused below one DEM step); refused above the grid's stability limit (CFL 1 and the largest "
                         "stable viscous number at the sweep's largest gas speed), above half "
                         "`protocol.hold_time` and above `output.series_interval`; 0 = from "
                         "`gas.cfl`")
@@ -239,9 +241,12 @@ class ProtocolSection(Section):
     velocities: tuple[float, ...] = setting(
         (0.2, 0.4, 0.6, 0.8, 1.0), unit="m/s", lo=0.0, lo_open=True,
         doc="superficial gas velocities U of the sweep, in ascending order")
-    hold_time: float = _positive(0.5, "s", "simulated time at each U")
+    hold_time: float = _positive(0.5, "s", "simulated time at each U, run as whole records of "
+                                 "`output.series_interval` (at least two); a hold those would "
+                                 "lengthen by more than 5 % is refused")
     average_time: float = _positive(0.25, "s", "averaging window at the end of each hold (means "
-                                    "and the pdfs of `results.h5`)")
+                                    "and the pdfs of `results.h5`); at most `protocol.hold_time`, "
+                                    "at least one record of `output.series_interval`")
     mode: str = setting("ascending", choices=("ascending", "independent"),
                         doc="each U continues from the bed of the previous U (ascending), or "
                         "starts again from the deposited bed (independent)")

@@ -91,8 +91,13 @@ def check_scene(cfg: Config) -> None:
         raise ConfigError("domain.size", f"height {dom.size[1]:.4g} m must be >= 4 sphere "
                                          f"diameters ({4*d:.4g} m)")
     dt_dem = time_step(cfg, params_from_config(cfg))
+    if cfg.scene.job == "fluidization" and not cfg.gas.enabled:
+        raise ConfigError("scene.job", "\"fluidization\" needs the gas, but gas.enabled = false: "
+                          "set gas.enabled = true, or scene.job = \"deposition\" (or \"auto\") "
+                          "for a dry run")
     if cfg.gas.enabled:
-        from .gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
+        from .gasbuild import (check_holds, gas_dt_and_substeps, gas_params_from_config,
+                               grid_from_config)
         grid = grid_from_config(cfg, d)
         proto = cfg.protocol
         U = proto.velocities
@@ -102,7 +107,8 @@ def check_scene(cfg: Config) -> None:
         if proto.average_time > proto.hold_time:
             raise ConfigError("protocol.average_time", f"must be <= protocol.hold_time = "
                               f"{proto.hold_time} s, got {proto.average_time}")
-        gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt_dem)
+        dt_gas, _ = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt_dem)
+        check_holds(cfg, dt_gas)
 
 
 def build_scene(cfg: Config) -> Scene:

@@ -78,6 +78,43 @@ def check_gas_dt(cfg: Config, grid: Grid, gas_params: GasParams) -> None:
                           "than asked")
 
 
+HOLD_STRETCH = 0.05
+"""A hold runs as whole records of ``output.series_interval`` (whole gas steps each); one
+that this would lengthen by more than this fraction of ``protocol.hold_time`` is refused."""
+
+
+def record_time(cfg: Config, dt_gas: float) -> float:
+    """The simulated time (s) between two records of a sweep: ``output.series_interval`` as
+    a whole number (>= 1) of gas steps of ``dt_gas`` (the chunk of the fluidization)."""
+    return max(1, int(round(cfg.output.series_interval / dt_gas))) * dt_gas
+
+
+def check_holds(cfg: Config, dt_gas: float) -> None:
+    """Refuse holds and averaging windows that the records cannot carry as asked: a hold of
+    fewer than two records, one that whole records would lengthen by more than
+    HOLD_STRETCH, a window shorter than one record (fibrejax/experiments/fluidization.py
+    runs each hold as ``max(2, ceil(hold_time / record))`` records)."""
+    hold, series = cfg.protocol.hold_time, cfg.output.series_interval
+    rec = record_time(cfg, dt_gas)
+    if 2 * rec > hold * (1 + 1e-9):
+        key = "output.series_interval" if 2 * series > hold else "protocol.hold_time"
+        raise ConfigError(key, f"a hold must be at least two records: protocol.hold_time = "
+                          f"{hold:g} s, output.series_interval = {series:g} s ({rec:.4g} s as "
+                          f"whole gas steps of {dt_gas:.4g} s); allowed: hold_time >= "
+                          f"{2 * rec:.4g} s, or series_interval <= {hold / 2:.4g} s")
+    ran = math.ceil(hold / rec) * rec
+    if ran > hold * (1 + HOLD_STRETCH):
+        below = math.floor(hold / rec) * rec
+        raise ConfigError("protocol.hold_time", f"{hold:g} s is not a whole number of records "
+                          f"of output.series_interval ({rec:.4g} s as whole gas steps): a hold "
+                          f"would run {ran:.4g} s, {100 * (ran / hold - 1):.0f} % longer "
+                          f"(allowed: {100 * HOLD_STRETCH:g} %); use {below:.4g} s or {ran:.4g} s")
+    if cfg.protocol.average_time < rec * (1 - 1e-9):
+        raise ConfigError("protocol.average_time", f"{cfg.protocol.average_time:g} s is shorter "
+                          f"than one record of output.series_interval ({rec:.4g} s): the window "
+                          f"would hold no record; allowed: >= {rec:.4g} s")
+
+
 def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: float):
     """(dt_gas, n_sub): dt_gas = n_sub dt_dem below the gas CFL/viscous limit (s, 1).
 
@@ -85,6 +122,10 @@ def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: 
     and the sweep's largest gas speed (:func:`sweep_gas_speed`).
     """
     check_gas_dt(cfg, grid, gas_params)
+    if 0 < cfg.gas.dt < dt_dem * (1 - 1e-9):
+        raise ConfigError("gas.dt", f"{cfg.gas.dt:g} s is below one DEM step ({dt_dem:.4g} s): "
+                          f"the gas step is a whole number of DEM steps; allowed: >= "
+                          f"{dt_dem:.4g} s, or 0 (from gas.cfl)")
     if cfg.gas.dt > 0:
         dt_max = cfg.gas.dt
     else:

@@ -1,0 +1,125 @@
+"""Issue 21's hostile inputs: each refused in one line naming its key and what is allowed
+(exit 2, nothing written), or run and said so; nothing silently changed."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fibrejax import config, set_precision
+from fibrejax.cli import main
+from fibrejax.errors import ConfigError
+from fibrejax.scene.build import check_scene, params_from_config, time_step
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
+SMALL = ["fibres.n_fibres=20", "protocol.velocities=[0.5]"]
+
+
+@pytest.fixture(autouse=True)
+def _keep_float64():
+    yield
+    set_precision("float64")
+
+
+def _refused(key, overrides, *needles):
+    """check_scene of the quickstart with ``overrides`` raises one line naming ``key``."""
+    with pytest.raises(ConfigError) as e:
+        check_scene(config.load(QUICK, SMALL + list(overrides)))
+    msg = str(e.value)
+    assert e.value.key == key and "\n" not in msg, msg
+    for n in needles:
+        assert n in msg, msg
+    return msg
+
+
+def _cli_refuses(tmp_path, capsys, overrides, *needles):
+    out = tmp_path / "out"
+    args = ["run", QUICK, "--out", str(out)]
+    for o in SMALL + list(overrides):
+        args += ["--set", o]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fibrejax: config error: "), err
+    for n in needles:
+        assert n in err[0], err[0]
+    assert not out.exists()
+    return err[0]
+
+
+# ------------------------------------------------------------------ #6 preset of the wrong type
+@pytest.mark.parametrize("text", ['preset = ["paper"]', "preset = { a = 1 }", "preset = 3"])
+def test_a_preset_that_is_not_a_name_is_one_line(tmp_path, capsys, text):
+    p = tmp_path / "c.toml"
+    p.write_text(f"[fidelity]\n{text}\n")
+    assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fidelity.preset: must be a string" in err[0], err
+
+
+# ------------------------------------------------------------------ #8 fluidization without gas
+def test_fluidization_job_without_gas_is_refused(tmp_path, capsys):
+    _cli_refuses(tmp_path, capsys, ['scene.job="fluidization"', "gas.enabled=false"],
+                 "scene.job:", "gas.enabled")
+    # the dry deposition and the automatic choice stay allowed
+    check_scene(config.load(QUICK, SMALL + ['scene.job="deposition"', "gas.enabled=false"]))
+    check_scene(config.load(QUICK, SMALL + ["gas.enabled=false"]))
+
+
+# ------------------------------------------------------------------ #9 no gravity
+@pytest.mark.parametrize("gas", ["true", "false"])
+def test_zero_gravity_is_refused_by_the_schema_with_or_without_gas(gas):
+    with pytest.raises(ConfigError, match=r"domain.gravity: must be > 0 m/s\^2"):
+        config.load(QUICK, [f"gas.enabled={gas}", "domain.gravity=0"])
+    config.load(QUICK, [f"gas.enabled={gas}", "domain.gravity=1e-3"])
+
+
+def test_the_docs_say_gravity_must_be_positive():
+    text = open(os.path.join(ROOT, "docs", "configs.md"), encoding="utf-8").read()
+    row = next(line for line in text.splitlines() if line.startswith("| `domain.gravity`"))
+    assert "(0, inf)" in row and "[0, inf)" not in row, row
+
+
+# ------------------------------------------------------------------ #10 holds and records
+def _record(overrides=()):
+    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+                                         grid_from_config, record_time)
+    from fibrejax.scene.sizes import sphere_diameter
+    cfg = config.load(QUICK, SMALL + list(overrides))
+    grid = grid_from_config(cfg, sphere_diameter(cfg))
+    dt_gas, _ = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg),
+                                    time_step(cfg, params_from_config(cfg)))
+    return record_time(cfg, dt_gas)
+
+
+def test_a_hold_shorter_than_two_records_is_refused():
+    msg = _refused("output.series_interval", ["protocol.hold_time=0.001",
+                                               "protocol.average_time=0.001"],
+                   "at least two records", "hold_time >=")
+    assert "0.001" in msg
+    _refused("output.series_interval", ["protocol.hold_time=0.1", "protocol.average_time=0.05",
+                                        "output.series_interval=0.2"], "series_interval <= 0.05")
+
+
+def test_a_hold_that_whole_records_would_stretch_is_refused():
+    rec = _record(["output.series_interval=0.03"])
+    hold = 3.5 * rec                               # would run 4 records: 14 % longer
+    _refused("protocol.hold_time", ["output.series_interval=0.03", f"protocol.hold_time={hold}",
+                                    f"protocol.average_time={rec}"], "% longer")
+    check_scene(config.load(QUICK, SMALL + ["output.series_interval=0.03",   # 4 records: fine
+                                            f"protocol.hold_time={4 * rec}",
+                                            f"protocol.average_time={rec}"]))
+
+
+def test_an_averaging_window_shorter_than_a_record_is_refused():
+    rec = _record()
+    _refused("protocol.average_time", [f"protocol.average_time={0.5 * rec}"], "no record")
+
+
+# ------------------------------------------------------------------ #11 gas step below the DEM's
+def test_a_gas_step_below_one_dem_step_is_refused():
+    cfg = config.load(QUICK, SMALL)
+    dt_dem = time_step(cfg, params_from_config(cfg))
+    _refused("gas.dt", [f"gas.dt={0.5 * dt_dem}"], "below one DEM step")
+    check_scene(config.replace(cfg, "gas.dt", 2.0 * dt_dem))
