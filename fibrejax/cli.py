@@ -92,8 +92,8 @@ def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     if cfg.ensemble.vary or cfg.scene.job == "ensemble":
         from .experiments.ensemble import member_configs
         configs = member_configs(cfg)   # refuses a key or value the members cannot take
-    from .precision import set_precision
-    set_precision(cfg.fidelity.precision)
+    from .precision import use_config_precision
+    use_config_precision(cfg.fidelity.precision)
     from .scene.build import check_scene
     for member in configs:
         check_scene(member)  # every static check before anything is written
@@ -138,8 +138,8 @@ def cmd_calibrate(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
     out = config_mod.output_dir(cfg, args.out)
-    from .precision import set_precision
-    set_precision(cfg.fidelity.precision)
+    from .precision import use_config_precision
+    use_config_precision(cfg.fidelity.precision)
     from .experiments.calibration import check_calibration
     check_calibration(cfg)  # every static check before anything is written
     return _run_in(cfg, out, "calibration", resume=False, overwrite=args.overwrite)

@@ -563,10 +563,15 @@ def format_summary_table(res: dict) -> str:
                                                      else "" if math.isfinite(U_mf)
                                                      else " (not found)"))
         dev = _float_attr(res, "plateau_deviation")
-        lines.append(f"plateau dP = {_num(_float_attr(res, 'dP_plateau'))} Pa   "
-                     f"bed weight per area = {_num(_float_attr(res, 'bed_weight_per_area'))} Pa"
-                     + (f"   plateau / (W/A) - 1 = {_num(100 * dev)} %" if math.isfinite(dev)
-                        else ""))
+        weight = _num(_float_attr(res, 'bed_weight_per_area'))
+        if math.isfinite(dev) or _attr(res, "plateau_deviation", None) is None:
+            lines.append(f"plateau dP = {_num(_float_attr(res, 'dP_plateau'))} Pa   "
+                         f"bed weight per area = {weight} Pa"
+                         + (f"   plateau / (W/A) - 1 = {_num(100 * dev)} %"
+                            if math.isfinite(dev) else ""))
+        else:       # no plateau: dP_plateau holds the bed weight only as the scale of dP*
+            lines.append(f"plateau dP: none found (no fluidized plateau in this sweep)   "
+                         f"bed weight per area = {weight} Pa (the scale of dP* here)")
         if "budget_closure" in summary:
             lines.append("dP* and the plateau use dP_plen, the plenum's pressure drop; closure = "
                          "(dP_plen A + wall support) / W_b - 1, +storage less the bed's d(momentum)/dt "

@@ -123,3 +123,46 @@ def test_a_gas_step_below_one_dem_step_is_refused():
     dt_dem = time_step(cfg, params_from_config(cfg))
     _refused("gas.dt", [f"gas.dt={0.5 * dt_dem}"], "below one DEM step")
     check_scene(config.replace(cfg, "gas.dt", 2.0 * dt_dem))
+
+
+# ------------------------------------------------------------------ #11 precision variable
+def test_the_precision_variable_a_config_run_does_not_use_is_named(tmp_path, capsys,
+                                                                    monkeypatch):
+    monkeypatch.setenv("FIBREJAX_PRECISION", "float64")
+    out = tmp_path / "out"
+    # refused after the precision is chosen (a gas step below the DEM's): nothing runs
+    assert main(["run", QUICK, "--out", str(out), "--set", "gas.dt=1e-9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and err[0].startswith("fibrejax: warning: FIBREJAX_PRECISION=float64"), err
+    assert "fidelity.precision = 'float32'" in err[0] and "gas.dt" in err[1]
+    monkeypatch.setenv("FIBREJAX_PRECISION", "float16")
+    assert main(["run", QUICK, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["fibrejax: config error: FIBREJAX_PRECISION: must be one of float32, "
+                   "float64 (or unset), got 'float16'"]
+    assert not out.exists()
+
+
+def test_a_bad_precision_variable_is_no_traceback_at_import():
+    env = dict(os.environ, FIBREJAX_PRECISION="float16")
+    r = subprocess.run([sys.executable, "-c", "import fibrejax; print(fibrejax.get_precision())"],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "float32", r.stderr
+    assert "Traceback" not in r.stderr and "FIBREJAX_PRECISION" in r.stderr
+
+
+# ------------------------------------------------------------------ #11 no plateau
+def test_a_sweep_without_a_plateau_is_not_printed_as_agreeing_with_the_weight(tmp_path):
+    import h5py
+    from test_plots import write_results
+
+    from fibrejax import plots
+    path = tmp_path / "results.h5"
+    write_results(path, U_mf_found=False, name="no_plateau")
+    with h5py.File(path, "a") as f:        # as the fluidization job writes a sweep with none
+        W = float(f.attrs["bed_weight_per_area"])
+        f.attrs["dP_plateau"] = W
+        f.attrs["plateau_deviation"] = np.nan
+    text = plots.summary_table(str(path))
+    assert "plateau dP: none found" in text and "plateau dP =" not in text
+    assert "plateau / (W/A) - 1" not in text

@@ -266,7 +266,10 @@ class FidelitySection(Section):
                           "fibrejax.config.presets): sets the keys it names that the file "
                           "does not set itself; \"\" = none, every key its own default")
     precision: str = setting("float32", choices=("float32", "float64"),
-                             doc="floating-point precision of every array")
+                             doc="floating-point precision of every array; the command line "
+                             "runs a config at this precision, not at `FIBREJAX_PRECISION`'s "
+                             "(that variable is for `import fibrejax` in Python; a run it "
+                             "contradicts warns)")
     compensated_positions: bool = setting(
         True, doc="float32 only: every position stored as two float32 numbers x + x_lo "
         "(fibrejax/dem/integrate.py), so that contact overlaps and drifts far below the "
