@@ -2,6 +2,8 @@
 the README shows the commands CI runs, links pages that exist, indexes every page of docs/,
 and holds no measured figures (they live in docs/ and benchmarks/README.md); the file map of
 docs/architecture.md and the grid docs/quickstart.md states are the code's."""
+import dataclasses
+import math
 import os
 import re
 
@@ -134,3 +136,27 @@ def test_quickstart_grid_is_the_configs():
     shown = " × ".join(str(c) for c in cells)
     assert cells == (7, 19, 4)
     assert f"The gas grid is {shown} cells" in " ".join(_read("docs", "quickstart.md").split())
+
+
+def test_readme_preset_table_is_the_presets():
+    from fibrejax import config
+    from fibrejax.config.presets import PAPER, PRESETS
+
+    text = _read("README.md")
+    rows = dict(re.findall(r"^\| `([a-z]+)` \| ([^|]+) \|", text, flags=re.M))
+    assert set(rows) == set(PRESETS)
+    def named(value, row):                       # 4.4e7, 0.5, "float64" as written there
+        if isinstance(value, str):
+            return value in row
+        return any(math.isclose(float(n), value) for n in re.findall(r"\d+(?:\.\d+)?(?:e\d+)?", row))
+    assert "float64" in rows["paper"] and "0.4 of the critical step" in rows["paper"]
+    for name, knobs in PRESETS.items():
+        for key, value in knobs.items():
+            if value != PAPER[key]:             # what the preset changes is in its row
+                assert named(value, rows[name]), (name, key, value)
+    # "without a preset ... the paper's settings, but in float32"
+    defaults = {f"{s}.{f.name}": f.default for s, cls in config.SECTIONS.items()
+                for f in dataclasses.fields(cls)}
+    differ = {k for k, v in PAPER.items() if defaults[k] != v}
+    assert differ == {"fidelity.precision"} and defaults["fidelity.precision"] == "float32"
+    assert "the paper's settings, but in float32" in " ".join(text.split())
