@@ -166,3 +166,51 @@ def test_a_sweep_without_a_plateau_is_not_printed_as_agreeing_with_the_weight(tm
     text = plots.summary_table(str(path))
     assert "plateau dP: none found" in text and "plateau dP =" not in text
     assert "plateau / (W/A) - 1" not in text
+
+
+# ------------------------------------------------------------------ #5 beyond float32's range
+@pytest.mark.parametrize("override,key", [
+    ("material.E_c=1e39", "material.E_c"), ("material.E_b=1e300", "material.E_b"),
+    ("fibres.d_eq=1e300", "fibres.d_eq"), ("material.rho=1e300", "material.rho"),
+    ("domain.size=[1e300, 0.1, 0.024]", "domain.size"),
+    ("output.series_interval=1e300", "output.series_interval"),
+    ("fibres.d_eq=1e-300", "fibres.d_eq"), ("drag.constants.c0=1e300", "drag.constants.c0"),
+])
+def test_numbers_beyond_float32_are_refused_in_one_line(tmp_path, capsys, override, key):
+    line = _cli_refuses(tmp_path, capsys, [override], f"{key}:", "float32's range")
+    assert "Traceback" not in line
+
+
+# ------------------------------------------------------------------ #3 runs that cannot finish
+def test_a_chunk_longer_than_a_million_steps_is_refused():
+    with pytest.raises(ConfigError, match=r"dem.chunk_steps: must be in \[1, 1e\+06\]"):
+        config.load(QUICK, ["dem.chunk_steps=100000000"])
+    with pytest.raises(ConfigError, match=r"deposition.quench_steps: must be in \[1, 1e\+06\]"):
+        config.load(QUICK, ["deposition.quench_steps=100000000"])
+
+
+def test_a_step_too_small_to_finish_is_refused_naming_the_step_count():
+    msg = _refused("dem.impact_speed", ["dem.impact_speed=1e30"], "steps", "1e+09",
+                   "dem.impact_speed = 1e+30")
+    steps = float(msg.split(": ")[2].split(" steps")[0])
+    assert steps > 1e9
+    msg = _refused("deposition.time", ["material.E_c=1e20"], "material.E_c", "1e+09")
+    # the sweep too: 1e9 steps of the quickstart's step are 2.8e4 s of holds
+    _refused("protocol.hold_time", ["protocol.hold_time=1e5", "protocol.average_time=0.2"],
+             "the sweep (1 holds)")
+    check_scene(config.load(QUICK, SMALL + ["dem.impact_speed=1.0"]))     # a real cap: runs
+
+
+@pytest.mark.slow      # one tiny deposition (~20-40 s with its compilation)
+def test_a_chunk_longer_than_the_fall_does_not_stretch_it(tmp_path):
+    import h5py
+    out = tmp_path / "dep"
+    cfg = config.load(QUICK, SMALL + ["gas.enabled=false", "deposition.time=0.004",
+                                      "dem.chunk_steps=100000", "output.snapshots=1",
+                                      'fidelity.precision="float64"'])
+    dt = time_step(cfg, params_from_config(cfg))
+    from fibrejax.experiments import run_job
+    run_job(cfg, str(out), quiet=True)
+    with h5py.File(out / "results.h5") as f:
+        steps = int(f["deposition"].attrs["steps"])
+    assert 0.004 <= steps * dt < 0.004 + dt * (1 + 1e-9)     # 146 steps, not 100000

@@ -7,7 +7,8 @@ field's metadata. The field's annotation gives its kind (number, integer, bool,
 string, list of numbers or integers, list of names, table of named numbers). Constructing a
 section checks and normalises every field (ints to floats, lists to tuples), so a
 section that exists is valid; a bad value raises :class:`ConfigError` with a
-one-line message that names the key (``section.key``) and what is allowed.
+one-line message that names the key (``section.key``) and what is allowed. Every number
+is also refused outside float32's range (0, or 1.2e-38 to 3.4e38 in magnitude).
 """
 from __future__ import annotations
 
@@ -117,9 +118,29 @@ def _finite(v) -> bool:
     return isinstance(v, int) or math.isfinite(v)
 
 
+FLOAT32_MAX = 3.4028234663852886e38
+FLOAT32_TINY = 1.1754943508222875e-38
+"""Numbers (not integers) must be 0 or inside float32's normal range in magnitude: a run in
+float32 stores them so, and beyond it they become inf or 0 (a division by zero, a step of
+0 s) instead of a refusal."""
+
+
+def _float32_problem(v) -> str | None:
+    if isinstance(v, int) or v == 0:
+        return None
+    if abs(v) > FLOAT32_MAX:
+        return f"must be at most {FLOAT32_MAX:.4g} in magnitude (float32's range), got {v!r}"
+    if abs(v) < FLOAT32_TINY:
+        return f"must be 0 or at least {FLOAT32_TINY:.4g} in magnitude (float32's range), got {v!r}"
+    return None
+
+
 def _check_number(key: str, meta: Meta, v) -> None:
     if not _finite(v):
         raise ConfigError(key, f"must be finite, got {v!r}")
+    problem = _float32_problem(v)
+    if problem:
+        raise ConfigError(key, problem)
     if not _in_range(meta, v):
         raise ConfigError(key, _with_unit(f"must be {range_phrase(meta)}", meta) + f", got {v!r}")
 
@@ -170,6 +191,9 @@ def _list(entry_kind: str, entry_ok: Callable[[Any], bool], convert):
             if not (_finite(x) and _in_range(meta, x)):
                 raise ConfigError(key, _with_unit(f"every entry must be {range_phrase(meta)}", meta)
                                   + f", got {list(v)!r}")
+            problem = _float32_problem(float(x) if entry_kind == "numbers" else x)
+            if problem:
+                raise ConfigError(key, f"every entry {problem}")
         return tuple(convert(x) for x in v)
     return coerce
 

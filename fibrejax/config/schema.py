@@ -126,9 +126,12 @@ class DemSection(Section):
     skin: float = setting(0.2, unit="sphere diameters", lo=0.0, lo_open=True, hi=2.0,
                           doc="neighbour-list skin: pairs closer than 2 r + skin are listed; "
                           "the list is rebuilt when a sphere has moved more than skin / 2")
-    chunk_steps: int = setting(2000, lo=1, doc="DEM steps per compiled chunk of the deposition "
-                               "between host checks (progress, settling, NaN, list overflow); "
-                               "the fluidization checks once per `output.series_interval`")
+    chunk_steps: int = setting(2000, lo=1, hi=1_000_000,
+                               doc="DEM steps per compiled chunk of the deposition "
+                               "between host checks (progress, settling, NaN, list overflow; "
+                               "Ctrl-C and SIGTERM wait for the chunk's end); at most the "
+                               "fall's own steps; the fluidization checks once per "
+                               "`output.series_interval`")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,8 +150,10 @@ class DepositionSection(Section):
                              doc="fall at contact and bond moduli capped at this (a larger "
                              "DEM step), then stiffen to [material] in stages of sqrt(10); "
                              "0 = fall at the material's moduli")
-    quench_steps: int = setting(1000, lo=1, doc="DEM steps of one quench cycle of a "
-                                "stiffening stage (velocities zeroed, then these steps)")
+    quench_steps: int = setting(1000, lo=1, hi=1_000_000,
+                                doc="DEM steps of one quench cycle of a "
+                                "stiffening stage (velocities zeroed, then these steps, one "
+                                "compiled chunk that Ctrl-C and SIGTERM wait for)")
     quench_cycles: int = setting(2, lo=1, doc="quench cycles per stiffening stage (twice as "
                                  "many at the target moduli)")
 

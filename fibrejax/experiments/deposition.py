@@ -196,6 +196,8 @@ def _fall(progress: list, beds: Beds, dep, chunk_steps: int, meter, interrupt,
     # one step for all members: the smallest (the stiffest member's)
     dt = min(time_step(sc.cfg, p) for sc, p in zip(beds.scenes, params))
     rules = [settle_rule(sc, dep) for sc in beds.scenes]
+    # a chunk is never longer than the fall itself (the fall runs whole chunks)
+    chunk_steps = max(1, min(chunk_steps, int(math.ceil(dep.time / dt))))
     every = max(1, chunk_steps // RECORDS_PER_CHUNK)
     save = SaveAt.of(every, time=observers.time, energies=observers.energies,
                      bed_height=observers.bed_height, rms_speed=observers.rms_speed)

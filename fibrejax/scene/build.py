@@ -79,6 +79,52 @@ def time_step(cfg: Config, params: DEMParams) -> float:
                             contact_steps=cfg.dem.contact_steps)
 
 
+MAX_DEM_STEPS = 10 ** 9
+"""The most DEM steps a phase of a run may take (a paper case's deposition is ~1e6, its
+sweep ~1e7): more cannot finish in any reasonable time on any machine (at 1e5 steps/s,
+fast for this code, 1e9 steps are 3 hours) and are refused before anything runs."""
+
+
+def _step_setter(cfg: Config, params: DEMParams, dt: float) -> tuple[str, str]:
+    """(key, phrase): the setting that made the DEM step ``dt`` what it is."""
+    if cfg.dem.dt > 0:
+        return "dem.dt", f"dem.dt = {cfg.dem.dt:g} s"
+    if cfg.dem.impact_speed > 0:
+        bonded = cfg.fibres.spheres_per_fibre > 1 and fibre_model(cfg) == "bonded"
+        free = choose_time_step(params, bonded, fraction=cfg.dem.dt_fraction)
+        if dt < free * (1 - 1e-9):
+            return "dem.impact_speed", (f"dem.impact_speed = {cfg.dem.impact_speed:g} m/s over "
+                                        f"{cfg.dem.contact_steps} steps per contact")
+    return "", "the stability limit of material.E_c / E_b, material.rho and the sphere size"
+
+
+def check_step_counts(cfg: Config, params: DEMParams, dt: float) -> None:
+    """Refuse a deposition, a stiffening or a sweep of more than MAX_DEM_STEPS DEM steps of
+    ``dt`` (s), naming the step count and what set the step."""
+    key, why = _step_setter(cfg, params, dt)
+    limit = f"more than the {MAX_DEM_STEPS:.0e} a run can finish"
+    phases = [("deposition.time", cfg.deposition.time, "the fall")]
+    if cfg.gas.enabled and not cfg.gas.frozen_bed and cfg.scene.job != "deposition":
+        phases.append(("protocol.hold_time", cfg.protocol.hold_time * len(cfg.protocol.velocities),
+                       f"the sweep ({len(cfg.protocol.velocities)} holds)"))
+    for own_key, seconds, what in phases:
+        steps = seconds / dt
+        if steps > MAX_DEM_STEPS:
+            raise ConfigError(key or own_key, f"{what} is {seconds:g} s at a DEM step of "
+                              f"{dt:.3g} s ({why}): {steps:.3g} steps, {limit}; shorten it or "
+                              "allow a larger step")
+    if cfg.deposition.modulus > 0:
+        from ..experiments.deposition import stiffening_moduli
+        target = max(float(params.E_c), float(params.E_b) if cfg.fibres.spheres_per_fibre > 1
+                     else 0.0)
+        stages = len(stiffening_moduli(min(cfg.deposition.modulus, target), target))
+        steps = cfg.deposition.quench_steps * cfg.deposition.quench_cycles * (stages + 1)
+        if steps > MAX_DEM_STEPS:
+            raise ConfigError("deposition.quench_steps", f"the stiffening is {steps:.3g} steps "
+                              f"({stages} stages of {cfg.deposition.quench_cycles} cycles of "
+                              f"{cfg.deposition.quench_steps} steps), {limit}")
+
+
 def check_scene(cfg: Config) -> None:
     """All static checks that need no arrays (memory, sizes, fits, time steps)."""
     check_memory(cfg)
@@ -90,7 +136,9 @@ def check_scene(cfg: Config) -> None:
     if dom.size[1] < 4 * d:
         raise ConfigError("domain.size", f"height {dom.size[1]:.4g} m must be >= 4 sphere "
                                          f"diameters ({4*d:.4g} m)")
-    dt_dem = time_step(cfg, params_from_config(cfg))
+    params = params_from_config(cfg)
+    dt_dem = time_step(cfg, params)
+    check_step_counts(cfg, params, dt_dem)
     if cfg.scene.job == "fluidization" and not cfg.gas.enabled:
         raise ConfigError("scene.job", "\"fluidization\" needs the gas, but gas.enabled = false: "
                           "set gas.enabled = true, or scene.job = \"deposition\" (or \"auto\") "
