@@ -214,3 +214,9 @@ def test_a_chunk_longer_than_the_fall_does_not_stretch_it(tmp_path):
     with h5py.File(out / "results.h5") as f:
         steps = int(f["deposition"].attrs["steps"])
     assert 0.004 <= steps * dt < 0.004 + dt * (1 + 1e-9)     # 146 steps, not 100000
+
+
+# ------------------------------------------------------------------ #13 a gas denser than the fibres
+def test_a_gas_denser_than_the_fibres_is_refused_before_it_runs():
+    _refused("gas.rho_g", ["gas.rho_g=600", "material.rho=500"], "material.rho = 500", "float")
+    check_scene(config.load(QUICK, SMALL + ["gas.rho_g=600", "gas.enabled=false"]))   # dry: no gas

@@ -35,11 +35,19 @@ def _below(ke, limit: float):
     return ke < limit if math.isfinite(limit) else jnp.bool_(True)
 
 
-def _check_kinetic_energy(ke: float, limit: float, time: float) -> None:
+COUPLED_HINT = ("with the gas, the forces may be what runs away: check drag.constants (a "
+                "voidage exponent such as chi0 far from its law's default multiplies the drag "
+                "by eps^-chi0), gas.rho_g and gas.mu_g against material.rho")
+"""What a stop of a coupled run names besides the DEM step (a drag or a gas far from the
+law's defaults blows a bed up at any step)."""
+
+
+def _check_kinetic_energy(ke: float, limit: float, time: float, coupled: bool = False) -> None:
     if not ke < limit:
         raise SimulationError(f"runaway kinetic energy {ke:.3g} J at t = {time:.4g} s (limit "
                               f"{limit:.3g} J): the step is unstable; reduce dem.dt_fraction "
-                              "(or gas.cfl) or check the moduli")
+                              "(or gas.cfl) or check the moduli"
+                              + (f"; {COUPLED_HINT}" if coupled else ""))
 
 
 @pytree_dataclass
@@ -175,7 +183,8 @@ class CoupledProgram:
                 dem.check_finite(state.dem, step_index)
             except SimulationError as e:
                 if not bad:
-                    raise
+                    raise SimulationError(f"{e} {COUPLED_HINT[0].upper()}{COUPLED_HINT[1:]}."
+                                          ) from None
                 # within a chunk either can poison the other through the drag
                 raise SimulationError(f"{e}; the gas field {'/'.join(bad)} is non-finite too: "
                                       f"if the gas went first, {hint}") from None
@@ -186,4 +195,4 @@ class CoupledProgram:
         if math.isfinite(self.max_kinetic_energy) and not self.csys.frozen_bed:
             e = dem.energies(state.dem, self.csys.dem, self.dem_params)
             ke = float(e["kinetic_translational"] + e["kinetic_rotational"])
-            _check_kinetic_energy(ke, self.max_kinetic_energy, float(state.time))
+            _check_kinetic_energy(ke, self.max_kinetic_energy, float(state.time), coupled=True)

@@ -143,6 +143,10 @@ def check_scene(cfg: Config) -> None:
         raise ConfigError("scene.job", "\"fluidization\" needs the gas, but gas.enabled = false: "
                           "set gas.enabled = true, or scene.job = \"deposition\" (or \"auto\") "
                           "for a dry run")
+    if cfg.gas.enabled and cfg.gas.rho_g >= cfg.material.rho:
+        raise ConfigError("gas.rho_g", f"{cfg.gas.rho_g:g} kg/m^3 must be below material.rho = "
+                          f"{cfg.material.rho:g} kg/m^3: fibres lighter than their gas float "
+                          "(a negative bed weight) and no bed forms or fluidizes")
     if cfg.gas.enabled:
         from .gasbuild import (check_holds, gas_dt_and_substeps, gas_params_from_config,
                                grid_from_config)
