@@ -220,3 +220,22 @@ def test_a_chunk_longer_than_the_fall_does_not_stretch_it(tmp_path):
 def test_a_gas_denser_than_the_fibres_is_refused_before_it_runs():
     _refused("gas.rho_g", ["gas.rho_g=600", "material.rho=500"], "material.rho = 500", "float")
     check_scene(config.load(QUICK, SMALL + ["gas.rho_g=600", "gas.enabled=false"]))   # dry: no gas
+
+
+# ------------------------------------------------------------------ #12 refusals that name the key
+def test_cells_too_large_for_the_box_name_grid_cell_size():
+    msg = _refused("grid.cell_size", ["grid.cell_size=100"], "allowed: <=")
+    most = float(msg.rsplit("<= ", 1)[1])
+    check_scene(config.load(QUICK, SMALL + [f"grid.cell_size={0.99 * most}"]))
+
+
+def test_a_box_too_low_for_a_fibre_names_domain_size():
+    _refused("domain.size", ["domain.size=[0.04, 0.012, 0.024]"], "box height 0.012 m")
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "0", "inf", "lots"])
+def test_a_memory_limit_that_is_no_size_is_refused(monkeypatch, value):
+    from fibrejax.scene import budget
+    monkeypatch.setenv(budget.ENV, value)
+    with pytest.raises(ConfigError, match=r"FIBREJAX_MEMORY_GB: must be a number of GiB > 0"):
+        check_scene(config.load(QUICK, SMALL))

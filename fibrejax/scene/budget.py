@@ -111,9 +111,12 @@ def available_bytes() -> float:
     given = os.environ.get(ENV)
     if given:
         try:
-            return float(given) * 2**30
+            gib = float(given)
         except ValueError:
-            raise ConfigError(ENV, f"must be a number of GiB, got {given!r}") from None
+            gib = math.nan
+        if not (math.isfinite(gib) and gib > 0):
+            raise ConfigError(ENV, f"must be a number of GiB > 0, got {given!r}")
+        return gib * 2**30
     try:
         with open("/proc/meminfo") as f:
             for line in f:

@@ -131,6 +131,10 @@ def check_scene(cfg: Config) -> None:
     d = sphere_diameter(cfg)
     f, dom = cfg.fibres, cfg.domain
     H = dom.insert_height or dom.size[1]
+    if not dom.insert_height and dom.size[1] <= (f.spheres_per_fibre + 1) * d:
+        raise ConfigError("domain.size", f"the box height {dom.size[1]:.4g} m must exceed the "
+                          f"fibre length plus one sphere diameter "
+                          f"({(f.spheres_per_fibre + 1) * d:.4g} m) so a fibre can be inserted")
     check_fits(f.n_fibres, f.spheres_per_fibre, d, dom.size, H)
     FIBRE_SHAPES.get(f.shape)(f.spheres_per_fibre, d, f.curvature)   # refuses a bad curvature
     if dom.size[1] < 4 * d:

@@ -21,6 +21,14 @@ def grid_from_config(cfg: Config, sphere_diameter: float) -> Grid:
     """Gas grid: [grid] cells, or cells of about cell_size sphere diameters."""
     L = cfg.domain.size
     cells = grid_shape(cfg, sphere_diameter)
+    if cells[1] < 3:
+        if any(cfg.grid.cells):
+            raise ConfigError("grid.cells", f"need at least 3 cells in y, got {cells[1]}")
+        most = L[1] / 3 / sphere_diameter
+        raise ConfigError("grid.cell_size", f"cells of {cfg.grid.cell_size:g} sphere diameters "
+                          f"({cfg.grid.cell_size * sphere_diameter:.4g} m) leave {cells[1]} "
+                          f"cell(s) in the box height {L[1]:.4g} m, the gas needs 3; allowed: "
+                          f"<= {most:.4g}")
     grid = Grid(shape=cells, lengths=tuple(float(v) for v in L))
     for axis, (Li, n) in enumerate(zip(L, cells)):
         if Li / n < sphere_diameter:
