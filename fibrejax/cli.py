@@ -145,6 +145,19 @@ def cmd_calibrate(args) -> int:
     return _run_in(cfg, out, "calibration", resume=False, overwrite=args.overwrite)
 
 
+def cmd_study(args) -> int:
+    from .studies import load_study
+    from .studies.runner import run_study
+    study = load_study(args.study)
+    if args.report:
+        from .studies.report import write_report
+        for path in write_report(study, args.summaries or study.summaries, args.report_dir):
+            print(path)
+        return 0
+    return run_study(study, only=args.only, runs=args.runs, summaries=args.summaries,
+                     status_only=args.status)
+
+
 def _one_line(error: BaseException) -> str:
     return " ".join(str(error).splitlines())
 
@@ -202,6 +215,20 @@ def main(argv=None) -> int:
                         "config's [ensemble] section)")
     w.add_argument("--resume", action="store_true",
                    help="continue a stopped sweep from DIR/checkpoint.h5")
+    st = sub.add_parser("study", help="run a study (a list of runs, e.g. "
+                        "configs/paper/study.toml): what is missing, resume what is partial, "
+                        "skip what is done; small JSON summaries per run (docs/reproduction.md)")
+    st.add_argument("study")
+    st.add_argument("--only", default=None, metavar="X[,Y]",
+                    help="run only these units: an index, a unit id or a case (--status lists "
+                         "them)")
+    st.add_argument("--status", action="store_true", help="print the status and cost table only")
+    st.add_argument("--runs", default=None, help="folder of the runs (default: the study's)")
+    st.add_argument("--summaries", default=None,
+                    help="folder of the summaries (default: the study's)")
+    st.add_argument("--report", action="store_true",
+                    help="make the figures and the report from the summaries alone")
+    st.add_argument("--report-dir", default="docs", help="where --report writes (default docs)")
     a = sub.add_parser("analyze", help="print the summary table of a results.h5")
     a.add_argument("results")
     pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")
@@ -215,6 +242,8 @@ def main(argv=None) -> int:
             return cmd_calibrate(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "study":
+            return cmd_study(args)
         if args.command == "analyze":
             return cmd_analyze(args)
         if args.command == "plot":

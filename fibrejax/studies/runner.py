@@ -1,0 +1,269 @@
+"""Running a study: what is done, what is partial, what it will cost; one run at a time.
+
+``fibrejax study FILE [--only X] [--status] [--runs DIR] [--summaries DIR]``:
+
+- each unit (fibrejax.studies.spec) is *done* when its summary says "complete", *partial*
+  when its run folder holds a checkpoint (it is resumed with ``--resume``), *shared* when
+  an earlier unit is the same model (fibrejax.studies.models.model_key: it is not run, and
+  its summary is the other's, saying so), else *missing*;
+- before anything runs, the status table and the cost: per unit its sphere- and cell-steps
+  and the wall time the measured rates make of them (the rates rescaled by the holds the
+  study has already timed), and warnings for units that are the same model;
+- every unit runs as its own ``python -m fibrejax run`` (so a stiff or float32 unit cannot
+  change another's process), its output passed through; its summary is rewritten whenever
+  its results.h5 changes (after every velocity) and at its end, so a stop loses at most
+  the velocity under way, and that is in the checkpoint;
+- Ctrl-C or SIGTERM reaches the run, which checkpoints and exits; the study then writes
+  the partial summary and exits with the run's status (130 / 143). Started again, it
+  resumes that run.
+
+``--only`` picks units by index, id or case, so a scheduler's job array runs the same
+study one unit per node (each writes only its own folder and summary).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from ..errors import ConfigError
+from .models import DEFAULT_RATES, measured_scale, model_key, run_size
+from .spec import Study, Unit
+from .summary import read_summary, summarize, write_summary
+
+POLL_S = 20.0   # s between looks at a running unit's results.h5
+
+
+@dataclasses.dataclass
+class UnitPlan:
+    unit: Unit
+    cfg: object
+    key: str
+    size: object
+    state: str                    # done / partial / shared / missing
+    shared_with: str = ""         # the unit id whose run this one shares
+    summary: dict | None = None
+    estimate_s: float = 0.0       # modelled wall seconds still to run
+
+
+def _unit_dict(u: Unit) -> dict:
+    return dict(id=u.id, case=u.case, preset=u.preset, seed=u.seed, label=u.label,
+                config=os.path.relpath(u.config), overrides=list(u.overrides))
+
+
+def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[UnitPlan]:
+    """The state of every unit of the study (all of them: sharing looks across ``--only``)
+    and the modelled cost of what is left; ``units`` are returned, in their order."""
+    from .. import config
+    plans, first = [], {}
+    for u in study.units:
+        try:
+            cfg = config.load(u.config, list(u.overrides))
+        except ConfigError as e:
+            raise ConfigError(e.key, f"{str(e)[len(e.key) + 2:]} (study unit {u.id}, "
+                                     f"{u.config})") from None
+        if not cfg.gas.enabled:
+            raise ConfigError("gas.enabled", f"study unit {u.id}: a study runs fluidization "
+                                             "sweeps; this config is a dry deposition")
+        key = model_key(cfg)
+        summ = read_summary(u.summary_path(summaries))
+        p = UnitPlan(unit=u, cfg=cfg, key=key, size=run_size(cfg), state="missing",
+                     summary=summ)
+        if key in first:
+            p.state, p.shared_with = "shared", first[key].id
+        else:
+            first[key] = u
+            if summ and summ.get("status") == "complete":
+                p.state = "done"
+            elif os.path.exists(os.path.join(u.run_dir(runs), "checkpoint.h5")):
+                p.state = "partial"
+        plans.append(p)
+    scale = measured_scale(_timed_holds(plans))
+    for p in plans:
+        if p.state in ("missing", "partial"):
+            total = p.size.wall_seconds(**DEFAULT_RATES) * scale
+            done = _holds_done(p.summary) / max(1, len(p.cfg.protocol.velocities))
+            p.estimate_s = total * (1.0 - done)
+    by_id = {p.unit.id: p for p in plans}
+    return [by_id[u.id] for u in units]          # in the order asked for
+
+
+def _holds_done(summary) -> int:
+    return int(((summary or {}).get("cost") or {}).get("holds_done") or 0)
+
+
+def _timed_holds(plans):
+    """(measured, modelled) wall seconds of every timed hold of the study's summaries."""
+    out = []
+    for p in plans:
+        walls = ((p.summary or {}).get("cost") or {}).get("hold_wall_s") or []
+        hold = p.cfg.protocol.hold_time
+        s = p.size
+        model = (DEFAULT_RATES["c_dem"] * s.n_spheres * hold / s.dt_dem
+                 + DEFAULT_RATES["c_gas"] * s.n_cells * hold / s.dt_gas)
+        out += [(w, model) for w in walls if w]
+    return out
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f}"
+
+
+def status_table(plans: list[UnitPlan]) -> str:
+    """One row per unit: index, id, state, model, size, steps, U_mf so far, cost."""
+    rows = ["| # | unit | state | fibres | spheres | cells | dt_dem s | DEM steps | gas steps "
+            "| holds done | U_mf m/s | wall h (measured) | wall h left (estimate) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for p in plans:
+        s, summ = p.size, p.summary or {}
+        walls = [w for w in (summ.get("cost") or {}).get("hold_wall_s") or [] if w]
+        dep = (summ.get("cost") or {}).get("deposition_wall_s") or 0.0
+        umf = (summ.get("scalars") or {}).get("U_mf")
+        state = p.state + (f" ({p.shared_with})" if p.shared_with else "")
+        n_u = len(p.cfg.protocol.velocities)
+        rows.append(f"| {p.unit.index} | {p.unit.id} | {state} | {s.fibre_model} | {s.n_spheres} "
+                    f"| {s.n_cells} | {s.dt_dem:.3g} | {s.dem_steps:.3g} | {s.gas_steps:.3g} "
+                    f"| {_holds_done(summ)}/{n_u} | "
+                    f"{'' if umf is None else f'{umf:.3f}'} | "
+                    f"{_hours(sum(walls) + dep) if walls else ''} | "
+                    f"{_hours(p.estimate_s) if p.estimate_s else ''} |")
+    left = sum(p.estimate_s for p in plans)
+    rows.append(f"\nleft to run: {sum(p.state in ('missing', 'partial') for p in plans)} "
+                f"unit(s), about {_hours(left)} h on this machine (eq C of "
+                "fibrejax/studies/models.py at the measured rates)")
+    return "\n".join(rows)
+
+
+def warnings(plans: list[UnitPlan]) -> list[str]:
+    """Units that are the same model as another (the preset made them so)."""
+    out = []
+    for p in plans:
+        if p.state == "shared":
+            out.append(f"{p.unit.id} is the same model as {p.shared_with} under preset "
+                       f"{p.unit.preset!r} ({p.size.fibre_model} fibres: the keys that differ "
+                       "do not reach the simulation); it is run once and its summary says so")
+    return out
+
+
+def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) -> dict | None:
+    results = os.path.join(p.unit.run_dir(runs), "results.h5")
+    if not os.path.exists(results):
+        return None
+    old = p.summary or {}
+    if peak_gb is None:
+        peak_gb = (old.get("cost") or {}).get("peak_memory_gb")
+    try:
+        summ = summarize(results, _unit_dict(p.unit), len(p.cfg.protocol.velocities), peak_gb)
+    except (OSError, ValueError, KeyError):
+        return None          # a file being replaced, or one without a sweep yet
+    write_summary(p.unit.summary_path(summaries), summ)
+    p.summary = summ
+    return summ
+
+
+def _write_shared(p: UnitPlan, source: dict, summaries: str) -> None:
+    summ = dict(source, unit=_unit_dict(p.unit), same_model_as=p.shared_with,
+                note=f"{p.unit.id} is the same model as {p.shared_with} under preset "
+                     f"{p.unit.preset!r}: this is that run's summary (not run again)")
+    write_summary(p.unit.summary_path(summaries), summ)
+
+
+class _Forward:
+    """SIGTERM (and SIGINT) while a unit runs: passed to the run, which checkpoints."""
+
+    def __init__(self):
+        self.proc, self.signum = None, None
+
+    def __call__(self, signum, frame):
+        self.signum = signum
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signum)
+            except ProcessLookupError:
+                pass
+
+
+def _run_unit(p: UnitPlan, runs: str, summaries: str, forward: _Forward) -> int:
+    out = p.unit.run_dir(runs)
+    cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
+    for s in p.unit.overrides:
+        cmd += ["--set", s]
+    if p.state == "partial":
+        cmd.append("--resume")
+    elif os.path.exists(os.path.join(out, "results.h5")):
+        cmd.append("--overwrite")          # a results.h5 with no checkpoint: nothing to resume
+    print(f"study: {p.unit.id}: {' '.join(cmd[2:])}", flush=True)
+    # its own process group: a Ctrl-C at the terminal reaches the study, which forwards it
+    proc = subprocess.Popen(cmd, start_new_session=True)
+    forward.proc = proc
+    results = os.path.join(out, "results.h5")
+    seen, peak_kb = None, 0
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            peak_kb = usage.ru_maxrss
+            break
+        time.sleep(1.0 if forward.signum else POLL_S)
+        try:
+            mtime = os.stat(results).st_mtime
+        except OSError:
+            mtime = None
+        if mtime and mtime != seen:
+            seen = mtime
+            _write_unit_summary(p, runs, summaries)
+    forward.proc = None
+    _write_unit_summary(p, runs, summaries, peak_gb=peak_kb / 1024 ** 2 if peak_kb else None)
+    code = proc.returncode
+    return 128 - code if code < 0 else code
+
+
+def run_study(study: Study, only: str | None = None, runs: str | None = None,
+              summaries: str | None = None, status_only: bool = False) -> int:
+    """Print the status and cost, then run what is missing or partial (module docstring).
+    Returns 0 when every selected unit is done, the stopping run's status otherwise."""
+    runs = runs or study.runs
+    summaries = summaries or study.summaries
+    units = study.select(only)
+    plans = plan(study, units, runs, summaries)
+    print(f"study {study.name} ({study.path}): {len(plans)} unit(s); runs in {runs}, "
+          f"summaries in {summaries}")
+    print(status_table(plans), flush=True)
+    for w in warnings(plans):
+        print(f"fibrejax: warning: {w}", file=sys.stderr)
+    if status_only:
+        return 0
+    all_plans = {p.unit.id: p for p in plan(study, list(study.units), runs, summaries)}
+    forward = _Forward()
+    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    failed = 0
+    try:
+        for p in plans:
+            if forward.signum:
+                break
+            if p.state == "done":
+                continue
+            if p.state == "shared":
+                continue                      # after its source (below)
+            code = _run_unit(p, runs, summaries, forward)
+            if code in (130, 143) or forward.signum:
+                print(f"study: stopped in {p.unit.id} (status {code}); its checkpoint is kept: "
+                      "run the study again to resume", file=sys.stderr)
+                return code or 128 + int(forward.signum)
+            if code != 0:
+                failed = code
+                print(f"study: {p.unit.id} ended with status {code}; the study goes on",
+                      file=sys.stderr)
+            all_plans[p.unit.id].summary = p.summary
+        for p in plans:
+            if p.state == "shared":
+                source = read_summary(all_plans[p.shared_with].unit.summary_path(summaries))
+                if source:
+                    _write_shared(p, source, summaries)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return failed

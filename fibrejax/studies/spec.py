@@ -1,0 +1,163 @@
+"""A study file: a list of runs (config, preset, seeds, extra keys), typed past the parser.
+
+    [study]
+    name = "paper"                   # names the default folders
+    runs = "runs/studies/paper"      # large outputs (results.h5, checkpoints); relative to
+                                     # the working directory; --runs overrides it
+    summaries = "studies/paper"      # small JSON summaries (versioned); --summaries overrides
+    report = "paper"                 # the report that reads the summaries (studies.REPORTS)
+
+    [[run]]
+    case = "case10"                  # names the run's files: <case>-<preset>[-<label>]-s<seed>
+    config = "case10.toml"           # relative to the study file
+    preset = "fast"                  # fidelity.preset (--set fidelity.preset=...)
+    seeds = [1, 2]                   # scene.seed of each run
+    set = ["protocol.velocities=[1.3, 1.4, 1.5]"]   # more --set keys (optional)
+    label = ""                       # optional, tells apart entries of one case and preset
+
+A *unit* is one (entry, seed): one ``fibrejax run`` into ``<runs>/<id>`` and one summary
+``<summaries>/<id>.json``. Every unit's config is built (and validated) when the study
+file is read, so a bad entry is refused before anything runs.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tomllib
+
+from ..errors import ConfigError
+
+_ID = re.compile(r"^[A-Za-z0-9_.+-]+$")
+ENTRY_KEYS = ("case", "config", "preset", "seeds", "set", "label")
+
+
+@dataclasses.dataclass(frozen=True)
+class Unit:
+    """One run of a study: ``fibrejax run CONFIG --set <overrides>`` into ``<runs>/<id>``."""
+
+    index: int
+    id: str
+    case: str
+    preset: str
+    seed: int
+    label: str
+    config: str                  # path of the scene config
+    overrides: tuple[str, ...]   # the --set keys, in order: preset, seed, then the entry's
+
+    def summary_path(self, summaries: str) -> str:
+        return os.path.join(summaries, f"{self.id}.json")
+
+    def run_dir(self, runs: str) -> str:
+        return os.path.join(runs, self.id)
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """A parsed study file: its folders, report and units (in file order)."""
+
+    path: str
+    name: str
+    runs: str
+    summaries: str
+    report: str
+    units: tuple[Unit, ...]
+
+    def select(self, only: str | None) -> list[Unit]:
+        """The units ``--only`` names: a unit index, a unit id, or a case (all its units);
+        every unit without ``only``. ConfigError if nothing matches."""
+        if not only:
+            return list(self.units)
+        picked = []
+        for token in (t.strip() for t in only.split(",")):
+            if token.isdigit():
+                i = int(token)
+                if not 0 <= i < len(self.units):
+                    raise ConfigError("--only", f"index {i} is outside 0..{len(self.units) - 1}")
+                match = [self.units[i]]
+            else:
+                match = [u for u in self.units if token in (u.id, u.case)]
+            if not match:
+                raise ConfigError("--only", f"{token!r} names no unit of {self.path} (give an "
+                                            "index, a unit id or a case: `fibrejax study FILE "
+                                            "--status` lists them)")
+            picked += [u for u in match if u not in picked]
+        return picked
+
+
+def _need(table: dict, key: str, kind, where: str, default=None):
+    if key not in table:
+        if default is None:
+            raise ConfigError(f"{where}.{key}", "missing")
+        return default
+    value = table[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise ConfigError(f"{where}.{key}", f"must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def load_study(path: str) -> Study:
+    """Read and check a study file (module docstring); ConfigError, one line, on bad input."""
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError("study", f"file not found: {path}") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError("study", f"{path} is not a readable TOML file: {e}") from None
+    unknown = set(raw) - {"study", "run"}
+    if unknown:
+        raise ConfigError(sorted(unknown)[0], "unknown table of a study file; allowed: [study], "
+                                              "[[run]]")
+    head = raw.get("study", {})
+    if not isinstance(head, dict):
+        raise ConfigError("study", "must be a table [study]")
+    bad = set(head) - {"name", "runs", "summaries", "report"}
+    if bad:
+        raise ConfigError(f"study.{sorted(bad)[0]}", "unknown key; allowed: name, runs, "
+                                                     "summaries, report")
+    name = _need(head, "name", str, "study")
+    if not _ID.match(name):
+        raise ConfigError("study.name", f"must be a plain name (letters, digits, _.+-), got {name!r}")
+    entries = raw.get("run", [])
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError("run", "a study needs at least one [[run]] entry")
+    here = os.path.dirname(os.path.abspath(path))
+    units, seen = [], set()
+    for n, entry in enumerate(entries):
+        where = f"run[{n}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(where, "must be a table [[run]]")
+        bad = set(entry) - set(ENTRY_KEYS)
+        if bad:
+            raise ConfigError(f"{where}.{sorted(bad)[0]}", f"unknown key; allowed: "
+                                                           f"{', '.join(ENTRY_KEYS)}")
+        case = _need(entry, "case", str, where)
+        preset = _need(entry, "preset", str, where)
+        label = _need(entry, "label", str, where, "")
+        for key, text in (("case", case), ("preset", preset), ("label", label or "x")):
+            if not _ID.match(text):
+                raise ConfigError(f"{where}.{key}", f"must be a plain name (letters, digits, "
+                                                    f"_.+-), got {text!r}")
+        cfg_path = os.path.join(here, _need(entry, "config", str, where))
+        seeds = _need(entry, "seeds", list, where)
+        if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                                for s in seeds):
+            raise ConfigError(f"{where}.seeds", f"must be a non-empty list of integers >= 0, "
+                                                f"got {seeds!r}")
+        extra = _need(entry, "set", list, where, [])
+        if not all(isinstance(s, str) and "=" in s for s in extra):
+            raise ConfigError(f"{where}.set", "must be a list of \"section.key=value\" strings")
+        for seed in seeds:
+            uid = f"{case}-{preset}{'-' + label if label else ''}-s{seed}"
+            if uid in seen:
+                raise ConfigError(f"{where}.seeds", f"unit {uid} appears twice (give the entry "
+                                                    "a label)")
+            seen.add(uid)
+            overrides = (f"fidelity.preset={preset}", f"scene.seed={seed}", *extra)
+            units.append(Unit(index=len(units), id=uid, case=case, preset=preset, seed=seed,
+                              label=label, config=cfg_path, overrides=overrides))
+    return Study(path=path, name=name,
+                 runs=_need(head, "runs", str, "study", os.path.join("runs", "studies", name)),
+                 summaries=_need(head, "summaries", str, "study", os.path.join("studies", name)),
+                 report=_need(head, "report", str, "study", ""), units=tuple(units))

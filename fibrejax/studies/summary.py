@@ -1,0 +1,126 @@
+"""A run's small, versionable summary: what a study keeps of a results.h5 (a few kB of JSON).
+
+``summarize(results_path, unit)`` reads a fluidization run's results.h5, finished or
+partial, and returns a plain dict:
+
+- ``status``: "complete" (every velocity held and the sweep's summary written) or
+  "partial" (the velocities finished so far);
+- ``unit``: the study unit (id, case, preset, seed, config, overrides);
+- ``scalars``: U_mf (m/s), dP_plateau and bed_weight_per_area (Pa), plateau_deviation,
+  H_mf (m), porosity_initial, the deposition's bed height (m) and porosity, the run's
+  steps (dt_dem, dt_gas, n_sub), its size (fibres, spheres per fibre, gas cells) and the
+  fidelity knobs with their sources;
+- ``per_U``: one list per /summary column (U, pressure drops, dP*, bed height, H/H_mf,
+  vertical fraction, mixing rate, S_mean, porosity, energies, the momentum budget,
+  wall_time ...), NaN written as null;
+- ``pdfs``: the orientation pdf per U (/orientation/theta_pdf) and its bin edges (deg);
+  the pdf per U of each fibre's gas force over its weight (/forces/Fgf_over_Gf, figs 10
+  and 17), 0-4 in 80 bins;
+- ``cost``: wall seconds of the deposition and of each finished hold, simulated seconds,
+  wall seconds per simulated second of the sweep, and the peak memory when known.
+
+Figures are made from these dicts alone (fibrejax.studies.report).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+FORMAT = "fibrejax-study-summary/1"
+FGF_MAX, FGF_BINS = 4.0, 80   # F_gf / G_f histogram: 0-4 in steps of 0.05 (larger values in the last bin)
+SCALARS = ("U_mf", "U_mf_method", "dP_plateau", "bed_weight_per_area", "plateau_deviation",
+           "H_mf", "porosity_initial", "dt_dem", "dt_gas", "n_sub", "n_fibres",
+           "spheres_per_fibre", "sphere_diameter", "rho_g", "mu_g", "rho_f", "gas_head",
+           "warnings", "fibrejax_version")
+
+
+def _plain(v):
+    """JSON-ready: numpy scalars and arrays as Python numbers and lists, NaN / inf as None."""
+    if isinstance(v, (bytes, np.bytes_)):
+        return v.decode()
+    if isinstance(v, np.ndarray):
+        return [_plain(x) for x in v.tolist()] if v.ndim else _plain(v.item())
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def summarize(results_path: str, unit: dict, n_velocities: int,
+              peak_memory_gb: float | None = None) -> dict:
+    """The summary dict of one run's results.h5 (module docstring). ``n_velocities``: the
+    sweep's length (to tell a finished run from a partial one)."""
+    from ..io.results import read_results
+    res = read_results(results_path, snapshots=False)
+    attrs = res.get("attrs", {})
+    summ = {k: v for k, v in (res.get("summary") or {}).items() if k != "attrs"}
+    n_done = len(np.atleast_1d(summ.get("U", [])))
+    complete = n_done == n_velocities and "U_mf" in attrs
+    dep = res.get("deposition") or {}
+    dep_attrs = dep.get("attrs", {})
+    scalars = {k: _plain(attrs[k]) for k in SCALARS if k in attrs}
+    scalars["grid_cells"] = _plain(np.asarray(attrs.get("grid_cells", [])))
+    for key in ("bed_height", "porosity", "settled", "steps", "wall_seconds", "simulated_time"):
+        if key in dep_attrs:
+            scalars[f"deposition_{key}"] = _plain(dep_attrs[key])
+    if "fidelity_sources" in attrs:
+        scalars["fidelity_sources"] = json.loads(attrs["fidelity_sources"])
+    per_U = {k: _plain(np.asarray(v, dtype=float).reshape(-1)) for k, v in summ.items()
+             if np.ndim(v) == 1 and len(v) == n_done}
+    orient = res.get("orientation") or {}
+    pdfs = {}
+    if "theta_pdf" in orient:
+        pdfs = dict(theta_pdf=_plain(np.asarray(orient["theta_pdf"])),
+                    theta_edges=_plain(np.asarray(orient["theta_edges"])))
+    forces = res.get("forces") or {}
+    if "Fgf_over_Gf" in forces:
+        # eq 2.13's gas force on each fibre over its weight, one row per U: a histogram per U
+        fgf = np.asarray(forces["Fgf_over_Gf"], dtype=float)
+        edges = np.linspace(0.0, FGF_MAX, FGF_BINS + 1)
+        pdfs["fgf_edges"] = _plain(edges)
+        pdfs["fgf_pdf"] = _plain(np.stack([np.histogram(np.clip(r[np.isfinite(r)], 0, FGF_MAX),
+                                                        bins=edges, density=True)[0]
+                                           if np.isfinite(r).any() else np.full(FGF_BINS, np.nan)
+                                           for r in fgf]))
+    hold_walls = per_U.get("wall_time") or []
+    measured = [w for w in hold_walls if w]
+    cost = dict(deposition_wall_s=scalars.get("deposition_wall_seconds"),
+                hold_wall_s=hold_walls, holds_done=n_done,
+                sweep_simulated_s=None, sweep_wall_per_simulated_s=None,
+                peak_memory_gb=peak_memory_gb)
+    if measured and "dt_gas" in attrs:
+        # each hold lasts its chunks: the simulated seconds of a hold are hold_time
+        from ..config import loads
+        hold = loads(attrs["config"]).protocol.hold_time
+        cost["sweep_simulated_s"] = hold * len(measured)
+        cost["sweep_wall_per_simulated_s"] = sum(measured) / (hold * len(measured))
+    return dict(format=FORMAT, status="complete" if complete else "partial", unit=unit,
+                scalars=scalars, per_U=per_U, pdfs=pdfs, cost=cost)
+
+
+def write_summary(path: str, summary: dict) -> None:
+    """Write ``summary`` as indented JSON, atomically (a reader never sees half a file)."""
+    from ..io.atomic import atomic_path
+    text = json.dumps(summary, indent=1, sort_keys=False, allow_nan=False) + "\n"
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write(text)
+
+
+def read_summary(path: str) -> dict | None:
+    """A summary written by :func:`write_summary`, or None if there is none (or it is not
+    one: a file of another format is reported by the caller as missing)."""
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data.get("format") == FORMAT else None

@@ -1,0 +1,153 @@
+"""`fibrejax study`: a list of runs that resumes what is partial, skips what is done, runs
+a model once when a preset makes two entries the same, and keeps a small summary per run.
+
+References: the summary against the run's own results.h5 (the same numbers, read back
+independently with h5py); "same model" against the rule of fibrejax.scene.build.fibre_model
+(E_b at or above fidelity.rigid_above -> rigid, whose bonds are unused) applied by hand.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from fibrejax import config
+from fibrejax.cli import main
+from fibrejax.errors import ConfigError
+from fibrejax.studies import load_study
+from fibrejax.studies.models import model_key, run_size
+from fibrejax.studies.runner import plan
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = os.path.join(ROOT, "configs", "paper")
+QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
+TINY = ["fibres.n_fibres=40", "domain.size=[0.03, 0.06, 0.015]", "deposition.time=0.04",
+        "protocol.velocities=[0.6, 1.2]", "protocol.hold_time=0.03", "protocol.average_time=0.02",
+        "output.series_interval=0.005", "output.snapshot_interval=0.01",
+        "output.checkpoint_interval=0.5"]
+
+
+def _study(tmp_path, entries: str, head: str = "") -> str:
+    path = tmp_path / "study.toml"
+    path.write_text(f'[study]\nname = "t"\nruns = "{tmp_path / "runs"}"\n'
+                    f'summaries = "{tmp_path / "summ"}"\n{head}\n{entries}')
+    return str(path)
+
+
+def _entry(case, preset="paper", seeds="[1]", extra=()):
+    sets = ", ".join(json.dumps(s) for s in list(TINY) + list(extra))
+    return (f'[[run]]\ncase = "{case}"\nconfig = "{QUICK}"\npreset = "{preset}"\n'
+            f"seeds = {seeds}\nset = [{sets}]\n")
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[[run]]\ncase = "a"\nconfig = "x.toml"\npreset = "fast"\n', "run[0].seeds"),
+    ('[[run]]\ncase = "a b"\nconfig = "x.toml"\npreset = "fast"\nseeds = [1]\n', "run[0].case"),
+    ('[[run]]\ncase = "a"\nconfig = "x.toml"\npreset = "fast"\nseeds = [1]\ncolour = 1\n',
+     "run[0].colour"),
+    ('[[run]]\ncase = "a"\nconfig = "x.toml"\npreset = "fast"\nseeds = [1, 1]\n', "run[0].seeds"),
+    ('[[run]]\ncase = "a"\nconfig = "x.toml"\npreset = "fast"\nseeds = [true]\n', "run[0].seeds"),
+    ("", "run"),
+])
+def test_a_bad_study_file_is_one_line_naming_the_key(tmp_path, text, key):
+    with pytest.raises(ConfigError) as e:
+        load_study(_study(tmp_path, text))
+    assert e.value.key == key and "\n" not in str(e.value)
+
+
+def test_a_bad_unit_config_is_refused_before_anything_runs(tmp_path, capsys):
+    path = _study(tmp_path, _entry("a", extra=["fibres.n_fibres=-3"]))
+    assert main(["study", path]) == 2
+    err = capsys.readouterr().err
+    assert "fibres.n_fibres" in err and "study unit a-paper-s1" in err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_presets_make_the_stiff_paper_cases_one_model():
+    def key(case, preset, *extra):
+        return model_key(config.load(os.path.join(PAPER, f"case{case:02d}.toml"),
+                                     [f"fidelity.preset={preset}", "scene.seed=1", *extra]))
+    # E_b = 4.4e9 ... 4.4e6 Pa: all >= rigid_above = 4.4e6 under fast and balanced -> rigid
+    for preset in ("fast", "balanced"):
+        assert len({key(c, preset) for c in (10, 11, 12, 13)}) == 1
+        assert key(14, preset) != key(10, preset)           # E_b = 4.4e4: bonded
+    # at the paper's settings every case is bonded and its own model
+    assert len({key(c, "paper") for c in (10, 11, 12, 13)}) == 4
+    # case 13 with its bonds kept is another model; another seed is another model
+    assert key(13, "fast", "fidelity.rigid_above=0.0") != key(10, "fast")
+    assert key(10, "fast", "scene.seed=2") != key(10, "fast")
+
+
+def test_run_size_counts_the_steps_of_the_config():
+    cfg = config.load(os.path.join(PAPER, "case06.toml"), ["fidelity.preset=fast"])
+    s = run_size(cfg)
+    assert s.fibre_model == "spheres" and s.n_spheres == 1728
+    # the step rules by hand: 0.5 x the Rayleigh limit at the 4.4e5 Pa cap
+    r, nu = 3.969e-3 / 2, 0.3
+    dt = 0.5 * np.pi * r * np.sqrt(500.0 * 2 * (1 + nu) / 4.4e5) / (0.1631 * nu + 0.8766)
+    assert s.dt_dem == pytest.approx(dt, rel=1e-9)
+    assert s.dem_steps == pytest.approx((1.0 + 3.0 * 19) / dt, rel=1e-9)
+
+
+def test_status_tells_done_partial_missing_and_shared(tmp_path, capsys):
+    path = _study(tmp_path, _entry("a", seeds="[1, 2, 3]") + _entry("b"))
+    study = load_study(path)
+    runs, summ = str(tmp_path / "runs"), str(tmp_path / "summ")
+    os.makedirs(os.path.join(runs, "a-paper-s2"))
+    open(os.path.join(runs, "a-paper-s2", "checkpoint.h5"), "w").close()
+    os.makedirs(summ)
+    with open(os.path.join(summ, "a-paper-s3.json"), "w") as f:
+        json.dump({"format": "fibrejax-study-summary/1", "status": "complete", "cost": {}}, f)
+    states = {p.unit.id: p.state for p in plan(study, list(study.units), runs, summ)}
+    assert states == {"a-paper-s1": "missing", "a-paper-s2": "partial", "a-paper-s3": "done",
+                      "b-paper-s1": "shared"}
+    assert main(["study", path, "--status"]) == 0
+    out = capsys.readouterr()
+    assert "b-paper-s1 | shared (a-paper-s1)" in out.out and "same model" in out.err
+    with pytest.raises(ConfigError, match="--only"):
+        study.select("case99")
+    assert [u.id for u in study.select("a")] == ["a-paper-s1", "a-paper-s2", "a-paper-s3"]
+    assert [u.id for u in study.select("3")] == ["b-paper-s1"]
+
+
+@pytest.mark.slow   # two tiny coupled runs in subprocesses: ~60-90 s
+def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path):
+    path = _study(tmp_path, _entry("a") + _entry("b"))
+    runs, summ = tmp_path / "runs", tmp_path / "summ"
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    cmd = [sys.executable, "-m", "fibrejax", "study", path]
+    # stopped by SIGTERM once the first velocity is done: exit 143, a partial summary
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (runs / "a-paper-s1" / "results.h5").exists():
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=300)[0].decode()
+    assert proc.returncode == 143, out
+    first = json.loads((summ / "a-paper-s1.json").read_text())
+    assert first["status"] == "partial" and (runs / "a-paper-s1" / "checkpoint.h5").exists()
+    # started again: resumed, completed; b is the same model, not run, and says so
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "--resume" in done.stdout
+    a = json.loads((summ / "a-paper-s1.json").read_text())
+    b = json.loads((summ / "b-paper-s1.json").read_text())
+    assert a["status"] == "complete" and b["same_model_as"] == "a-paper-s1"
+    assert not (runs / "b-paper-s1").exists()
+    # the summary holds the run's numbers (read back with h5py)
+    with h5py.File(runs / "a-paper-s1" / "results.h5") as f:
+        assert a["scalars"]["U_mf"] == (None if np.isnan(f.attrs["U_mf"]) else f.attrs["U_mf"])
+        np.testing.assert_array_equal(a["per_U"]["pressure_drop_plenum"],
+                                      f["summary/pressure_drop_plenum"][()])
+        np.testing.assert_array_equal(a["pdfs"]["theta_pdf"], f["orientation/theta_pdf"][()])
+        assert json.loads(f.attrs["fidelity_sources"])["fidelity.preset"]["source"] == "--set"
+    assert len(a["cost"]["hold_wall_s"]) == 2 and all(w > 0 for w in a["cost"]["hold_wall_s"])
+    assert a["cost"]["peak_memory_gb"] > 0
+    # a third time: nothing left to run
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "study: a-paper-s1" not in again.stdout
