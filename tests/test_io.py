@@ -161,9 +161,14 @@ def _check_against_inputs(r, inp):
         np.testing.assert_allclose(snap["radius"], R, rtol=1e-15)
         assert (snap["attrs"]["time"], snap["attrs"]["U"], snap["attrs"]["phase"]) == (
             want["time"], want["U"], want["phase"])
+    # the file holds the gas arrays x fastest: [nz, ny, nx], vectors' components (x, y, z)
     g = r["gas"][0]
-    np.testing.assert_array_equal(g["porosity"], inp["gas"]["eps"])
-    np.testing.assert_array_equal(g["pressure"], np.asarray(inp["gas"]["gas"].p))
+    assert g["attrs"]["axes"] == "z y x"
+    np.testing.assert_array_equal(g["porosity"], inp["gas"]["eps"].transpose(2, 1, 0))
+    np.testing.assert_array_equal(g["pressure"], np.asarray(inp["gas"]["gas"].p).transpose(2, 1, 0))
+    gas = inp["gas"]["gas"]
+    vel = np.asarray(cell_centre_velocity(gas.u, gas.v, gas.w))            # [nx, ny, nz, 3]
+    np.testing.assert_array_equal(g["velocity"], vel.transpose(2, 1, 0, 3))
 
 
 # --------------------------------------------------------------------------- recorder
@@ -340,10 +345,16 @@ def test_killed_writer_keeps_previous_file(tmp_path):
 
 
 # --------------------------------------------------------------------------- XDMF
-def _resolve(item, base):
+def _resolve(item, base, root=None):
     """Array described by an XDMF DataItem, by the XDMF spec: Uniform (XML or HDF),
-    HyperSlab (start / stride / count rows, then the source) and the JOIN function
-    (components side by side along the last axis)."""
+    HyperSlab (start / stride / count rows, then the source), the JOIN function
+    (components side by side along the last axis) and a Reference (Reference="XML", the
+    XPath /Xdmf/Domain/DataItem[@Name="..."] of an item under the Domain of ``root``)."""
+    if item.get("Reference") == "XML":
+        m = re.fullmatch(r'/Xdmf/Domain/DataItem\[@Name="([^"]+)"\]', item.text.strip())
+        assert m, item.text
+        (target,) = [d for d in root.find("Domain").findall("DataItem") if d.get("Name") == m[1]]
+        return _resolve(target, base, root)
     dims = tuple(int(v) for v in item.get("Dimensions").split())
     kind = item.get("ItemType", "Uniform")
     if kind == "Uniform":
@@ -425,16 +436,18 @@ def test_xdmf_references_exist_with_stated_dimensions(tmp_path):
         assert [float(g.find("Time").get("Value")) for g in grids] == [s["attrs"]["run_time"]
                                                                       for s in snaps]
     for g, snap in zip(colls["particles"].findall("Grid"), r["particles"]):
-        topo = g.find("Topology")
-        assert topo.get("TopologyType") == "Polyvertex"
-        assert int(topo.get("NumberOfElements")) == snap["position"].shape[0]
+        topo = g.find("Topology")             # one polyline cell per fibre
+        assert topo.get("TopologyType") == "Polyline"
+        assert (int(topo.get("NumberOfElements")), int(topo.get("NodesPerElement"))) == (F, NPF)
+        np.testing.assert_array_equal(_resolve(topo.find("DataItem"), str(tmp_path), root),
+                                      np.arange(F * NPF).reshape(F, NPF))
         names = {a.get("Name"): a.get("AttributeType") for a in g.findall("Attribute")}
         assert {k: names[k] for k in ("velocity", "angular_velocity", "gas_force")} == dict.fromkeys(
             ("velocity", "angular_velocity", "gas_force"), "Vector")
         assert names["radius"] == names["fibre_id"] == "Scalar"
     g = colls["gas"].find("Grid")
     assert g.find("Topology").get("TopologyType") == "3DCoRectMesh"
-    assert tuple(int(v) for v in g.find("Topology").get("Dimensions").split()) == GRID.shape
+    assert tuple(int(v) for v in g.find("Topology").get("Dimensions").split()) == GRID.shape[::-1]
     # a write with no snapshots leaves the collections out and still parses
     empty = str(tmp_path / "empty.h5")
     ResultsRecorder().write(empty)
@@ -472,42 +485,46 @@ def test_viewer_time_is_monotone_across_clock_restarts(tmp_path):
     assert rec2.particles[-1]["attrs"]["run_time"] == pytest.approx(want[-1] + 0.005, rel=1e-15)
 
 
-def test_xdmf_particles_and_gas_share_one_frame(tmp_path):
+def test_xdmf_is_in_the_physical_frame(tmp_path):
     # Reference: the XDMF placement rule (slowest-first Dimensions/Origin/Spacing, fastest
-    # axis = X). A particle placed at the centre of cell (i, j, k) must appear at the same
-    # viewer point as that cell's mesh node, and vectors must be permuted exactly like the
-    # coordinates. dx, dy, dz differ, so any axis mix-up shows. Tolerance 1e-15 m: the
-    # coordinates are the same float64 sums.
+    # axis = X). The viewer's (X, Y, Z) must be the physical (x, y, z): a particle's viewer
+    # point is its position, and a particle placed at the centre of cell (i, j, k) lands on
+    # the mesh node that carries that cell's values. dx, dy, dz differ, so any axis mix-up
+    # shows. Tolerance 1e-15 m: the coordinates are the same float64 sums.
     path, cells, eps = _xdmf_case(tmp_path)
     root = ET.parse(str(tmp_path / "results.xdmf")).getroot()
     colls = {c.get("Name"): c for c in root.find("Domain").findall("Grid")}
     pg = colls["particles"].findall("Grid")[-1]
-    cols = [_resolve(d, str(tmp_path)) for d in pg.find("Geometry")]
-    viewer_xyz = np.concatenate(cols, axis=-1)
-    nodes = _corect_points(colls["gas"].find("Grid"))
-    np.testing.assert_allclose(viewer_xyz, nodes[cells[:, 0], cells[:, 1], cells[:, 2]],
-                               rtol=0, atol=1e-15)
     r = read_results(path)
     snap = r["particles"][-1]
-    perm = [np.flatnonzero(np.all(np.isclose(viewer_xyz[:, [a]], snap["position"]), axis=0))[0]
-            for a in range(3)]
-    assert perm == [2, 1, 0]           # viewer (X, Y, Z) = physical (z, y, x)
-    attrs = {a.get("Name"): a for a in pg.findall("Attribute")}
-    np.testing.assert_array_equal(_resolve(attrs["velocity"][0], str(tmp_path)),
-                                  snap["velocity"][:, perm])
+    (geometry,) = pg.find("Geometry")
+    viewer_xyz = _resolve(geometry, str(tmp_path))
+    np.testing.assert_array_equal(viewer_xyz, snap["position"])
     gg = colls["gas"].find("Grid")
+    nodes = _corect_points(gg)                       # [nz, ny, nx, 3]: array order, x fastest
+    i, j, k = cells.T
+    np.testing.assert_allclose(viewer_xyz, nodes[k, j, i], rtol=0, atol=1e-15)
     gattrs = {a.get("Name"): a for a in gg.findall("Attribute")}
+    por = _resolve(gattrs["porosity"][0], str(tmp_path))
+    np.testing.assert_array_equal(por[k, j, i], eps[i, j, k])
+    # vectors as stored: components (x, y, z), no permutation
+    attrs = {a.get("Name"): a for a in pg.findall("Attribute")}
+    np.testing.assert_array_equal(_resolve(attrs["velocity"][0], str(tmp_path)), snap["velocity"])
     np.testing.assert_array_equal(_resolve(gattrs["velocity"][0], str(tmp_path)),
-                                  r["gas"][0]["velocity"][..., perm])
-    np.testing.assert_array_equal(_resolve(gattrs["porosity"][0], str(tmp_path)), eps)
+                                  r["gas"][0]["velocity"])
 
 
 def test_xdmf_with_vtk_reader(tmp_path):
-    # The same placement through VTK's XDMF reader (ParaView's); VTK is a test dependency.
+    # The same file through VTK's XDMF reader (ParaView's XDMF Reader); VTK is a test
+    # dependency. References: the positions given to the recorder (X is x) and the fibre
+    # layout (sphere s = fibre * NPF + element): every fibre is one polyline cell from its
+    # first sphere to its last, and a known gas cell carries its own porosity.
     import vtkmodules.vtkIOXdmf2 as vtk_xdmf
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     path, cells, eps = _xdmf_case(tmp_path)
+    with h5py.File(path) as f:
+        x = f["particles/00001/position"][()].reshape(F, NPF, 3)
     reader = vtk_xdmf.vtkXdmfReader()
     reader.SetFileName(str(tmp_path / "results.xdmf"))
     reader.UpdateInformation()
@@ -520,6 +537,18 @@ def test_xdmf_with_vtk_reader(tmp_path):
     if hasattr(pts, "GetNumberOfBlocks"):
         pts = pts.GetBlock(0)
     p_xyz = vtk_to_numpy(pts.GetPoints().GetData())
+    np.testing.assert_array_equal(p_xyz, x.reshape(-1, 3))          # the physical frame
+    assert pts.GetNumberOfCells() == F
+    for fibre in range(F):
+        cell = pts.GetCell(fibre)
+        assert cell.GetClassName() == "vtkPolyLine"
+        ids = [cell.GetPointId(e) for e in range(cell.GetNumberOfPoints())]
+        assert ids == list(range(fibre * NPF, (fibre + 1) * NPF))
+        np.testing.assert_array_equal(pts.GetPoint(ids[0]), x[fibre, 0])    # its end points
+        np.testing.assert_array_equal(pts.GetPoint(ids[-1]), x[fibre, -1])
+    assert img.GetDimensions() == GRID.shape                         # (nx, ny, nz) as X, Y, Z
+    np.testing.assert_allclose(img.GetSpacing(), np.array(BOX) / np.array(GRID.shape),
+                               rtol=1e-15)
     por = vtk_to_numpy(img.GetPointData().GetArray("porosity"))
     for s, (i, j, k) in enumerate(cells):
         pid = img.FindPoint(p_xyz[s])
@@ -782,7 +811,8 @@ def test_docs_snippets_recompute_the_summary(tmp_path, monkeypatch):
     # two snapshots in the last window, half the fibres in [0, 5) deg, half in [85, 90]
     assert np.allclose(ns["pdf"][[0, -1]], 0.5 / 5.0) and np.all(ns["pdf"][1:-1] == 0)
     np.testing.assert_allclose(ns["eps_profile"], expect["eps_profile"], rtol=1e-15)
-    np.testing.assert_allclose(ns["yc"], np.asarray(GRID.centres_1d()[1]), rtol=1e-15)
+    for axis, name in enumerate(("xc", "yc", "zc")):     # from a file stored x fastest
+        np.testing.assert_allclose(ns[name], np.asarray(GRID.centres_1d()[axis]), rtol=1e-15)
 
 
 def _docs_tables(text):

@@ -99,6 +99,20 @@ def cell_centre_velocity(u, v, w):
     return np.stack([uc, vc, wc], axis=-1)
 
 
+GAS_FILE_AXES = "z y x"
+"""Axis order of the gas snapshot arrays in the file (attribute ``axes`` of /gas/NNNNN)."""
+
+
+def gas_file_layout(a) -> np.ndarray:
+    """A gas array [nx, ny, nz, ...] as the file stores it: [nz, ny, nx, ...], x fastest.
+
+    That is the order VTK, XDMF and ParaView read a structured grid in (the fastest axis is
+    their X), so the viewer's X is the physical x (docs/output.md, "ParaView"); vector
+    components stay (x, y, z). The recorder keeps the engine's [nx, ny, nz]."""
+    a = np.asarray(a)
+    return np.ascontiguousarray(a.transpose((2, 1, 0) + tuple(range(3, a.ndim))))
+
+
 def _snapshot_name(i: int) -> str:
     return f"{i:05d}"
 
@@ -259,7 +273,8 @@ class ResultsRecorder:
         Stores porosity eps_c [nx, ny, nz], pressure p [nx, ny, nz] (Pa) and the
         interstitial velocity interpolated to the centres (:func:`cell_centre_velocity`)
         [nx, ny, nz, 3] (m/s), with attrs origin = the first cell centre
-        (dx/2, dy/2, dz/2) and spacing = (dx, dy, dz) (m).
+        (dx/2, dy/2, dz/2) and spacing = (dx, dy, dz) (m). The file holds the arrays
+        x fastest, [nz, ny, nx(, 3)] (:func:`gas_file_layout`).
 
         Args:
           time: simulated time (s); U: superficial inlet velocity (m/s).
@@ -356,12 +371,15 @@ class ResultsRecorder:
             _dataset(g, k, a, _unit_for("timeseries", k, self.units), compression)
         for gname, snaps in (("particles", self.particles), ("gas", self.gas)):
             g = f.create_group(gname)
+            gas = gname == "gas"
             for i, snap in enumerate(snaps):
                 sg = g.create_group(_snapshot_name(i))
-                _write_attrs(sg, snap["attrs"], ATTR_UNITS[gname])
+                _write_attrs(sg, dict(snap["attrs"], axes=GAS_FILE_AXES) if gas else
+                             snap["attrs"], ATTR_UNITS[gname])
                 for k, a in snap.items():
                     if k != "attrs":
-                        _dataset(sg, k, a, DATASET_UNITS[gname][k], compression)
+                        _dataset(sg, k, gas_file_layout(a) if gas else a,
+                                 DATASET_UNITS[gname][k], compression)
         for gname, content in self.groups.items():
             g = f.create_group(gname)
             _write_attrs(g, content["attrs"], ATTR_UNITS.get(gname, {}))
@@ -484,7 +502,8 @@ def read_results(path: str, snapshots: bool = True) -> dict:
       "summary", "timeseries", and every other plain group: {dataset: array,
         "attrs": {group attributes}};
       "particles", "gas": lists of snapshots in index order, each
-        {dataset: array, "attrs": {...}} (empty lists with ``snapshots=False``);
+        {dataset: array, "attrs": {...}} (empty lists with ``snapshots=False``); the gas
+        arrays as the file holds them, [nz, ny, nx(, 3)] (:func:`gas_file_layout`);
       "units": {"group/dataset": unit} for every dataset read (snapshots as
         "particles/00000/position");
       "members" (an ensemble's file only): one such dict per member, in member order
