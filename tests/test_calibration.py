@@ -359,7 +359,7 @@ def test_ctrl_c_keeps_the_best_parameters_so_far(bed, synthetic, tmp_path, capsy
     # the evaluation in flight, writes calibration.h5 and fitted.toml with the best parameters
     # so far, exit 130
     import fibrejax.progress
-    monkeypatch.setattr(fibrejax.progress, "TqdmMeter",
+    monkeypatch.setattr(fibrejax.progress, "console_meter",
                         lambda: SignalAt("calibration", signal.SIGINT, 3))
     dp, _, _ = synthetic
     out = tmp_path / "stop"
