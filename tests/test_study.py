@@ -151,3 +151,54 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     # a third time: nothing left to run
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "study: a-paper-s1" not in again.stdout
+
+
+# -- the report: figures and claims from summaries alone ------------------------------------
+def _fake_summary(uid, case, U_mf, porosity, status="complete"):
+    U = [0.4, 0.8, 1.2, 1.6, 2.0]
+    return {"format": "fibrejax-study-summary/1", "status": status,
+            "unit": {"id": uid, "case": case, "preset": "fast", "seed": 1, "label": ""},
+            "scalars": {"U_mf": U_mf, "porosity_initial": porosity, "plateau_deviation": -0.02},
+            "per_U": {"U": U, "dP_star": [min(1.0, u / U_mf) for u in U],
+                      "H_over_Hmf": [1.0, 1.0, 1.1, 1.3, 1.5], "on_plateau": [0, 0, 1, 1, 1],
+                      "wall_support_fraction": [0.0, 0.0, 0.03, 0.04, 0.05],
+                      "mixing_rate": [0, 1, 20, 30, 40], "S_mean": [0.0] * 5},
+            "pdfs": {}, "cost": {"hold_wall_s": [10.0] * 5, "holds_done": 5}}
+
+
+def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path):
+    from fibrejax.studies.report import write_report
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    summ = tmp_path / "summ"
+    summ.mkdir()
+    # case 10 at the paper's 1.45 m/s (agrees), case 8 at 1.40 against 1.15 (disagrees)
+    for uid, case, umf, eps in (("case10-fast-s1", "case10", 1.46, 0.64),
+                                ("case10-fast-s2", "case10", 1.44, 0.64),
+                                ("case08-fast-s1", "case08", 1.40, 0.55)):
+        (summ / f"{uid}.json").write_text(json.dumps(_fake_summary(uid, case, umf, eps)))
+    paths = write_report(study, str(summ), str(tmp_path / "docs"))
+    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    row = lambda text: next(line for line in page.splitlines() if text in line)
+    assert "1.45 +- 0.014 m/s (2 seeds) [fast]: +0% | yes" in row("U_mf = 1.45 m/s for AR 6")
+    assert "| no |" in row("U_mf = 1.15 m/s for AR 3") and "+22%" in row("for AR 3")
+    yes = sum(" | yes | " in line for line in page.splitlines())
+    no = sum(" | no | " in line for line in page.splitlines())
+    assert f"Claims checked: {yes} agree, {no} disagree" in page and yes >= 1 and no >= 1
+    assert all(os.path.getsize(p) > 0 for p in paths) and len(paths) > 20
+
+
+def test_the_tension_calculation_is_ergun_balanced_against_the_weight():
+    # independent reference: fibrejax.analysis.pressure's Ergun gradient at the computed U_mf
+    # carries the buoyant weight per bed volume, (1 - eps)(rho_p - rho_g) g, to round-off
+    from fibrejax.analysis.pressure import ergun_pressure_gradient
+    from fibrejax.studies import paper
+    for eps in (0.38, 0.40, 0.45):
+        U = paper.ergun_umf(eps)
+        grad = float(ergun_pressure_gradient(U, eps, paper.D_SPHERE, paper.RHO_G, paper.MU_G))
+        assert grad == pytest.approx((1 - eps) * (paper.RHO_P - paper.RHO_G) * 9.81, rel=1e-9)
+        assert paper.porosity_for_umf(U) == pytest.approx(eps, abs=1e-9)
+    # Wen & Yu's correlation at small Ar tends to the Ergun-Kozeny limit of 1650 (Kunii &
+    # Levenspiel): U_mf = d^2 (rho_p - rho_g) g / (1650 mu) - checked at d = 0.1 mm
+    d = 1e-4
+    assert paper.wen_yu_umf(d=d) == pytest.approx(d ** 2 * (500 - 1.204) * 9.81 / (1650 * 1.81e-5),
+                                                   rel=2e-3)

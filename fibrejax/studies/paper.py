@@ -1,0 +1,572 @@
+"""The seed paper's study, reported: its figures redrawn from the summaries, its claims
+checked one by one, the cost of each run (``[study] report = "paper"``).
+
+``write_report(study, groups, out)`` writes ``out/reproduction.md`` and the figures under
+``out/reproduction/``. Each figure names the cases the paper plots, the preset, and the
+seeds (error bars: the standard deviation over seeds, where there are two or more). Each
+claim of :data:`CLAIMS` is one statement of the paper (its numbers where it gives them)
+and a check of it on the summaries: "yes", "no" (with the likely reason), or "not run
+yet" when the cases it needs have no complete summary.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .report import Group
+
+ELONGATION = ("case06", "case07", "case08", "case09", "case10")          # AR 1, 2, 3, 4, 6
+AR = {"case06": 1, "case07": 2, "case08": 3, "case09": 4, "case10": 6}
+FLEXIBILITY = ("case10", "case11", "case12", "case13", "case14", "case15", "case16")
+E_B = {"case10": 4.4e9, "case11": 4.4e8, "case12": 4.4e7, "case13": 4.4e6, "case14": 4.4e4,
+       "case15": 4.4e3, "case16": 4.4e2}
+DOMAINS = ("case01", "case04", "case06", "case02", "case08", "case03", "case05", "case09")
+PRESET_ORDER = ("fast", "balanced", "paper")
+
+# the sphere case of the known tension (3.969 mm, 500 kg/m^3, air at 20 C: configs/paper)
+D_SPHERE, RHO_P, RHO_G, MU_G, G = 3.969e-3, 500.0, 1.204, 1.81e-5, 9.81
+
+
+# -- picking groups ------------------------------------------------------------------------
+def _best(groups: dict, case: str, preset: str | None = None, label: str = ""):
+    """The group of ``case`` at ``preset`` (or the first preset of PRESET_ORDER it has)."""
+    for p in ((preset,) if preset else PRESET_ORDER):
+        g = groups.get((case, p, label))
+        if g and g.summaries:
+            return g
+    return None
+
+
+def _have(groups, cases, preset="fast", label=""):
+    return [g for g in (groups.get((c, preset, label)) for c in cases) if g and g.summaries]
+
+
+# -- figures -------------------------------------------------------------------------------
+def _fig(n=1, w=6.4, h=4.4):
+    fig = Figure(figsize=(w * n, h))
+    FigureCanvasAgg(fig)
+    return fig, [fig.add_subplot(1, n, i + 1) for i in range(n)]
+
+
+def _save(fig, out, name) -> str:
+    path = os.path.join(out, "reproduction", f"{name}.png")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def _curves(ax, groups_, column, x="U", legend=lambda g: g.name):
+    for g in groups_:
+        X, M, S = g.curve(column, x)
+        ok = np.isfinite(X) & np.isfinite(M)
+        if not ok.any():
+            continue
+        ax.errorbar(X[ok], M[ok], yerr=np.where(np.isfinite(S[ok]), S[ok], 0.0), marker="o",
+                    ms=3, capsize=2, label=f"{legend(g)} ({g.seeds_text()})")
+    if ax.lines or ax.containers:
+        ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+
+
+def _empty(ax, what):
+    ax.text(0.5, 0.5, f"not run yet:\n{what}", ha="center", va="center",
+            transform=ax.transAxes, fontsize=9, color="0.4")
+
+
+def _curve_figure(groups, out, name, title, cases, column, ylabel, x="U", preset="fast"):
+    fig, (ax,) = _fig()
+    have = _have(groups, cases, preset)
+    _curves(ax, have, column, x)
+    if not have:
+        _empty(ax, ", ".join(cases))
+    ax.set_xlabel("U (m/s)" if x == "U" else "U / U_mf")
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{title} (preset {preset})", fontsize=9)
+    return _save(fig, out, name)
+
+
+def _nearest(U, target):
+    U = np.asarray(U, dtype=float)
+    return int(np.nanargmin(np.abs(U - target))) if np.isfinite(target) and U.size else -1
+
+
+def _fgf_pdf(g: Group, target_U=None, at_umf=False):
+    """(bin centres, pdf) of F_gf/G_f of the first complete seed at the U nearest the target
+    (or nearest its own U_mf); None if not there."""
+    for s in g.complete:
+        pdf, edges = s["pdfs"].get("fgf_pdf"), s["pdfs"].get("fgf_edges")
+        if not pdf:
+            continue
+        U = [float(u) for u in s["per_U"]["U"]]
+        target = float(s["scalars"].get("U_mf") or math.nan) if at_umf else target_U
+        k = _nearest(U, target)
+        if k < 0:
+            continue
+        e = np.asarray(edges, dtype=float)
+        return 0.5 * (e[1:] + e[:-1]), np.asarray(pdf[k], dtype=float), U[k]
+    return None
+
+
+def _pdf_figure(groups, out, name, title, cases, panels, legend):
+    fig, axes = _fig(len(panels), w=4.6)
+    for ax, (label, target, at_umf, normalise) in zip(axes, panels):
+        n = 0
+        for c in cases:
+            g = _best(groups, c, "fast")
+            r = _fgf_pdf(g, target, at_umf) if g else None
+            if r is None:
+                continue
+            x, p, U = r
+            if normalise:    # F / F_mf: the pdf of x / m is m pdf(m x')
+                umf = _fgf_pdf(g, None, True)
+                m = float(np.sum(umf[0] * umf[1]) / np.sum(umf[1])) if umf else math.nan
+                x, p = x / m, p * m
+            ax.plot(x, p, label=f"{legend(c)} (U = {U:g})")
+            n += 1
+        if not n:
+            _empty(ax, ", ".join(cases))
+        else:
+            ax.legend(fontsize=7)
+        ax.set_xlabel("F_gf / F_gf,mf" if normalise else "F_gf / G_f")
+        ax.set_ylabel("pdf")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{title} (preset fast, first seed)", fontsize=9)
+    return _save(fig, out, name)
+
+
+def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=False):
+    fig, axes = _fig(len(items))
+    for ax, (scalar, ylabel) in zip(axes, items):
+        for preset in PRESET_ORDER:
+            pts = [(xval[c],) + g.scalar(scalar)[:2] for c in cases
+                   for g in [groups.get((c, preset, ""))] if g and g.complete]
+            pts = [p for p in pts if math.isfinite(p[1])]
+            if pts:
+                x, m, s = map(np.array, zip(*pts))
+                ax.errorbar(x, m, yerr=np.where(np.isfinite(s), s, 0), marker="o", capsize=2,
+                            label=preset)
+        if ax.containers:
+            ax.legend(fontsize=7)
+        else:
+            _empty(ax, ", ".join(cases))
+        if logx:
+            ax.set_xscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    return _save(fig, out, name)
+
+
+def _s_mean_at_umf(g: Group) -> float:
+    vals = []
+    for s in g.complete:
+        U, S = np.asarray(s["per_U"]["U"], float), np.asarray(
+            [math.nan if v is None else v for v in s["per_U"]["S_mean"]], float)
+        umf = float(s["scalars"].get("U_mf") or math.nan)
+        if math.isfinite(umf):
+            vals.append(float(np.interp(umf, U, S)))
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
+    """(figure id, what it shows, path) of every figure drawn."""
+    ar = lambda c: f"AR {AR.get(c, '?')}"
+    eb = lambda c: f"E_b {E_B.get(c, 0):.1e}"
+    F = []
+    add = lambda fid, what, path: F.append((fid, what, path))
+    add("5", "dP* against U, domain sizes (cases 1-6, 8, 9)",
+        _curve_figure(groups, out, "fig05", "fig 5: dP* vs U, domain sizes", DOMAINS, "dP_star",
+                      "dP* = dP / plateau"))
+    fig, axes = _fig(2)
+    for ax, case, label in zip(axes, ("case01", "case04"), ("shallow (case 1)", "deep (case 4)")):
+        g = _best(groups, case, "fast")
+        if g:
+            _curves(ax, [g], "pressure_drop_plenum", "U")
+            X, M, _ = g.curve("ergun_pressure_drop")
+            ax.plot(X, M, "k--", label="Ergun (own porosity, height)")
+            ax.legend(fontsize=7)
+        else:
+            _empty(ax, case)
+        ax.set_title(f"fig 6: {label}", fontsize=9)
+        ax.set_xlabel("U (m/s)")
+        ax.set_ylabel("dP (Pa)")
+    add("6", "packed-bed dP against Ergun (cases 1, 4)", _save(fig, out, "fig06"))
+    add("7a", "dP* against U, AR 1-6 (cases 6-10)",
+        _curve_figure(groups, out, "fig07a", "fig 7a", ELONGATION, "dP_star", "dP*"))
+    add("7b", "U_mf and initial porosity against AR",
+        _scalar_figure(groups, out, "fig07b", "fig 7b: U_mf and initial porosity vs AR",
+                       ELONGATION, AR, "AR", [("U_mf", "U_mf (m/s)"),
+                                              ("porosity_initial", "initial porosity")]))
+    add("7c", "dP* against U/U_mf, AR 1-6",
+        _curve_figure(groups, out, "fig07c", "fig 7c", ELONGATION, "dP_star", "dP*", "U/Umf"))
+    add("8d", "fraction of fibres with theta in 0-45 deg against U (AR 2-6)",
+        _curve_figure(groups, out, "fig08d", "fig 8d", ELONGATION[1:], "vertical_fraction",
+                      "fraction with theta 0-45 deg"))
+    fig, (ax,) = _fig()
+    g = _best(groups, "case08", "fast")
+    drawn = False
+    for s in (g.complete if g else []):
+        U = [float(u) for u in s["per_U"]["U"]]
+        k = _nearest(U, 1.22 * float(s["scalars"].get("U_mf") or math.nan))
+        if k >= 0 and s["pdfs"].get("theta_pdf"):
+            e = np.asarray(s["pdfs"]["theta_edges"], float)
+            ax.plot(0.5 * (e[1:] + e[:-1]), s["pdfs"]["theta_pdf"][k],
+                    label=f"seed {s['unit']['seed']}, U = {U[k]:g} m/s")
+            drawn = True
+    if drawn:
+        ax.legend(fontsize=7)
+    else:
+        _empty(ax, "case08")
+    ax.set_xlabel("theta (deg)")
+    ax.set_ylabel("pdf")
+    ax.set_title("fig 8c: orientation pdf, AR 3 at U/U_mf ~ 1.22 (preset fast)", fontsize=9)
+    add("8c", "orientation pdf, AR 3 at U/U_mf = 1.22", _save(fig, out, "fig08c"))
+    panels = [("U = 1.0 m/s", 1.0, False, False), ("U = U_mf", None, True, False),
+              ("U = 1.7 m/s", 1.7, False, False), ("U = 1.7 m/s, over F_mf", 1.7, False, True)]
+    add("10a-d", "pdf of F_gf/G_f at 1.0 m/s, U_mf, 1.7 m/s; F/F_mf at 1.7 (AR 1-6)",
+        _pdf_figure(groups, out, "fig10", "fig 10", ELONGATION, panels, ar))
+    add("12", "H/H_mf against U/U_mf, AR 1-6",
+        _curve_figure(groups, out, "fig12", "fig 12", ELONGATION, "H_over_Hmf", "H / H_mf",
+                      "U/Umf"))
+    add("14a", "mixing rate against U, AR 1-6",
+        _curve_figure(groups, out, "fig14a", "fig 14a", ELONGATION, "mixing_rate",
+                      "R_mix (%/s)"))
+    add("14b", "mixing rate against U/U_mf, AR 1-6",
+        _curve_figure(groups, out, "fig14b", "fig 14b", ELONGATION, "mixing_rate",
+                      "R_mix (%/s)", "U/Umf"))
+    add("15c", "initial porosity against E_b (cases 10-16)",
+        _scalar_figure(groups, out, "fig15c", "fig 15c: initial porosity vs E_b", FLEXIBILITY,
+                       E_B, "E_b (Pa)", [("porosity_initial", "initial porosity")], logx=True))
+    add("16a", "dP* against U, E_b series",
+        _curve_figure(groups, out, "fig16a", "fig 16a", FLEXIBILITY, "dP_star", "dP*"))
+    add("16b", "U_mf against E_b",
+        _scalar_figure(groups, out, "fig16b", "fig 16b: U_mf vs E_b", FLEXIBILITY, E_B,
+                       "E_b (Pa)", [("U_mf", "U_mf (m/s)")], logx=True))
+    add("16c", "dP* against U/U_mf, E_b series",
+        _curve_figure(groups, out, "fig16c", "fig 16c", FLEXIBILITY, "dP_star", "dP*", "U/Umf"))
+    add("17a-c", "pdf of F_gf/G_f at 1.0 m/s, U_mf, 1.7 m/s (E_b series)",
+        _pdf_figure(groups, out, "fig17", "fig 17", FLEXIBILITY, panels[:3], eb))
+    add("19a", "S_mean against U/U_mf, E_b series",
+        _curve_figure(groups, out, "fig19a", "fig 19a", FLEXIBILITY, "S_mean", "S_mean",
+                      "U/Umf"))
+    fig, (ax,) = _fig()
+    pts = [(E_B[c], _s_mean_at_umf(g)) for c in FLEXIBILITY for g in [_best(groups, c, "fast")]
+           if g]
+    pts = [p for p in pts if math.isfinite(p[1])]
+    if pts:
+        ax.plot(*zip(*pts), "o-")
+    else:
+        _empty(ax, ", ".join(FLEXIBILITY))
+    ax.set_xscale("log")
+    ax.set_xlabel("E_b (Pa)")
+    ax.set_ylabel("S_mean at U_mf")
+    ax.set_title("fig 19b (preset fast)", fontsize=9)
+    add("19b", "S_mean at U_mf against E_b", _save(fig, out, "fig19b"))
+    add("20", "H/H_mf against U/U_mf, E_b series",
+        _curve_figure(groups, out, "fig20", "fig 20", FLEXIBILITY, "H_over_Hmf", "H / H_mf",
+                      "U/Umf"))
+    add("21a", "mixing rate against U, E_b series",
+        _curve_figure(groups, out, "fig21a", "fig 21a", FLEXIBILITY, "mixing_rate",
+                      "R_mix (%/s)"))
+    add("21b", "mixing rate against U/U_mf, E_b series",
+        _curve_figure(groups, out, "fig21b", "fig 21b", FLEXIBILITY, "mixing_rate",
+                      "R_mix (%/s)", "U/Umf"))
+    return F
+
+
+# -- the paper's claims, checked -----------------------------------------------------------
+def _umf(groups, case):
+    g = _best(groups, case)
+    return (g.scalar("U_mf") if g else (math.nan, math.nan, 0)), g
+
+
+def _fmt(m, s, n, unit=""):
+    if not math.isfinite(m):
+        return "-"
+    return f"{m:.3g}{' +- ' + format(s, '.2g') if math.isfinite(s) else ''}{unit} ({n} seed{'s' if n != 1 else ''})"
+
+
+def _value_claim(groups, case, want, tol, what):
+    (m, s, n), g = _umf(groups, case)
+    if not n:
+        return "-", "not run yet", ""
+    rel = m / want - 1
+    verdict = "yes" if abs(rel) <= tol else "no"
+    return (f"{_fmt(m, s, n, ' m/s')} [{g.preset}]: {rel:+.0%}", verdict,
+            "" if verdict == "yes" else f"outside {tol:.0%}: {what}")
+
+
+def _order_claim(groups, cases, test, describe):
+    vals = {}
+    for c in cases:
+        (m, _, n), _g = _umf(groups, c)
+        if n:
+            vals[c] = m
+    if len(vals) < len(cases):
+        missing = [c for c in cases if c not in vals]
+        return (", ".join(f"{c} {v:.3g}" for c, v in vals.items()) or "-",
+                "not run yet", f"needs {', '.join(missing)}")
+    ok = test(vals)
+    return ", ".join(f"{c} {v:.3g}" for c, v in vals.items()), "yes" if ok else "no", \
+        "" if ok else describe(vals)
+
+
+def ergun_umf(eps: float, d=D_SPHERE, rho_p=RHO_P, rho_g=RHO_G, mu=MU_G) -> float:
+    """U_mf (m/s) of spheres from Ergun's equation set equal to the buoyant weight:
+    150 mu U (1-eps)^2/(eps^3 d^2) + 1.75 rho_g U^2 (1-eps)/(eps^3 d) = (1-eps)(rho_p-rho_g) g."""
+    a = 1.75 * rho_g / (eps ** 3 * d)
+    b = 150 * mu * (1 - eps) / (eps ** 3 * d ** 2)
+    c = -(rho_p - rho_g) * G
+    return (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+
+
+def wen_yu_umf(d=D_SPHERE, rho_p=RHO_P, rho_g=RHO_G, mu=MU_G) -> float:
+    """Wen & Yu (1966): Re_mf = sqrt(33.7^2 + 0.0408 Ar) - 33.7, Ar = rho_g (rho_p - rho_g) g d^3 / mu^2."""
+    Ar = rho_g * (rho_p - rho_g) * G * d ** 3 / mu ** 2
+    return (math.sqrt(33.7 ** 2 + 0.0408 * Ar) - 33.7) * mu / (rho_g * d)
+
+
+def porosity_for_umf(target: float) -> float:
+    """The porosity at which Ergun's U_mf of these spheres is ``target`` (bisection)."""
+    lo, hi = 0.30, 0.70
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ergun_umf(mid) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
+    """(figure, case(s), the paper says, fibrejax gives, agreement, likely reason)."""
+    rows = []
+    v, a, r = _value_claim(groups, "case10", 1.45, 0.05,
+                           "fast's bias on AR 6 is -1.3 % (docs/accuracy.md); beyond it the stand-in"
+                           " beds' gas/grid choices or the U_mf definition")
+    rows.append(("7b, 9, 13", "case 10", "U_mf = 1.45 m/s for AR 6 (U = 1.7 m/s is U/U_mf = 1.172)",
+                 v, a, r))
+    v, a, r = _value_claim(groups, "case08", 1.15, 0.05, "see case 10")
+    rows.append(("8", "case 8", "U_mf = 1.15 m/s for AR 3 (U = 1.4 m/s is U/U_mf = 1.22)", v, a, r))
+    (m6, s6, n6), g6 = _umf(groups, "case06")
+    eps6 = g6.scalar("porosity_initial")[0] if g6 else math.nan
+    if n6:
+        erg = ergun_umf(eps6) if math.isfinite(eps6) else math.nan
+        v6 = f"{_fmt(m6, s6, n6, ' m/s')} [{g6.preset}]; Ergun at its porosity {eps6:.3f}: {erg:.2f} m/s"
+    else:
+        v6 = "-"
+    v, a, r = _order_claim(groups, ("case08", "case06", "case09"),
+                           lambda d: d["case08"] < d["case06"] < d["case09"],
+                           lambda d: "spheres fluidize where Ergun and Wen-Yu put them "
+                                     "(the known tension, below)")
+    rows.append(("7a, 7b", "cases 6, 8, 9", "the spheres' curve lies between AR 3 and AR 4 "
+                 "(U_mf between ~1.15 and AR 4's)", v6 if a == "not run yet" else v, a, r))
+    v, a, r = _order_claim(groups, ELONGATION,
+                           lambda d: d["case07"] < d["case06"] and d["case07"] < d["case08"]
+                           < d["case09"] < d["case10"],
+                           lambda d: "order differs: " + " < ".join(sorted(d, key=d.get)))
+    rows.append(("7b", "cases 6-10", "U_mf falls from AR 1 to 2, then rises from AR 2 to 6",
+                 v, a, r))
+    por = {c: _best(groups, c).scalar("porosity_initial")[0] for c in ELONGATION
+           if _best(groups, c) and _best(groups, c).complete}
+    if len(por) == len(ELONGATION):
+        ok = all(por[ELONGATION[i]] < por[ELONGATION[i + 1]] for i in range(1, 4))
+        rows.append(("7b", "cases 6-10", "the packed bed's porosity rises with AR",
+                     ", ".join(f"{c} {p:.3f}" for c, p in por.items()), "yes" if ok else "no",
+                     "" if ok else "not monotone in AR 2-6"))
+    else:
+        rows.append(("7b", "cases 6-10", "the packed bed's porosity rises with AR",
+                     ", ".join(f"{c} {p:.3f}" for c, p in por.items()) or "-", "not run yet", ""))
+    # periods of the energy (fig 11): T = 0.13 s spheres, 0.4 s AR 6, at 1.17 U_mf
+    for case, T in (("case06", 0.13), ("case10", 0.4)):
+        g = _best(groups, case)
+        got = []
+        for s in (g.complete if g else []):
+            U = [float(u) for u in s["per_U"]["U"]]
+            k = _nearest(U, 1.17 * float(s["scalars"].get("U_mf") or math.nan))
+            p = s["per_U"].get("energy_period", [None] * len(U))[k] if k >= 0 else None
+            if p:
+                got.append((U[k], p))
+        if got:
+            m = float(np.mean([p for _, p in got]))
+            ok = abs(m / T - 1) <= 0.25
+            rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17",
+                         f"{m:.3g} s at U = {', '.join(f'{u:g}' for u, _ in got)} m/s [{g.preset}]",
+                         "yes" if ok else "no", "" if ok else "the nearest U of the sweep, not "
+                         "1.17 U_mf exactly (the extra run at 1.17 U_mf is not made yet); a "
+                         "40 mm-deep periodic box holds one bubble at a time (the paper's own caveat)"))
+        else:
+            rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17", "-",
+                         "not run yet", ""))
+    # fig 12: AR 6 bed height unchanged before fluidization; spheres expand before it
+    for case, claim, test in (("case10", "AR 6: H stays at H_mf below U_mf", lambda h: h < 1.02),
+                              ("case06", "spheres: the bed expands before U_mf",
+                               lambda h: h > 1.0)):
+        g = _best(groups, case)
+        X, M, _ = g.curve("H_over_Hmf", "U/Umf", complete_only=True) if g else ([], [], [])
+        pre = [m for x, m in zip(X, M) if 0.7 <= x < 0.97 and math.isfinite(m)]
+        if pre:
+            h = float(np.max(pre))
+            rows.append(("12", case, claim, f"max H/H_mf over 0.7-0.97 U_mf: {h:.3f} [{g.preset}]",
+                         "yes" if test(h) else "no", "" if test(h) else
+                         "H_mf is the bed at U_mf (interpolated); a few mm of the eq 4.1 height"))
+        else:
+            rows.append(("12", case, claim, "-", "not run yet", ""))
+    # fig 14: the mean mixing rate rises with U above U_mf
+    g = _best(groups, "case10")
+    X, M, _ = g.curve("mixing_rate", "U/Umf", complete_only=True) if g else ([], [], [])
+    fl = [(x, m) for x, m in zip(X, M) if 1.0 < x <= 1.5 and math.isfinite(m)]
+    if len(fl) >= 3:
+        slope = np.polyfit(*zip(*fl), 1)[0]
+        rows.append(("14", "case 10", "R_mix rises with U in the bubbling bed (1 < U/U_mf <= 1.5)",
+                     f"slope {slope:.3g} %/s per U_mf [{g.preset}]", "yes" if slope > 0 else "no",
+                     "" if slope > 0 else "window of 2 s over a 0.4 s period: noisy"))
+    else:
+        rows.append(("14", "case 10", "R_mix rises with U in the bubbling bed", "-",
+                     "not run yet", ""))
+    # fig 15c, 16b: the plateau for E_b >= 4.4e6, lower U_mf for flexible fibres
+    g13b = _best(groups, "case13", label="bonded")
+    g10 = _best(groups, "case10")
+    if g13b and g13b.complete and g10 and g10.complete:
+        p13, s13, _ = g13b.scalar("porosity_initial")
+        p10, s10, _ = g10.scalar("porosity_initial")
+        ok = abs(p13 - p10) <= 2 * max(s13 if math.isfinite(s13) else 0,
+                                       s10 if math.isfinite(s10) else 0, 0.003)
+        rows.append(("15c", "cases 10, 13 (bonded)", "the packed porosity is on a plateau for "
+                     "E_b >= 4.4e6 Pa", f"{p10:.4f} (4.4e9, {g10.preset}) vs {p13:.4f} "
+                     f"(4.4e6 bonded)", "yes" if ok else "no", "" if ok else
+                     "case 13's bonds bend in the fall"))
+    else:
+        rows.append(("15c", "cases 10, 13 (bonded)", "the packed porosity is on a plateau for "
+                     "E_b >= 4.4e6 Pa", "-", "not run yet", "needs case13 bonded and case10"))
+    v, a, r = _order_claim(groups, ("case14", "case15", "case16", "case10"),
+                           lambda d: max(d["case14"], d["case15"], d["case16"]) < d["case10"],
+                           lambda d: "a flexible case fluidizes no earlier than the stiff one")
+    rows.append(("16b", "cases 10, 14-16", "U_mf is lower for E_b < 4.4e6 Pa", v, a, r))
+    # the plateau: dP* = 1 by definition; the plateau against the bed weight
+    for case in ("case06", "case10"):
+        g = _best(groups, case)
+        if g and g.complete:
+            m, s, n = g.scalar("plateau_deviation")
+            ok = abs(m) <= 0.05
+            rows.append(("5, 7a", case, "the fluidized pressure drop carries the bed weight "
+                         "(a plateau)", f"plateau / W - 1 = {_fmt(m * 100, s * 100, n, ' %')} "
+                         f"[{g.preset}]", "yes" if ok else "no", "" if ok else
+                         "wall support and momentum storage: the plateau table below"))
+        else:
+            rows.append(("5, 7a", case, "the fluidized pressure drop carries the bed weight",
+                         "-", "not run yet", ""))
+    return rows
+
+
+# -- the page ------------------------------------------------------------------------------
+def _cost_rows(groups):
+    rows = []
+    for g in groups.values():
+        for s in g.summaries:
+            c, u = s.get("cost") or {}, s["unit"]
+            shared = s.get("same_model_as")
+            walls = [w for w in c.get("hold_wall_s") or [] if w]
+            dep = c.get("deposition_wall_s")
+            per = c.get("sweep_wall_per_simulated_s")
+            rows.append(f"| {u['id']} | {s['status']}{' (= ' + shared + ')' if shared else ''} "
+                        f"| {c.get('holds_done', 0)} | {'' if dep is None else f'{dep:.0f}'} "
+                        f"| {sum(walls):.0f} | {'' if per is None else f'{per:.0f}'} | "
+                        f"{'' if not c.get('peak_memory_gb') else format(c['peak_memory_gb'], '.2f')} |")
+    return rows
+
+
+def _plateau_rows(groups):
+    rows = []
+    for g in groups.values():
+        if not g.complete or g.shared_with:
+            continue
+        dev = g.scalar("plateau_deviation")
+        sup, clo = [], []
+        for s in g.complete:
+            on = [bool(v) for v in s["per_U"].get("on_plateau", [])]
+            for col, acc in (("wall_support_fraction", sup), ("budget_closure_storage", clo)):
+                vals = [v for v, o in zip(s["per_U"].get(col, []), on) if o and v is not None]
+                if vals:
+                    acc.append(float(np.mean(vals)))
+        f = lambda x: f"{100 * np.mean(x):+.1f} %" if x else "-"
+        rows.append(f"| {g.name} | {g.seeds_text()} | {1 + dev[0]:.3f} | {f(sup)} | {f(clo)} |")
+    return rows
+
+
+def write_report(study, groups: dict, out: str) -> list[str]:
+    figs = figures(groups, out)
+    rows = claims(groups)
+    counts = {k: sum(r[4] == k for r in rows) for k in ("yes", "no", "not run yet")}
+    eps = [0.40, 0.45, 0.50]
+    lines = [
+        "# The seed paper's study at its own scale",
+        "",
+        "Made by `fibrejax study configs/paper/study.toml --report` from the summaries in",
+        "`studies/paper/` alone (one JSON per run: `fibrejax/studies/summary.py`); rerun it after",
+        "more runs land. The runs: `configs/paper/study.toml`, one `fibrejax run` each, at the",
+        "paper's size (Table 1, section 3) and protocol (17-19 velocities, 3 s holds, the last 2 s",
+        "averaged: five periods of the slowest bed). Presets: docs/accuracy.md.",
+        "",
+        f"Claims checked: {counts['yes']} agree, {counts['no']} disagree, "
+        f"{counts['not run yet']} wait for runs.",
+        "",
+        "## The paper against fibrejax",
+        "",
+        "| fig | case(s) | the paper | fibrejax | agrees | likely reason |",
+        "|---|---|---|---|---|---|",
+        *[f"| {' | '.join(r)} |" for r in rows],
+        "",
+        "## The known tension: where the spheres fluidize",
+        "",
+        "For the paper's spheres (3.969 mm, 500 kg/m^3, air at 20 C) the classic balances put",
+        f"U_mf at {ergun_umf(eps[0]):.2f} / {ergun_umf(eps[1]):.2f} / {ergun_umf(eps[2]):.2f} m/s "
+        f"(Ergun at porosity {eps[0]} / {eps[1]} / {eps[2]}) and {wen_yu_umf():.2f} m/s (Wen-Yu),",
+        "while the paper draws AR 1 between AR 3 (1.15 m/s) and AR 4. For Ergun to give 1.15 m/s",
+        f"the bed would need a porosity of {porosity_for_umf(1.15):.3f} (and "
+        f"{porosity_for_umf(1.3):.3f} for 1.3 m/s), far above a random packing of spheres",
+        "(0.36-0.42): a different porosity definition (e.g. over the whole box, freeboard",
+        "included) or a drag law weaker than Ergun's by the factor between the two U_mf values",
+        "would be needed. These are calculations (fibrejax.studies.paper.ergun_umf,",
+        "porosity_for_umf), not runs; fibrejax's own U_mf for case 6 is in the table above, and its",
+        "defaults are not changed to match the paper.",
+        "",
+        "## The plateau",
+        "",
+        "dP* is the pressure drop over the plateau's mean (so 1 on the plateau by definition); the",
+        "plateau itself against the bed's buoyant weight per area W, and what accounts for a",
+        "shortfall: the walls' share of the weight and the momentum budget's closure with the bed's",
+        "storage term (docs/analysis.md), both averaged over the plateau's velocities.",
+        "",
+        "| run | seeds | plateau / W | wall support / W | budget closure (+storage) |",
+        "|---|---|---|---|---|",
+        *_plateau_rows(groups),
+        "",
+        "## The cost, measured",
+        "",
+        "Wall seconds on this project's 2-core CPU (other work shared the machine: an upper",
+        "bound), per run: the deposition, the finished holds, and the sweep's wall seconds per",
+        "simulated second. `fibrejax study FILE --status` turns these into the estimate of what",
+        "is left (eq C of fibrejax/studies/models.py).",
+        "",
+        "| run | status | holds done | deposition s | holds s | sweep s per simulated s | peak GB |",
+        "|---|---|---|---|---|---|---|",
+        *_cost_rows(groups),
+        "",
+        "## Figures",
+        "",
+        "Figures 8b, 9, 11 and 13 show time series or fields of single snapshots: they are in",
+        "each run's results.h5 and results.xdmf, not in the summaries, and are not redrawn here.",
+        "",
+        *[f"- fig {fid}: {what}: [{os.path.basename(p)}](reproduction/{os.path.basename(p)})"
+          for fid, what, p in figs],
+        "",
+    ]
+    page = os.path.join(out, "reproduction.md")
+    with open(page, "w") as f:
+        f.write("\n".join(lines))
+    return [page] + [p for _, _, p in figs]
