@@ -248,6 +248,11 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
                 continue
             if p.state == "shared":
                 continue                      # after its source (below)
+            now = read_summary(p.unit.summary_path(summaries))
+            if now and now.get("status") == "complete":
+                continue                      # finished meanwhile (another node of the study)
+            if os.path.exists(os.path.join(p.unit.run_dir(runs), "checkpoint.h5")):
+                p.state = "partial"           # started meanwhile: resume, never restart
             code = _run_unit(p, runs, summaries, forward)
             if code in (130, 143) or forward.signum:
                 print(f"study: stopped in {p.unit.id} (status {code}); its checkpoint is kept: "
