@@ -97,6 +97,13 @@ def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     from .scene.build import check_scene
     for member in configs:
         check_scene(member)  # every static check before anything is written
+    if len(configs) > 1:
+        from .studies.models import sweep_notes
+        line, notes = sweep_notes(configs, cfg.ensemble.vary,
+                                  [f"{cfg.ensemble.vary}={v:g}" for v in cfg.ensemble.values])
+        print(line)
+        for note in notes:
+            print(f"fibrejax: warning: {note}", file=sys.stderr)
     from .experiments import job_for
     if cfg.scene.job == "calibration":
         from .experiments.calibration import check_calibration

@@ -202,3 +202,22 @@ def test_the_tension_calculation_is_ergun_balanced_against_the_weight():
     d = 1e-4
     assert paper.wen_yu_umf(d=d) == pytest.approx(d ** 2 * (500 - 1.204) * 9.81 / (1650 * 1.81e-5),
                                                    rel=2e-3)
+
+
+def test_a_sweep_says_its_cost_and_what_a_preset_or_a_stiff_member_does():
+    from fibrejax.experiments.ensemble import member_configs
+    from fibrejax.studies.models import sweep_notes
+
+    def notes(preset, values):
+        cfg = config.load(os.path.join(PAPER, "case10.toml"),
+                          [f"fidelity.preset={preset}", "ensemble.vary=material.E_b",
+                           f"ensemble.values={values}"])
+        return sweep_notes(member_configs(cfg), "material.E_b", ["a", "b"])
+
+    line, warn = notes("fast", "[4.4e9, 4.4e8]")       # both rigid under fast: one model
+    assert "sweep of 2 members" in line and len(warn) == 1 and "same model" in warn[0]
+    # bonded at the paper's settings: eq 3.1's step scales as E_b^-1/2, so the 4.4e9 member's
+    # step is sqrt(1e5) = 316x smaller than the 4.4e4 one's (where eq 3.1 still binds) -
+    # at most the Rayleigh limit: the ratio printed is the members' own steps'
+    line, warn = notes("paper", "[4.4e9, 4.4e4]")
+    assert len(warn) == 1 and "member a sets everyone's DEM step" in warn[0] and "b run" in warn[0]

@@ -101,3 +101,43 @@ def measured_scale(pairs) -> float:
     if not pairs:
         return 1.0
     return sum(m for m, _ in pairs) / sum(e for _, e in pairs)
+
+
+def sweep_notes(configs: list, key: str, labels=None) -> tuple[str, list[str]]:
+    """What a batched sweep of ``configs`` (members differing in ``key``) will cost and what
+    to know before it starts: (a cost line, warnings).
+
+    The members share the smallest of their DEM steps (fibrejax/experiments/ensemble.py),
+    so the cost is members x that step's count x the measured rates (eq C, per member).
+    Warned: members that are the same model (a preset can make them so: E_b above
+    ``fidelity.rigid_above`` makes every member rigid, and E_b then never reaches the
+    simulation), and a member whose own step is much smaller than the others' (it sets
+    everyone's step).
+    """
+    labels = labels or [f"{key} = {i}" for i in range(len(configs))]
+    sizes = [run_size(c) for c in configs]
+    dt = min(s.dt_dem for s in sizes)
+    shared = [dataclasses.replace(s, dt_dem=dt) for s in sizes]
+    wall = sum(s.wall_seconds(**DEFAULT_RATES) for s in shared) if configs[0].gas.enabled \
+        else sum(DEFAULT_RATES["c_dem"] * s.n_spheres * s.t_deposition / dt for s in shared)
+    steps = shared[0].dem_steps if configs[0].gas.enabled else shared[0].t_deposition / dt
+    line = (f"sweep of {len(configs)} members: {steps:.3g} DEM steps of {dt:.3g} s each "
+            f"(the smallest member step), about {wall / 3600:.2f} h on a 2-core CPU at the "
+            "rates of fibrejax/studies/models.py (a batch of members costs 0.8-1.0x as many "
+            "serial runs on one device: benchmarks/README.md, bench_ensemble.py)")
+    warnings = []
+    keys = [model_key(c) for c in configs]
+    for i, k in enumerate(keys):
+        j = keys.index(k)
+        if j < i:
+            warnings.append(f"members {labels[j]} and {labels[i]} are the same model "
+                            f"({sizes[i].fibre_model} fibres: {key} does not reach the "
+                            "simulation; a preset's rigid_above can do this): one is enough")
+    own = [s.dt_dem for s in sizes]
+    stiff = own.index(dt)
+    slow = [labels[i] for i, d in enumerate(own) if d > 2.0 * dt]
+    if slow:
+        warnings.append(f"member {labels[stiff]} sets everyone's DEM step ({dt:.3g} s): "
+                        f"{', '.join(slow)} run up to {max(own) / dt:.1f}x more steps than "
+                        "alone; run them as their own sweep to save that")
+    return line, warnings
