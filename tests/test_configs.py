@@ -19,7 +19,9 @@ from fibrejax.scene.build import check_scene, sphere_diameter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = sorted(glob.glob(os.path.join(ROOT, "configs", "*.toml"))
-                 + glob.glob(os.path.join(ROOT, "configs", "paper", "*.toml")))
+                 + glob.glob(os.path.join(ROOT, "configs", "paper", "case*.toml")))
+# configs/paper/study.toml is a study file (fibrejax.studies.spec), not a scene config:
+# tests/test_study.py reads it
 
 # Seed paper, Table 1 (section 3): case -> (AR, "diameter", "length" as printed (mm),
 # number of fibres, bond bending modulus E_b (Pa, None = N/A), l x b x h (mm)).
@@ -77,7 +79,7 @@ def test_every_config_validates_and_passes_static_checks(path):
 
 def test_all_sixteen_paper_cases_exist():
     found = sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "configs", "paper", "*.toml")))
-    assert found == [f"case{c:02d}.toml" for c in range(1, 17)]
+    assert found == [f"case{c:02d}.toml" for c in range(1, 17)] + ["study.toml"]
 
 
 @pytest.mark.parametrize("case", sorted(TABLE_1))

@@ -221,3 +221,14 @@ def test_a_sweep_says_its_cost_and_what_a_preset_or_a_stiff_member_does():
     # at most the Rayleigh limit: the ratio printed is the members' own steps'
     line, warn = notes("paper", "[4.4e9, 4.4e4]")
     assert len(warn) == 1 and "member a sets everyone's DEM step" in warn[0] and "b run" in warn[0]
+
+
+def test_the_paper_study_names_every_case_at_fast_with_two_seeds():
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    fast = {u.case for u in study.units if u.preset == "fast" and not u.label and u.seed in (1, 2)}
+    assert fast == {f"case{c:02d}" for c in range(1, 17)}
+    assert sum(u.preset == "fast" for u in study.units) == 2 * 17       # + case 13 bonded
+    balanced = {u.case for u in study.units if u.preset == "balanced"}
+    assert balanced == {"case06", "case07", "case10", "case14", "case16"}
+    for u in study.units:                                  # every unit's config validates
+        config.load(u.config, list(u.overrides))
