@@ -361,6 +361,12 @@ def plot_all(h5_path: str, out_dir: str) -> list[str]:
         return plot_ensemble(res, out_dir)
     if not _summary(res) and "bed_height" in (res.get("deposition") or {}):
         return [plot_deposition(res, os.path.join(out_dir, "deposition.png"))]
+    if _summary(res) and "dP_star" not in _summary(res):
+        n = len(np.atleast_1d(_summary(res).get("U", [])))
+        missing = ", ".join(k for k in SUMMARY_KEYS if k not in _summary(res))
+        raise ValueError(f"results: a partial sweep ({n} velocities done; /summary lacks "
+                         f"dataset(s) {missing}): its plots come when the sweep ends (continue "
+                         "it with --resume); fibrejax analyze prints the velocities done")
     paths = [plot_pressure_drop(res, os.path.join(out_dir, "pressure_drop.png")),
              plot_bed_expansion(res, os.path.join(out_dir, "bed_expansion.png"))]
     if _has_orientation(res):
@@ -536,12 +542,13 @@ def format_summary_table(res: dict) -> str:
     name = scene_name(res)
     if name:
         lines.append(f"scene {name}")
-    lines += _deposition_lines(res)
+    deposition = _deposition_lines(res)
+    lines += deposition
     summary = _summary(res)
     if not summary:
-        if not lines:
+        if not deposition:          # a scene name alone (an empty file, a checkpoint) is none
             raise ValueError("results: neither a /summary nor a /deposition group (is this a "
-                             "fibrejax results.h5?)")
+                             "fibrejax results.h5? a checkpoint.h5 or calibration.h5 is not)")
         return "\n".join(lines) + "\n"
     n = len(np.atleast_1d(summary["U"]))
     try:

@@ -86,6 +86,7 @@ def test_unknown_section_and_missing_file(tmp_path, capsys):
 def test_dry_deposition_writes_results(tmp_path, capsys):
     out = tmp_path / "dep"
     assert main(["run", _write(tmp_path, TINY), "--out", str(out)]) == 0
+    assert (out / "deposition.png").stat().st_size > 0      # the run draws its plot itself
     text = capsys.readouterr().out
     assert "bed height (eq 4.1)" in text and "porosity" in text
     with h5py.File(out / "results.h5") as f:

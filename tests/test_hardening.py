@@ -239,3 +239,60 @@ def test_a_memory_limit_that_is_no_size_is_refused(monkeypatch, value):
     monkeypatch.setenv(budget.ENV, value)
     with pytest.raises(ConfigError, match=r"FIBREJAX_MEMORY_GB: must be a number of GiB > 0"):
         check_scene(config.load(QUICK, SMALL))
+
+
+# ------------------------------------------------------------------ #15 files that hold no results
+def test_analyze_of_a_file_without_results_is_refused(tmp_path, capsys):
+    import h5py
+
+    from fibrejax.config import to_toml
+    from fibrejax.io.checkpoint import save_checkpoint
+    empty = tmp_path / "empty.h5"
+    h5py.File(empty, "w").close()
+    renamed = tmp_path / "results.h5"            # a checkpoint renamed results.h5
+    save_checkpoint(str(renamed), {"x": np.zeros(3)}, {"config": to_toml(config.load(QUICK)),
+                                                      "job": "deposition"})
+    for path in (empty, renamed):
+        assert main(["analyze", str(path)]) == 2
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert len(err) == 1 and "neither a /summary nor a /deposition" in err[0], err
+        assert "scene" not in captured.out
+
+
+def test_plot_of_a_stopped_sweep_says_why(tmp_path, capsys):
+    import h5py
+    from test_plots import write_results
+    path = tmp_path / "results.h5"
+    write_results(path, name="stopped")
+    with h5py.File(path, "a") as f:             # what a sweep stopped before its end holds
+        del f["summary/dP_star"]
+    assert main(["analyze", str(path)]) == 0
+    assert "partial run" in capsys.readouterr().out
+    assert main(["plot", str(path), "--out", str(tmp_path / "figs")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "partial sweep" in err[0] and "--resume" in err[0], err
+
+
+# ------------------------------------------------------------------ #15 a results file is checksummed
+def test_a_corrupted_results_file_is_refused(tmp_path, capsys):
+    import h5py
+    from test_plots import write_results
+
+    from fibrejax.io.results import ResultsRecorder, read_results
+    rec = ResultsRecorder()
+    rec.set_attrs({"config": "", "box": np.array([0.03, 0.03, 0.03])})
+    rec.set_summary({"U": np.array([0.1, 0.2]), "pressure_drop": np.array([10.0, 20.0])})
+    path = str(tmp_path / "results.h5")
+    rec.write(path, xdmf=False)
+    read_results(path)                                      # intact: read
+    with h5py.File(path, "a") as f:                         # a flipped number, as a bad disk
+        f["summary/pressure_drop"][1] = 21.0
+    with pytest.raises(ValueError, match="is corrupted"):
+        read_results(path)
+    assert main(["analyze", path]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "corrupted" in err[0] and path in err[0], err
+    old = tmp_path / "old.h5"                               # a file without a checksum: read
+    write_results(old, name="unsealed")
+    read_results(str(old))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from typing import Callable
 
@@ -490,7 +491,9 @@ class DepositionJob(Job):
                           / max(bed.wall_seconds, 1e-9))
                      for sc, bed in zip(beds.scenes, deposited)]
         if not self.ctx.quiet:
-            from ..plots import summary_table
+            from ..plots import plot_all, summary_table
+            pngs = plot_all(self.ctx.folder.results, self.ctx.folder.path)
             print(summary_table(self.ctx.folder.results))
-            print(f"wall time {time.perf_counter() - t0:.1f} s; wrote {self.ctx.folder.results}")
+            print(f"wall time {time.perf_counter() - t0:.1f} s; wrote {self.ctx.folder.results}"
+                  f" and {', '.join(os.path.basename(p) for p in pngs)}")
         return self.summary(summaries)

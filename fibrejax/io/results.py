@@ -15,9 +15,16 @@ attributes get a sibling ``<attr>_units`` attribute (:data:`fibrejax.io.hdf5.ATT
 An ensemble's file (:func:`write_ensemble`) holds one such run per member in
 ``/members/NNNNN`` and the ensemble's own ``/ensemble`` group; the reader returns the
 members as ``"members"``, each read like a run's file.
+
+Every file is sealed with a ``content_sha256`` root attribute over its content (every
+dataset's path, dtype, shape and bytes, every attribute's path, name and value); the
+reader refuses a file whose content does not match it (a disk or copy error, an edit),
+naming the file. A file without the attribute (written before it existed) is read
+unchecked.
 """
 from __future__ import annotations
 
+import hashlib
 import numbers
 import os
 
@@ -352,6 +359,7 @@ class ResultsRecorder:
         with atomic_path(path) as tmp:
             with h5py.File(tmp, "w") as f:
                 self._write_into(f, compression)
+            _seal(tmp)
         if xdmf:
             from .xdmf import write_xdmf
             write_xdmf(path)
@@ -488,9 +496,52 @@ def write_ensemble(path: str, recorders: list, attrs: dict, ensemble: dict,
             members = f.create_group(MEMBERS)
             for m, rec in enumerate(recorders):
                 rec._write_into(members.create_group(_snapshot_name(m)), compression)
+        _seal(tmp)
     if xdmf:
         from .xdmf import write_xdmf
         write_xdmf(path)
+
+
+# --------------------------------------------------------------------------- checksum
+CHECKSUM = "content_sha256"
+
+
+def _digest(f) -> str:
+    """sha256 over every attribute (but the checksum) and dataset of an open file."""
+    h = hashlib.sha256()
+
+    def attrs(name, obj):
+        for k in sorted(obj.attrs):
+            if not (name == "/" and k == CHECKSUM):
+                h.update(f"{name}@{k}={np.asarray(obj.attrs[k]).tolist()!r}|".encode())
+
+    attrs("/", f)
+
+    def visit(name, obj):
+        attrs(name, obj)
+        if isinstance(obj, h5py.Dataset):
+            a = np.ascontiguousarray(obj[()])
+            h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+            h.update(a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()).encode())
+
+    f.visititems(visit)
+    return h.hexdigest()
+
+
+def _seal(path: str) -> None:
+    """Store the checksum of a written file in its root attribute ``content_sha256``."""
+    with h5py.File(path, "a") as f:
+        f.attrs[CHECKSUM] = _digest(f)
+
+
+def _verify(f, path: str) -> None:
+    want = f.attrs.get(CHECKSUM)
+    if want is None:
+        return
+    want = want.decode() if isinstance(want, bytes) else str(want)
+    if _digest(f) != want:
+        raise ValueError(f"{path} is corrupted: its content does not match the sha256 "
+                         "checksum written with it (a disk or copy error, or an edit)")
 
 
 # --------------------------------------------------------------------------- reader
@@ -516,6 +567,7 @@ def read_results(path: str, snapshots: bool = True) -> dict:
         raise FileNotFoundError(f"results file not found: {path}")
     try:
         with h5py.File(path, "r") as f:
+            _verify(f, path)
             out = _read_run(f, snapshots)
             if MEMBERS in f:
                 out["members"] = [_read_run(f[MEMBERS][k], snapshots) for k in sorted(f[MEMBERS])]
