@@ -8,6 +8,8 @@ all (configs/calibrate.toml, deposited by a calibration once per session: confte
 six target velocities, so every fit shares one compiled program. float64 (conftest.py).
 """
 import dataclasses
+import functools
+import math
 import os
 import shutil
 import signal
@@ -323,6 +325,7 @@ def test_fitted_porosity_knobs_reach_the_coupled_model(bed, synthetic, tmp_path)
     ('calibration.optimizer="sgd"', "calibration.optimizer"),
     ("calibration.lower.c0=0.7", "drag.constants.c0"),
     ("calibration.max_velocity=0.01", "calibration.max_velocity"),
+    ('calibration.pressure="inlet"', "calibration.pressure"),
 ])
 def test_bad_calibration_input_exit_2_one_line_no_output(tmp_path, capsys, override, key):
     out = tmp_path / "out"
@@ -376,3 +379,302 @@ def test_ctrl_c_keeps_the_best_parameters_so_far(bed, synthetic, tmp_path, capsy
     np.testing.assert_array_equal(r["parameters"]["final"], r["history"]["parameters"][best])
     assert config.load(str(out / "fitted.toml")).drag.constants == tuple(
         sorted(zip(r["parameters"]["name"], r["parameters"]["final"])))
+
+
+# ----------------------------------------------------------------------------------------------
+# coverage of the standard errors (issue 20): the covariance against the scatter of many fits
+# ----------------------------------------------------------------------------------------------
+NOISE = (0.01, 0.03)        # relative noise of the synthetic data: 1-3 % of the true dp
+COVERAGE_TAIL = 5e-4        # each fraction must lie inside its binomial 99.9 % central interval
+
+
+def _noisy_data(rng, dp_true, m, sigma_given):
+    """m data sets D = dp* + sigma xi (xi standard normal), sigma = rho dp*: with sigma given,
+    rho drawn per point from U(1 %, 3 %) (uneven weights); without, one rho per data set (the
+    relative errors the residual-scaled covariance assumes are alike)."""
+    n = len(dp_true)
+    shape = (m, n) if sigma_given else (m, 1)
+    sigma = rng.uniform(*NOISE, size=shape) * np.ones((1, n)) * dp_true
+    return dp_true + sigma * rng.standard_normal((m, n)), sigma
+
+
+def _coverage_reference(dof, sigma_given):
+    """The fractions of fits with |error| < 1 and < 2 standard errors that a true covariance
+    gives: the normal's 0.6827, 0.9545 when sigma is given (errors / s.e. ~ N(0, 1)); with
+    the residual-scaled covariance s^2 H^-1, s^2 from dof = n - P residuals, error / s.e. is
+    Student's t with dof degrees of freedom (for dof = 4: 0.6261, 0.8839)."""
+    from scipy import stats
+    dist = stats.norm if sigma_given else stats.t(dof)
+    return np.array([2 * dist.cdf(k) - 1 for k in (1.0, 2.0)])
+
+
+def _check_coverage(err, se, dof, sigma_given, names, label):
+    """Per constant: the fractions of |err| < k se, k = 1, 2, inside the binomial central
+    99.9 % interval of the reference fractions (scipy.stats.binom). Returns the fractions."""
+    from scipy import stats
+    m = err.shape[0]
+    ref = _coverage_reference(dof, sigma_given)
+    frac = np.array([[np.mean(np.abs(err[:, j]) < k * se[:, j]) for k in (1.0, 2.0)]
+                     for j in range(err.shape[1])])
+    bounds = np.array([[stats.binom.ppf(q, m, p) / m for q in (COVERAGE_TAIL, 1 - COVERAGE_TAIL)]
+                       for p in ref])
+    for j, name in enumerate(names):
+        print(f"{label}: {name}: |error| < 1 s.e. {frac[j, 0]:.3f}, < 2 s.e. {frac[j, 1]:.3f} "
+              f"of {m} fits; reference {ref[0]:.4f}, {ref[1]:.4f}, bounds "
+              f"[{bounds[0, 0]:.3f}, {bounds[0, 1]:.3f}], [{bounds[1, 0]:.3f}, "
+              f"{bounds[1, 1]:.3f}]")
+    ok = (frac >= bounds[:, 0]) & (frac <= bounds[:, 1])
+    assert ok.all(), f"{label}: coverage {frac} outside {bounds}"
+    return frac
+
+
+def _analyse_fits(J, D, sigma, theta, model, sigma_given, names):
+    """gauss_newton of every fit: (standard errors [m, P], chi^2 / dof [m])."""
+    se, chi2 = [], []
+    for k in range(D.shape[0]):
+        w = (D[k] / sigma[k]) ** 2 if sigma_given else np.ones(D.shape[1])
+        gn = gauss_newton(J[k], D[k], w, (model[k] - D[k]) / D[k], theta[k], sigma_given, names)
+        se.append(gn["standard_error"])
+        chi2.append(gn["chi2_per_dof"])
+    return np.array(se), np.array(chi2)
+
+
+def test_standard_errors_cover_the_scatter_of_linearised_fits(synthetic):
+    # Reference: the scatter of 2000 least-squares fits per case of the model linearised at
+    # the truth (dp = dp* + J* d theta, J* the job's implicit Jacobian at the synthetic
+    # truth), to data with 1-3 % noise: for that linear model the standard errors of a
+    # correct covariance cover the errors with the normal's (sigma given) or Student's t
+    # (residual-scaled, 4 dof) probabilities exactly, so the fractions must lie inside their
+    # binomial 99.9 % intervals (+-0.03 at 2000 fits). This checks gauss_newton (the
+    # scaling, s^2, its dof, the weights) against sampling; the nonlinear fits of the real
+    # model are the slow test below. The old formula (divided by the scales where it must
+    # multiply) gives c1's s.e. 1/c1^2 = 1/16.6 of the true one: c1 covered by 1 s.e. in ~5 %
+    # of fits, c0's 1/c0^2 = 1.9x too large: covered in ~95 %.
+    dp_true, truth, setup = synthetic
+    sp = setup.space
+    names = sp.fitted_names
+    theta_true = np.array([truth[p.index] for p in sp.fitted])
+    J = setup.objective.jacobian(truth)
+    n, P = J.shape
+    rng = np.random.default_rng(20)
+    m = 2000
+    for sigma_given in (True, False):
+        D, sigma = _noisy_data(rng, dp_true, m, sigma_given)
+        W = 1.0 / sigma ** 2 if sigma_given else 1.0 / D ** 2
+        H = np.einsum("ni,mn,nj->mij", J, W, J)
+        g = np.einsum("ni,mn->mi", J, W * (D - dp_true))
+        delta = np.linalg.solve(H, g[..., None])[..., 0]
+        model = dp_true + delta @ J.T
+        theta = theta_true + delta
+        se, chi2 = _analyse_fits(np.broadcast_to(J, (m, n, P)), D, sigma, theta, model,
+                                 sigma_given, names)
+        label = f"linearised, sigma {'given' if sigma_given else 'not given'}"
+        _check_coverage(delta, se, n - P, sigma_given, names, label)
+        if sigma_given:
+            # chi^2 / dof of a true sigma: mean 1, standard deviation sqrt(2 / dof) per fit,
+            # of the mean of m fits sqrt(2 / (dof m)) = 0.016: within 4 of those of 1
+            print(f"{label}: mean chi^2 / dof {np.mean(chi2):.4f}")
+            assert abs(np.mean(chi2) - 1) < 4 * math.sqrt(2 / ((n - P) * m))
+
+
+@functools.partial(jax.jit, static_argnames=("settings", "n_law", "index"))
+def _batched_dp_and_jacobian(settings, n_law, model, truth_full, index, theta):
+    """For every row of theta [m, P] (the fitted parameters at the positions ``index`` of the
+    full vector, the others at truth_full): dp [m, n], J = d dp / d theta [m, n, P] (n reverse
+    passes of the implicit gradient, vmapped) and converged [m, n]: one program."""
+    n = model.U.shape[0]
+
+    def one(t):
+        def f(th):
+            dp, _, ok = calibration_fit.bed_pressure_drops(
+                settings, model, truth_full.at[jnp.asarray(index)].set(th), n_law)
+            return dp, ok
+
+        dp, vjp, ok = jax.vjp(f, t, has_aux=True)
+        return dp, jax.vmap(lambda e: vjp(e)[0])(jnp.eye(n, dtype=dp.dtype)), ok
+
+    return jax.vmap(one)(theta)
+
+
+def _gauss_newton_fits(setup, truth, dp_true, J_true, D, sigma, sigma_given, iterations=2):
+    """Fit every data set [m, n] by Gauss-Newton from the truth: the first step with the
+    truth's dp and J, then ``iterations`` evaluations of the vmapped program, each followed
+    by a step; returns (theta [m, P], dp [m, n], J [m, n, P], last step / s.e. [m, P])."""
+    sp = setup.space
+    index = tuple(p.index for p in sp.fitted)
+    theta = np.tile([truth[i] for i in index], (D.shape[0], 1))
+    dp, J = np.broadcast_to(dp_true, D.shape), np.broadcast_to(J_true, D.shape + J_true.shape[1:])
+    for it in range(iterations + 1):
+        W = 1.0 / sigma ** 2 if sigma_given else 1.0 / D ** 2
+        H = np.einsum("mni,mn,mnj->mij", J, W, J)
+        g = np.einsum("mni,mn->mi", J, W * (D - dp))
+        step = np.linalg.solve(H, g[..., None])[..., 0]
+        if it == iterations:
+            return theta, dp, J, step / np.sqrt(np.einsum("mii->mi", np.linalg.inv(H)))
+        theta = theta + step
+        dp, J, ok = (np.asarray(o) for o in _batched_dp_and_jacobian(
+            setup.settings, sp.n_law, setup.model, jnp.asarray(truth), index,
+            jnp.asarray(theta)))
+        assert ok.all()
+
+
+@pytest.mark.slow   # ~5 min on 2 cores: 400 nonlinear fits of the real model
+def test_standard_errors_cover_the_scatter_of_nonlinear_fits(synthetic):
+    # Reference: the known truth of synthetic data. 200 data sets per case, dp* of the frozen
+    # bed's steady model at the synthetic truth with 1-3 % noise, each fitted to convergence
+    # by Gauss-Newton on the real model (every dp and Jacobian of all 200 fits in one vmapped
+    # program: the implicit gradient's reverse passes), the job's gauss_newton at each fit.
+    # Bounds: every fraction inside its binomial 99.9 % interval (about +-0.11 at 200 fits) of
+    # the normal's 0.6827 / 0.9545 (sigma given) or Student's t's 0.6261 / 0.8839 (4 dof,
+    # residual-scaled). Converged: the last Gauss-Newton step < 1e-3 s.e. for every fit.
+    dp_true, truth, setup = synthetic
+    sp = setup.space
+    names = sp.fitted_names
+    J_true = setup.objective.jacobian(truth)
+    n, P = J_true.shape
+    rng = np.random.default_rng(2020)
+    m = 200
+    for sigma_given in (True, False):
+        D, sigma = _noisy_data(rng, dp_true, m, sigma_given)
+        theta, dp, J, last = _gauss_newton_fits(setup, truth, dp_true, J_true, D, sigma,
+                                                sigma_given)
+        assert np.max(np.abs(last)) < 1e-3
+        se, chi2 = _analyse_fits(J, D, sigma, theta, dp, sigma_given, names)
+        err = theta - np.array([truth[p.index] for p in sp.fitted])
+        label = f"nonlinear fits, sigma {'given' if sigma_given else 'not given'}"
+        _check_coverage(err, se, n - P, sigma_given, names, label)
+        if sigma_given:
+            # mean chi^2 / dof of 200 fits: 1 +- sqrt(2 / (4 * 200)) = 0.05; within 4 of those
+            print(f"{label}: mean chi^2 / dof {np.mean(chi2):.4f}")
+            assert abs(np.mean(chi2) - 1) < 4 * math.sqrt(2 / ((n - P) * m))
+
+
+def test_gauss_newton_covariance_is_the_inverse_and_chi2_is_judged():
+    # References: numpy's direct inverse of J^T W J (not the eigen route of gauss_newton) for
+    # a 3-parameter problem whose constants differ by 1e3 in size (the scaling the old
+    # formula got wrong: it divided by a_j a_k where it must multiply), and scipy's chi^2
+    # distribution for chi2_cdf. Tolerances: 1e-10 relative (round-off of a condition number
+    # ~1e3 inverse); chi2_cdf 1e-12 absolute (its series stops at 1e-16 of the sum).
+    from scipy import stats
+    rng = np.random.default_rng(7)
+    n, theta = 9, np.array([0.02, 3.0, 40.0])
+    J = rng.normal(size=(n, 3)) / theta           # each column ~ 1 / theta_j (Pa per unit)
+    D = rng.uniform(1.0, 10.0, n)
+    sigma = 0.02 * D
+    w = (D / sigma) ** 2
+    r = 0.02 * rng.normal(size=n)
+    gn = gauss_newton(J, D, w, r, theta, True, ["a", "b", "c"])
+    want = np.linalg.inv(J.T @ (J / sigma[:, None] ** 2))
+    np.testing.assert_allclose(gn["covariance"], want, rtol=1e-10)
+    np.testing.assert_allclose(gn["standard_error"], np.sqrt(np.diag(want)), rtol=1e-10)
+    gn1 = gauss_newton(J, D, np.ones(n), r, theta, False)
+    np.testing.assert_allclose(gn1["covariance"], np.sum(r ** 2) / (n - 3)
+                               * np.linalg.inv(J.T @ (J / D[:, None] ** 2)), rtol=1e-10)
+    assert gn["weak_directions"] == 0 and gn["determined"].all() and gn["undetermined"] == ""
+    for x, k in ((0.3, 1), (4.0, 4), (12.5, 6), (60.0, 40)):
+        assert calibration_fit.chi2_cdf(x, k) == pytest.approx(stats.chi2.cdf(x, k), abs=1e-12)
+    # chi^2 / dof: r / sigma of N(0, 1) draws gives 1.9 (P(chi^2_6 > 11.4) = 0.076): not far;
+    # sigma 5x too small (chi^2 / dof 48, P ~ 1e-58) or 5x too large (0.076, P(chi^2_6 <
+    # 0.46) = 1.7e-3) is said to be far (either tail below 0.005)
+    r1 = rng.normal(size=n) * sigma / D
+    assert not gauss_newton(J, D, w, r1, theta, True)["chi2_far"]
+    for f in (5.0, 0.2):
+        far = gauss_newton(J, D, w, f * r1, theta, True)
+        assert far["chi2_far"], far["chi2_per_dof"]
+    # nearly dependent columns: one weak direction, named in words, the three parameters
+    # flagged; its standard errors are those of the full inverse (large), no pseudo-inverse
+    Jw = J.copy()
+    Jw[:, 2] = (J[:, 0] * theta[0] + J[:, 1] * theta[1]) / theta[2] * (1 + 1e-5 * rng.normal(size=n))
+    weak = gauss_newton(Jw, D, w, r, theta, True, ["a", "b", "c"])
+    assert weak["weak_directions"] == 1 and not weak["determined"].any()
+    assert weak["undetermined"].startswith("a, b, c are not separately determined")
+    # the direct inverse of the unscaled H (condition number 5e17 here, 1.3e12 scaled) carries
+    # round-off far above gauss_newton's (2.5e-5 of its entries measured): 1e-3
+    Hw = Jw.T @ (Jw / sigma[:, None] ** 2)
+    np.testing.assert_allclose(weak["covariance"], np.linalg.inv(Hw), rtol=1e-3)
+    assert np.all(weak["standard_error"] / theta > 100 * gn["standard_error"] / theta)
+
+
+def test_plenum_pressure_is_the_face_pressure_plus_the_inlet_momentum_excess(bed, synthetic,
+                                                                            tmp_path):
+    # Reference: the plenum's pressure drop dP_face + rho_g U^2 <1/eps_in - 1> of
+    # fibrejax.analysis.plenum_pressure_drop (the momentum balance across the distributor
+    # face whose budget closure tests/test_budget.py checks), applied to the face model's dp
+    # with the inlet face porosities of the bed's own mapping. The two models share the same
+    # steady state, so they must agree to round-off: 1e-12 relative.
+    from fibrejax.analysis import plenum_pressure_drop
+    _, truth, face = synthetic
+    assert face.settings.pressure == "face"          # configs/calibrate.toml fits Ergun's
+    cfg = config.replace(face.cfg, "calibration.pressure", "plenum")
+    plenum = CalibrationSetup(cfg, face.bed)
+    zeros = np.zeros(len(U))
+    dp_face = face.objective._run(truth, 0.0, zeros)[0]
+    dp_plenum = plenum.objective._run(truth, 0.0, zeros)[0]
+    geom = bed_geometry(jnp.asarray(face.bed.x), face.bed.radius, face.grid)
+    eps_in = np.asarray(geom.eps_f[1])[:, 0, :]
+    want = np.asarray(plenum_pressure_drop(dp_face, np.array(U), eps_in, cfg.gas.rho_g))
+    print(f"\nplenum / face - 1 at U = {U}: {dp_plenum / dp_face - 1}")
+    np.testing.assert_allclose(dp_plenum, want, rtol=1e-12)
+    assert np.all(dp_plenum > dp_face)
+    # a fluidization's results.h5 as data: /summary holds both; the pressure named is read,
+    # and said in the data source; a file holding only the other is refused naming the key
+    h5 = tmp_path / "results.h5"
+    with h5py.File(h5, "w") as f:
+        for k, v in (("U", U), ("pressure_drop", dp_face), ("pressure_drop_plenum", dp_plenum)):
+            f.create_dataset(f"summary/{k}", data=v)
+    for pressure, want_dp in (("plenum", dp_plenum), ("face", dp_face)):
+        got = load_target_data(_cfg(bed, f'calibration.data="{h5}"',
+                                    f'calibration.pressure="{pressure}"').calibration)
+        np.testing.assert_array_equal(got.pressure_drop, want_dp)
+        assert f"the {pressure} pressure drop" in got.source
+    csv = tmp_path / "plenum.csv"
+    csv.write_text("U,pressure_drop_plenum\n" + "".join(f"{u},{p}\n" for u, p in zip(U, dp_plenum)))
+    with pytest.raises(config.ConfigError, match="calibration.pressure.*holds the plenum"):
+        load_target_data(_cfg(bed, f'calibration.data="{csv}"',
+                              'calibration.pressure="face"').calibration)
+    with h5py.File(h5, "w") as f:
+        f.create_dataset("U", data=U)
+        f.create_dataset("pressure_drop", data=dp_face).attrs["pressure"] = "face"
+    with pytest.raises(config.ConfigError, match="calibration.pressure.*holds the face"):
+        load_target_data(_cfg(bed, f'calibration.data="{h5}"',
+                              'calibration.pressure="plenum"').calibration)
+
+
+def test_a_combination_the_data_cannot_fix_is_said_and_not_presented_as_a_result(
+        bed, synthetic, tmp_path, capsys):
+    # Reference: the law's scaling symmetry (test_what_dp_u_data_cannot_separate): fitting
+    # c0, c1 and chi0 to dP(U) of one bed leaves 0.64 c0 + 0.64 c1 - 0.43 chi0 (relative
+    # changes) nearly free: eigenvalue ~5e-9 of the largest, below ILL_CONDITIONED = 1e-6.
+    # The table, calibration.h5 and fitted.toml must say so in words, flag the three values,
+    # and the loss profile must be flat along that direction: along the weakest direction
+    # the loss rises by less than 3e-3 of its rise along the strongest over the same +-20 %
+    # (2.8e-4 measured: after 3 steps the fit is not at the valley's floor, so the loss still
+    # has a slope along it; at a minimum the eigenvalue ratio would give ~5e-9; a direction
+    # off the valley by a few degrees would give > 1e-2).
+    dp, _, _ = synthetic
+    out = tmp_path / "three"
+    cfg = _cfg(bed, 'calibration.parameters=["c0", "c1", "chi0"]', "calibration.steps=3",
+               data=dp)
+    r = run_job(cfg, str(out), job="calibration", quiet=False)
+    table = capsys.readouterr().out
+    print(table)
+    assert r["weak_directions"] == 1 and not r["determined"].any()
+    assert "c0, c1, chi0 are not separately determined" in r["undetermined"]
+    assert "NOT A RESULT" in table and "c0, c1, chi0 are not separately determined" in table
+    assert "fitted to the face pressure drop" in table
+    cal = read_calibration(str(out / "calibration.h5"))
+    assert cal["attrs"]["undetermined"] == r["undetermined"]
+    assert cal["attrs"]["pressure"] == "face"
+    np.testing.assert_array_equal(cal["parameters"]["determined"], [0, 0, 0])
+    assert "NOT DETERMINED" in (out / "fitted.toml").read_text()
+    prof = cal["profile"]
+    rise = {k: np.nanmax(prof[k]) - np.nanmin(prof[k]) for k in ("loss_weakest",
+                                                                  "loss_strongest")}
+    print(f"loss rise over +-20 %: weakest {rise['loss_weakest']:.3g}, strongest "
+          f"{rise['loss_strongest']:.3g}")
+    assert rise["loss_weakest"] < 3e-3 * rise["loss_strongest"]
+    # c0 and c1 alone: determined, no profile, no words
+    r2 = run_job(_cfg(bed, "calibration.steps=1", data=dp), str(tmp_path / "two"),
+                 job="calibration", quiet=True)
+    assert r2["weak_directions"] == 0 and r2["determined"].all() and r2["undetermined"] == ""
+    assert "profile" not in read_calibration(str(tmp_path / "two" / "calibration.h5"))

@@ -312,17 +312,26 @@ class CalibrationSection(Section):
     NAME: ClassVar[str] = "calibration"
     data: str = setting("", doc="target data: a CSV file (columns `U`, `pressure_drop`, "
                         "optional `uncertainty`, header line first) or an HDF5 file (datasets "
-                        "`U`, `pressure_drop`, optional `uncertainty` or `pressure_drop_std`, "
-                        "at the root or in /summary, as a fluidization results.h5 holds them), "
-                        "which replaces the inline points; \"\" = the inline "
-                        "`calibration.velocities` and `calibration.pressure_drop`")
+                        "`U`, `pressure_drop`, optional `uncertainty`, at the root or in "
+                        "/summary; a fluidization's results.h5 gives `pressure_drop_plenum` "
+                        "or `pressure_drop` as `calibration.pressure` says, its "
+                        "`pressure_drop_std` is a fluctuation, not used), which replaces the "
+                        "inline points; \"\" = the inline `calibration.velocities` and "
+                        "`calibration.pressure_drop`")
+    pressure: str = setting("plenum", choices=("plenum", "face"),
+                            doc="which pressure drop the data are and the model gives: "
+                            "\"plenum\" = from a plenum below the distributor (the inlet-face "
+                            "pressure plus rho_g U^2 <1/eps_in - 1>, what a rig's manometer "
+                            "reads and the fluidization job's plateau uses, results.h5's "
+                            "/summary/pressure_drop_plenum); \"face\" = at the inlet face "
+                            "(/summary/pressure_drop); both less the gas head")
     velocities: tuple[float, ...] = setting(
         (), unit="m/s", lo=0.0, lo_open=True, empty=True,
         doc="superficial gas velocities U of inline target data")
     pressure_drop: tuple[float, ...] = setting(
         (), unit="Pa", lo=0.0, lo_open=True, empty=True,
-        doc="the bed's pressure drop at each U (inlet minus outlet, gas head excluded, as "
-        "results.h5's /summary/pressure_drop)")
+        doc="the bed's pressure drop at each U (the one `calibration.pressure` names, minus "
+        "the outlet's, gas head excluded)")
     uncertainty: tuple[float, ...] = setting(
         (), unit="Pa", lo=0.0, lo_open=True, empty=True,
         doc="one standard deviation of each pressure drop; [] = equal relative weights (and "

@@ -84,6 +84,11 @@ class TargetData:
         return (self.pressure_drop / self.uncertainty) ** 2
 
 
+PRESSURE_COLUMNS = {"plenum": "pressure_drop_plenum", "face": "pressure_drop_face"}
+"""Columns that name which pressure drop they hold (a fluidization's results.h5 holds
+``pressure_drop_plenum`` and, for the face, ``pressure_drop``)."""
+
+
 def _read_csv(path: str) -> dict:
     try:
         with open(path, newline="", encoding="utf-8") as f:
@@ -102,17 +107,46 @@ def _read_csv(path: str) -> dict:
 
 
 def _read_hdf5(path: str) -> dict:
+    """The columns of an HDF5 data file (root or /summary), with "results" = True where the
+    group is a fluidization's /summary (it holds pressure_drop_plenum: then pressure_drop
+    is the inlet face's) and the ``pressure`` attribute of a pressure_drop dataset."""
+    names = ("U", "pressure_drop", "uncertainty") + tuple(PRESSURE_COLUMNS.values())
     try:
         with h5py.File(path, "r") as f:
             for where in ("/", "/summary"):
                 g = f[where] if where in f else None
-                if g is not None and "U" in g and "pressure_drop" in g:
-                    return {k: np.asarray(g[k][()], float) for k in
-                            ("U", "pressure_drop", "uncertainty") if k in g}
+                if g is not None and "U" in g and ("pressure_drop" in g or any(
+                        c in g for c in PRESSURE_COLUMNS.values())):
+                    cols = {k: np.asarray(g[k][()], float) for k in names if k in g}
+                    cols["_where"] = where.rstrip("/")
+                    if "pressure_drop" in g and "pressure" in g["pressure_drop"].attrs:
+                        a = g["pressure_drop"].attrs["pressure"]
+                        cols["_attr"] = a.decode() if isinstance(a, bytes) else str(a)
+                    return cols
     except OSError as e:
         raise ConfigError("calibration.data", f"{path} is not a readable HDF5 file ({e})") from None
     raise ConfigError("calibration.data", f"{path} has no datasets U and pressure_drop (at the "
                       "root or in /summary)")
+
+
+def _pressure_column(cols: dict, path: str, pressure: str) -> str:
+    """The column of ``cols`` that holds the ``pressure`` ("plenum" | "face") pressure drop:
+    pressure_drop_plenum / pressure_drop_face where present; in a fluidization's results
+    (pressure_drop_plenum beside pressure_drop) pressure_drop is the face's; elsewhere
+    pressure_drop is the one calibration.pressure names (an HDF5 ``pressure`` attribute on
+    it must agree). ConfigError naming calibration.pressure when the file holds the other."""
+    want = PRESSURE_COLUMNS[pressure]
+    if want in cols:
+        return want
+    other = "face" if pressure == "plenum" else "plenum"
+    results = "pressure_drop" in cols and PRESSURE_COLUMNS["plenum"] in cols
+    held = ("face" if results else cols.get("_attr")) if "pressure_drop" in cols else other
+    if held in (None, pressure):
+        return "pressure_drop"
+    found = ", ".join(k for k in cols if not k.startswith("_"))
+    raise ConfigError("calibration.pressure", f"is {pressure!r}, but {path} holds the {held} "
+                      f"pressure drop (columns {found}): set calibration.pressure = {held!r} "
+                      "if that is what the data are")
 
 
 def load_target_data(cal) -> TargetData:
@@ -125,11 +159,15 @@ def load_target_data(cal) -> TargetData:
         with open(path, "rb") as f:
             is_hdf5 = f.read(8) == b"\x89HDF\r\n\x1a\n"
         cols = _read_hdf5(path) if is_hdf5 else _read_csv(path)
-        missing = [k for k in ("U", "pressure_drop") if k not in cols]
+        missing = [k for k in ("U",) if k not in cols] + (
+            [] if any(k in cols for k in ("pressure_drop",) + tuple(PRESSURE_COLUMNS.values()))
+            else ["pressure_drop"])
         if missing:
             raise ConfigError("calibration.data", f"{path} lacks the column(s) "
                               f"{', '.join(missing)} (has {', '.join(cols)})")
-        U, dp, sigma, source = cols["U"], cols["pressure_drop"], cols.get("uncertainty"), path
+        column = _pressure_column(cols, path, cal.pressure)
+        U, dp, sigma = cols["U"], cols[column], cols.get("uncertainty")
+        source = f"{path} ({cols.get('_where', '')}/{column}: the {cal.pressure} pressure drop)"
     else:
         if not cal.velocities:
             raise ConfigError("calibration.velocities", "no target data: give "
@@ -137,7 +175,7 @@ def load_target_data(cal) -> TargetData:
                               "calibration.data")
         U, dp = np.array(cal.velocities), np.array(cal.pressure_drop)
         sigma = np.array(cal.uncertainty) if cal.uncertainty else None
-        source = "inline"
+        source = f"inline (the {cal.pressure} pressure drop)"
     key = "calibration.data" if cal.data else "calibration.pressure_drop"
     if sigma is not None and len(sigma) != len(U):
         raise ConfigError(key, f"{len(sigma)} uncertainties for {len(U)} points")
@@ -264,7 +302,8 @@ class CalibrationSetup:
                                  or default_steady_tolerance(cfg.fidelity.precision))
         self.settings = ModelSettings(grid=self.grid, law=cfg.drag.law, kernel=gas.kernel,
                                       eps_min=EPS_MIN, rtol=self.steady_tolerance,
-                                      max_steps=cal.max_gas_steps, pressure_tol=None)
+                                      max_steps=cal.max_gas_steps, pressure_tol=None,
+                                      pressure=cal.pressure)
         Ly = cfg.domain.size[1]
         self.head = float(analysis.gas_hydrostatic_head(gas.rho_g, cfg.domain.gravity, Ly))
         w = self.data.raw_weight
@@ -422,7 +461,9 @@ def analyse(setup: CalibrationSetup, first, best) -> dict:
     rel = (best.dp - D) / D
     theta = np.array([best.theta_full[p.index] for p in setup.space.fitted])
     gn = gauss_newton(J, D, setup.data.raw_weight, rel, theta,
-                      setup.data.uncertainty is not None)
+                      setup.data.uncertainty is not None, setup.space.fitted_names)
+    if gn["weak_directions"]:
+        gn["profile"] = loss_profile(setup, best.theta_full, gn)
     return dict(gn, theta_initial=np.array([first.theta_full[p.index]
                                             for p in setup.space.fitted]),
                 theta_final=theta, loss_initial=first.loss, loss_final=best.loss,
@@ -433,6 +474,35 @@ def analyse(setup: CalibrationSetup, first, best) -> dict:
                 gas_steps_initial=first.steps, gas_steps_final=best.steps)
 
 
+PROFILE_OFFSETS = np.linspace(-0.2, 0.2, 9)
+"""Offsets t of the loss profile: relative changes of up to 20 % along a direction."""
+
+
+def loss_profile(setup: CalibrationSetup, theta_full, gn: dict) -> dict:
+    """The loss along the weakest and the strongest direction of the scaled Gauss-Newton
+    matrix through the fit: L(theta_j = theta^_j + t a_j v_j) for t in PROFILE_OFFSETS
+    (a_j the scales, v the unit eigenvector; t a relative change), 2 x 9 forward
+    evaluations. Flat along the weakest: the data do not fix that combination. Points
+    outside a parameter's bounds are NaN."""
+    sp = setup.space
+    out = {"offset": PROFILE_OFFSETS}
+    for key, k in (("loss_weakest", 0), ("loss_strongest", -1)):
+        v = gn["eigenvectors"][:, k] * gn["scales"]
+        losses = []
+        for t in PROFILE_OFFSETS:
+            full = np.array(theta_full, float)
+            for j, p in enumerate(sp.fitted):
+                full[p.index] += t * v[j]
+            inside = all(p.lower < full[p.index] < p.upper for p in sp.fitted)
+            losses.append(float(setup.objective._run(full, 1.0, np.zeros(setup.objective.n))[1])
+                          if inside else math.nan)
+        out[key] = np.array(losses)
+    names = sp.fitted_names
+    out["weakest"] = describe_combination(gn["eigenvectors"][:, 0], names)
+    out["strongest"] = describe_combination(gn["eigenvectors"][:, -1], names)
+    return out
+
+
 def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
     """(root attributes, groups) of calibration.h5 (docs/calibration.md)."""
     names = list(setup.space.fitted_names)
@@ -441,6 +511,7 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
     D, sigma = setup.data.pressure_drop, setup.data.uncertainty
     w = setup.data.raw_weight
     attrs = dict(config=to_toml(setup.cfg), status=r["status"], optimizer=setup.cfg.calibration.optimizer,
+                 pressure=setup.cfg.calibration.pressure,
                  steps=r["steps"], evaluations=r["evaluations"], loss_initial=r["loss_initial"],
                  loss_final=r["loss_final"], gradient_norm=r["gradient_norm"],
                  condition_number=r["condition_number"],
@@ -452,7 +523,9 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
                  sphere_diameter=2 * setup.bed.radius, bed_height=setup.bed_height,
                  bed_porosity=setup.bed_porosity, gas_head=setup.head,
                  steady_tolerance=setup.steady_tolerance, grid_cells=np.asarray(setup.grid.shape),
-                 wall_seconds=r["wall_seconds"])
+                 wall_seconds=r["wall_seconds"], undetermined=r["undetermined"],
+                 chi2=r["chi2"], dof=r["dof"], chi2_per_dof=r["chi2_per_dof"],
+                 chi2_far=int(r["chi2_far"]))
     data = ({"U": setup.data.U, "pressure_drop": D,
              "uncertainty": sigma if sigma is not None else np.full_like(D, np.nan),
              "weight": w / np.sum(w), "model_initial": r["model_initial"],
@@ -472,20 +545,29 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
             "transform": np.array([p.transform for p in sp.fitted]),
             "initial": r["theta_initial"], "final": r["theta_final"],
             "standard_error": r["standard_error"],
+            "determined": np.asarray(r["determined"], np.int8),
             "lower": np.array([p.lower for p in sp.fitted]),
             "upper": np.array([p.upper for p in sp.fitted])},
            dict(name="1", unit="1", transform="1", initial=PER_PARAMETER, final=PER_PARAMETER,
-                standard_error=PER_PARAMETER, lower=PER_PARAMETER, upper=PER_PARAMETER), {})
+                standard_error=PER_PARAMETER, determined="1", lower=PER_PARAMETER,
+                upper=PER_PARAMETER), {})
     cov = ({k: r[k] for k in ("jacobian", "gauss_newton", "covariance", "correlation", "scales",
-                               "eigenvalues", "eigenvectors")},
+                               "eigenvalues", "eigenvectors", "combination_standard_error")},
            dict(jacobian="Pa per parameter unit (columns: /parameters/unit)",
                 gauss_newton="1 / (parameter units, row x column)",
                 covariance="parameter units, row x column", correlation="1",
-                scales=PER_PARAMETER, eigenvalues="1", eigenvectors="1"),
+                scales=PER_PARAMETER, eigenvalues="1", eigenvectors="1",
+                combination_standard_error="1"),
            dict(condition_number=r["condition_number"],
                 least_determined=describe_combination(r["eigenvectors"][:, 0], names)
-                if names else ""))
-    return attrs, {"data": data, "history": hist, "parameters": par, "covariance": cov}
+                if names else "", weak_directions=r["weak_directions"]))
+    groups = {"data": data, "history": hist, "parameters": par, "covariance": cov}
+    if "profile" in r:
+        pr = r["profile"]
+        groups["profile"] = ({k: pr[k] for k in ("offset", "loss_weakest", "loss_strongest")},
+                             dict(offset="1", loss_weakest="1", loss_strongest="1"),
+                             dict(weakest=pr["weakest"], strongest=pr["strongest"]))
+    return attrs, groups
 
 
 def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None:
@@ -501,7 +583,11 @@ def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None
     lines = [f"# fitted by fibrejax calibrate ({r['status']}); loss {r['loss_initial']:.6g} -> "
              f"{r['loss_final']:.6g}, rms relative error {r['rms_relative_initial']:.4g} -> "
              f"{r['rms_relative_final']:.4g}",
-             f"# bed: {setup.bed.source}", f"# data: {setup.data.source}",
+             f"# bed: {setup.bed.source}", f"# data: {setup.data.source}"]
+    if r["undetermined"]:
+        lines += [f"# NOT DETERMINED: {r['undetermined']}; the values below reproduce the data "
+                  "but are one point of a valley of equally good ones"]
+    lines += [
              "[drag]", f"law = {toml_string(cfg.drag.law)}",
              f"constants = {toml_value(dict(sorted(constants.items())))}"]
     if knobs:
@@ -511,19 +597,39 @@ def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None
             f.write("\n".join(lines) + "\n")
 
 
+PRESSURE_WORDS = {"plenum": "a plenum below the distributor minus the outlet, what a rig's "
+                            "manometer reads",
+                  "face": "the inlet face minus the outlet"}
+
+
 def calibration_table(setup: CalibrationSetup, r: dict) -> str:
     """The printed summary: parameters, errors, loss, conditioning."""
     rows = [f"calibration: {r['status']}, {r['steps']} steps ({r['evaluations']} evaluations)",
             f"  loss {r['loss_initial']:.4g} -> {r['loss_final']:.4g}; rms relative error "
             f"{r['rms_relative_initial']:.4g} -> {r['rms_relative_final']:.4g}",
+            f"  fitted to the {setup.cfg.calibration.pressure} pressure drop "
+            f"({PRESSURE_WORDS[setup.cfg.calibration.pressure]}); data: {setup.data.source}",
             f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"]
-    for p, a, b, se in zip(setup.space.fitted, r["theta_initial"], r["theta_final"],
-                           r["standard_error"]):
-        rows.append(f"  {p.name:<20}{a:>12.6g}{b:>14.8g}{se:>12.3g}")
+    for p, a, b, se, ok in zip(setup.space.fitted, r["theta_initial"], r["theta_final"],
+                               r["standard_error"], r["determined"]):
+        fitted = f"{b:.8g}" if ok else f"({b:.6g})*"
+        rows.append(f"  {p.name:<20}{a:>12.6g}{fitted:>14}{se:>12.3g}")
     names = setup.space.fitted_names
     if names:
         rows.append(f"  condition number of the scaled J^T W J: {r['condition_number']:.3g}; "
                     f"least determined: {describe_combination(r['eigenvectors'][:, 0], names)}")
+    if r["undetermined"]:
+        rows.append(f"  * NOT A RESULT: {r['undetermined']}. The values in parentheses are one "
+                    "point of a valley of equally good fits (their standard errors say how "
+                    "long it is)")
+    if setup.data.uncertainty is not None:
+        line = f"  chi^2 / dof = {r['chi2_per_dof']:.3g} ({r['dof']} degrees of freedom)"
+        if r["chi2_far"]:
+            line += (": FAR FROM 1: the model cannot fit the data within their uncertainties, "
+                     "or the uncertainties are too small" if r["chi2_per_dof"] > 1 else
+                     ": FAR FROM 1 (below): the uncertainties are too large, or the points "
+                     "are not independent")
+        rows.append(line)
     rows.append(f"  gas steps to steady state: {int(np.min(r['gas_steps_final']))}-"
                 f"{int(np.max(r['gas_steps_final']))} per U")
     return "\n".join(rows)

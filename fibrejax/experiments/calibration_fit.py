@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import pytree_dataclass
+from ..analysis.pressure import inlet_momentum_excess
 from ..cfd.grid import Grid
 from ..cfd.projection import GasParams
 from ..config.choices import drag_law_constants
@@ -168,6 +169,7 @@ class ModelSettings:
     rtol: float                 # steady-state tolerance (and GMRES's, for the adjoint)
     max_steps: int              # gas steps allowed per U
     pressure_tol: float | None  # the pressure solver's (None = the precision's default)
+    pressure: str = "plenum"    # "plenum" or "face": which pressure drop dp is
 
 
 @pytree_dataclass
@@ -196,7 +198,12 @@ class BedModel:
 
 def bed_pressure_drops(settings: ModelSettings, model: BedModel, theta_full, n_law: int):
     """The bed's steady pressure drop at every U (Pa, gas head excluded), one vmapped call;
-    returns (dp [n], gas steps [n], converged [n])."""
+    returns (dp [n], gas steps [n], converged [n]).
+
+    ``settings.pressure`` = "face": dp = p_face - p_out - rho_g g L_y, the inlet-face
+    pressure (fibrejax.cfd.pressure_drop); "plenum": dp = that + rho_g U^2 <1/eps_in - 1>,
+    the pressure of a plenum below the distributor (fibrejax.analysis.plenum_pressure_drop,
+    eps_in the inlet face porosities), what a rig's manometer reads."""
     law = DRAG_LAWS.get(settings.law)
     names = [f.name for f in dataclasses.fields(law.Params)]
     params = law.Params.create(**{k: theta_full[i] for i, k in enumerate(names)})
@@ -209,7 +216,10 @@ def bed_pressure_drops(settings: ModelSettings, model: BedModel, theta_full, n_l
         s = steady_bed_pressure_drop(geom, model.radius, settings.grid, gp, params,
                                      settings.law, dt, rtol=settings.rtol,
                                      max_steps=settings.max_steps, tol=settings.pressure_tol)
-        return s.pressure_drop - model.head, s.steps, s.converged
+        dp = s.pressure_drop - model.head
+        if settings.pressure == "plenum":
+            dp = dp + inlet_momentum_excess(U, geom.eps_f[1][:, 0, :], model.rho_g)
+        return dp, s.steps, s.converged
 
     return jax.vmap(one)(model.U, model.dt)
 
@@ -349,45 +359,109 @@ def make_steps(cal, z0):
 SINGULAR = 1e-13
 """Eigenvalues below this fraction of the largest count as zero (an undetermined direction)."""
 
+ILL_CONDITIONED = 1e-6
+"""Eigenvalues of the scaled matrix below this fraction of the largest mark a combination the
+data do not determine separately (condition number above 1e6): its relative standard error is
+more than 1000 times that of the best-determined combination."""
 
-def gauss_newton(J, data, raw_weight, residual, theta, sigma_given: bool) -> dict:
+CHI2_TAIL = 0.005
+"""chi^2 / dof is reported as far from 1 when either tail probability of the chi^2
+distribution with dof degrees of freedom is below this (a two-sided 1 % test)."""
+
+
+def chi2_cdf(x: float, k: int) -> float:
+    """P(chi^2_k <= x) = P(k/2, x/2), the regularized lower incomplete gamma function, by
+    its series P(a, y) = y^a e^-y / Gamma(a + 1) sum_n y^n / ((a + 1) ... (a + n))."""
+    if not x > 0:
+        return 0.0
+    a, y = 0.5 * k, 0.5 * x
+    term, total, n = 1.0, 1.0, 0
+    while term > 1e-16 * total and n < 100000:
+        n += 1
+        term *= y / (a + n)
+        total += term
+    return min(1.0, math.exp(a * math.log(y) - y - math.lgamma(a + 1.0)) * total)
+
+
+def gauss_newton(J, data, raw_weight, residual, theta, sigma_given: bool,
+                 names=None) -> dict:
     """Covariance of the fit from the Jacobian J = d dp / d theta [n, P] (Pa per unit).
 
     H = J^T W J with W = diag(w_i / D_i^2) (w_i = (D_i / sigma_i)^2 with uncertainties,
-    else 1), the Gauss-Newton matrix (= the Hessian of sum_i w_i r_i^2 / 2 at a zero
-    residual, r_i = (dp_i - D_i) / D_i). Covariance s^2 H^-1: s^2 = 1 when uncertainties
-    are given (chi^2), else the residual variance sum w r^2 / (n - P) (NaN for n <= P).
-    The eigen-analysis is of the scaled matrix A H A, A = diag(a_j), a_j = |theta_j| (1 where
-    theta_j = 0): its eigenvectors are combinations of relative changes; the smallest
-    eigenvalues belong to the combinations the data determine worst, and condition_number
-    = largest / smallest eigenvalue (inf if the smallest is not positive). Eigenvalues
-    below SINGULAR x the largest are undetermined directions: the covariance is then
-    infinite along them (standard errors inf, correlations NaN).
+    so W = diag(1 / sigma_i^2); else w_i = 1), the Gauss-Newton matrix (= the Hessian of
+    sum_i w_i r_i^2 / 2 at a zero residual, r_i = (dp_i - D_i) / D_i). Covariance
+    C = s^2 H^-1: s^2 = 1 when uncertainties are given (chi^2), else the residual
+    variance sum w r^2 / (n - P) (NaN for n <= P).
+
+    H^-1 is computed from the scaled matrix Hs = A H A, A = diag(a_j), a_j = |theta_j| (1
+    where theta_j = 0), whose entries are of one order whatever the units:
+    Hs^-1 = A^-1 H^-1 A^-1, so H^-1 = A Hs^-1 A, C_jk = s^2 a_j (Hs^-1)_jk a_k.
+    The eigenvectors of Hs are combinations of relative changes d theta_j / a_j; the
+    combination along eigenvector v_k has the relative standard error sqrt(s^2 / lambda_k).
+    condition_number = largest / smallest eigenvalue (inf if the smallest is not
+    positive). Eigenvalues below SINGULAR x the largest are undetermined directions: the
+    covariance is then infinite (standard errors inf, correlations NaN). Eigenvalues below
+    ILL_CONDITIONED x the largest are ``weak`` directions: the parameters with a component
+    >= 0.1 in one of them are not separately determined (``determined`` False for them,
+    ``undetermined`` a sentence naming them); their standard errors are those of the
+    full inverse, no pseudo-inverse.
+
+    With uncertainties, chi2 = sum_i ((dp_i - D_i) / sigma_i)^2 and chi2_per_dof = chi2 /
+    (n - P); ``chi2_far`` says whether either tail probability of chi^2_(n-P) at chi2 is
+    below CHI2_TAIL (the model cannot fit the data, or sigma is too small / too large).
     """
     J = np.asarray(J, float)
     n, P = J.shape
-    W = np.asarray(raw_weight, float) / np.asarray(data, float) ** 2
+    names = list(names) if names is not None else [f"theta{j}" for j in range(P)]
+    raw_weight = np.asarray(raw_weight, float)
+    W = raw_weight / np.asarray(data, float) ** 2
     H = J.T @ (W[:, None] * J)
-    scale = np.where(np.asarray(theta) != 0, np.abs(theta), 1.0)
+    theta = np.asarray(theta, float)
+    scale = np.where(theta != 0, np.abs(theta), 1.0)
     Hs = scale[:, None] * H * scale[None, :]
     lam, vec = np.linalg.eigh(Hs)
     lam_max = float(lam[-1]) if P else 0.0
     cond = lam_max / float(lam[0]) if P and lam[0] > 0 else math.inf
-    rss = float(np.sum(raw_weight * np.asarray(residual) ** 2))
-    s2 = 1.0 if sigma_given else (rss / (n - P) if n > P else math.nan)
+    rss = float(np.sum(raw_weight * np.asarray(residual, float) ** 2))
+    dof = n - P
+    s2 = 1.0 if sigma_given else (rss / dof if dof > 0 else math.nan)
     if P and lam[0] > SINGULAR * lam_max:
-        cov = s2 * (vec / lam) @ vec.T
-        cov = cov / scale[:, None] / scale[None, :]
+        cov = s2 * (vec / lam) @ vec.T              # s^2 Hs^-1
+        cov = scale[:, None] * cov * scale[None, :]  # s^2 A Hs^-1 A = s^2 H^-1
         se = np.sqrt(np.diag(cov))
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = cov / (se[:, None] * se[None, :])
+            combo_se = np.sqrt(s2 / lam)
     else:
         cov = np.full((P, P), math.inf)
         se = np.full(P, math.inf)
         corr = np.full((P, P), math.nan)
+        combo_se = np.full(P, math.inf)
+    weak = [k for k in range(P) if not lam[k] > ILL_CONDITIONED * lam_max]
+    determined = np.ones(P, bool)
+    sentences = []
+    for k in weak:
+        involved = np.abs(vec[:, k]) >= 0.1
+        determined &= ~involved
+        who = [nm for nm, i in zip(names, involved) if i]
+        sentences.append(
+            f"{', '.join(who)} {'are' if len(who) > 1 else 'is'} not separately determined: "
+            f"the combination {describe_combination(vec[:, k], names)} (relative changes) "
+            f"has eigenvalue {lam[k] / lam_max:.2g} of the largest (relative standard error "
+            f"{combo_se[k]:.3g}); only the combinations orthogonal to it are determined: fix "
+            f"one of them or add data at other porosities")
+    chi2 = rss if sigma_given else math.nan
+    chi2_per_dof = chi2 / dof if sigma_given and dof > 0 else math.nan
+    chi2_far = False
+    if sigma_given and dof > 0:
+        lower = chi2_cdf(chi2, dof)
+        chi2_far = bool(min(lower, 1.0 - lower) < CHI2_TAIL)
     return dict(jacobian=J, gauss_newton=H, covariance=cov, standard_error=se,
                 correlation=corr, scales=scale, eigenvalues=lam, eigenvectors=vec,
-                condition_number=cond, residual_variance=s2)
+                condition_number=cond, residual_variance=s2,
+                combination_standard_error=combo_se, weak_directions=len(weak),
+                determined=determined, undetermined="; ".join(sentences),
+                chi2=chi2, dof=dof, chi2_per_dof=chi2_per_dof, chi2_far=chi2_far)
 
 
 def describe_combination(vector, names, threshold=0.1) -> str:
@@ -402,5 +476,6 @@ def describe_combination(vector, names, threshold=0.1) -> str:
 
 __all__ = ["KNOB_RANGES", "Parameter", "ParameterSpace", "parameter_space", "ModelSettings",
            "BedModel", "bed_pressure_drops", "loss_of", "evaluate", "Evaluation", "Objective",
-           "AdamSteps", "LbfgsSteps", "make_steps", "SINGULAR", "gauss_newton",
+           "AdamSteps", "LbfgsSteps", "make_steps", "SINGULAR", "ILL_CONDITIONED", "CHI2_TAIL",
+           "chi2_cdf", "gauss_newton",
            "describe_combination"]
