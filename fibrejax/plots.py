@@ -322,11 +322,27 @@ def plot_deposition(res: dict, path: str) -> str:
 def plot_calibration(cal: dict, path: str) -> str:
     """A calibration (fibrejax.io.calibration.read_calibration): the target pressure drops
     against U (error bars where uncertainties were given), the model at the start and at the
-    fitted parameters; and the loss against the optimizer step."""
+    fitted parameters; the loss against the optimizer step; and, when the data do not
+    determine every combination (a /profile group), the loss along the weakest and the
+    strongest direction of the scaled Gauss-Newton matrix through the fit."""
     data, hist = cal["data"], cal["history"]
     U = np.asarray(data["U"], float)
     order = np.argsort(U)
-    fig, (a, b) = _figure(2, width=10.4, height=4.2)
+    profile = cal.get("profile")
+    if profile:
+        fig, (a, b, c) = _figure(3, width=15.6, height=4.2)
+        t = np.asarray(profile["offset"], float)
+        for key, label, color in (("loss_weakest", "weakest", "C3"),
+                                  ("loss_strongest", "strongest", "C0")):
+            c.semilogy(t, np.maximum(np.asarray(profile[key], float), 1e-300), "-o",
+                       markersize=3, color=color,
+                       label=f"{label}: {profile['attrs'].get(label, '')}")
+        c.set_xlabel("relative change t along the direction")
+        c.set_ylabel("loss")
+        c.set_title("loss along the weakest / strongest combination", fontsize=9)
+        c.legend(fontsize=7)
+    else:
+        fig, (a, b) = _figure(2, width=10.4, height=4.2)
     sigma = np.asarray(data["uncertainty"], float)
     a.errorbar(U, data["pressure_drop"], yerr=sigma if np.all(np.isfinite(sigma)) else None,
                fmt="o", color="k", label="data")
