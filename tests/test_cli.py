@@ -1,7 +1,6 @@
 """Command line: bad input gets one line naming the key, exit status 2, and no output left."""
 import json
 import os
-import time
 
 import h5py
 import pytest
@@ -198,13 +197,16 @@ def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
     quick = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                          "configs", "quickstart.toml")
     out = tmp_path / "big"
-    t0 = time.perf_counter()
+    import fibrejax.scene.build as build
+
+    def built(*args, **kwargs):                 # refused before any scene is checked or built
+        raise AssertionError("the scene was checked or built before the memory refusal")
+
+    monkeypatch.setattr(build, "check_scene", built)
+    monkeypatch.setattr(build, "build_scene", built)
     rc = main(["run", quick, "--out", str(out), "--set", "domain.size=[1.0, 1.0, 1.0]"])
-    elapsed = time.perf_counter() - t0
     assert rc == 2
-    line = _one_error_line(capsys, "config error: domain.size", "GiB", "available")
-    print(line, f"({elapsed:.3f} s)")
-    assert elapsed < 1.0
+    _one_error_line(capsys, "config error: domain.size", "GiB", "available")
     assert not out.exists()
 
 

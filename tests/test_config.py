@@ -175,10 +175,14 @@ def test_memory_estimate_refuses_a_huge_box_at_once(monkeypatch):
     need, _ = budget.estimate_bytes(cfg)
     assert need > 16 * 2**30                        # more than a laptop has
     monkeypatch.setenv(budget.ENV, "16")
-    import time
-    t0 = time.perf_counter()
+    import fibrejax.scene.build as build
+
+    def sized(*args, **kwargs):          # the memory check comes before any other
+        raise AssertionError("a check after the memory estimate ran")
+
+    monkeypatch.setattr(build, "sphere_diameter", sized)
+    monkeypatch.setattr(build, "check_fits", sized)
     msg = _raises("domain.size", check_scene, cfg, match="GiB")
-    assert time.perf_counter() - t0 < 1.0
     assert "domain.size / grid.cell_size" in msg and "fibres.n_fibres" in msg and budget.ENV in msg
     # the limit can be raised: then the memory check passes (and the other checks run)
     monkeypatch.setenv(budget.ENV, "1e6")
