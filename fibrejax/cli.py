@@ -162,7 +162,7 @@ def cmd_study(args) -> int:
             print(path)
         return 0
     return run_study(study, only=args.only, runs=args.runs, summaries=args.summaries,
-                     status_only=args.status)
+                     status_only=args.status, jobs=args.jobs)
 
 
 def _one_line(error: BaseException) -> str:
@@ -230,6 +230,8 @@ def main(argv=None) -> int:
                     help="run only these units: an index, a unit id or a case (--status lists "
                          "them)")
     st.add_argument("--status", action="store_true", help="print the status and cost table only")
+    st.add_argument("--jobs", type=int, default=1,
+                    help="units run at a time, each its own process (default 1)")
     st.add_argument("--runs", default=None, help="folder of the runs (default: the study's)")
     st.add_argument("--summaries", default=None,
                     help="folder of the summaries (default: the study's)")

@@ -10,15 +10,12 @@ References, independent of the preset table the code reads:
   min(eq 3.1, Rayleigh), eq 3.1's bond limit as a mass on a spring, dt = sqrt(m / k_b),
   k_b = E_b A / l_b (eq 3.1 prints sqrt(2/3) as 0.8165: tolerance 1e-4).
 """
-import json
 import math
 import os
 
-import h5py
 import pytest
 
 from fibrejax import config
-from fibrejax.cli import main
 from fibrejax.config.presets import KNOBS, preset_conflicts
 from fibrejax.scene.build import fibre_model, params_from_config, time_step, simulated_moduli
 

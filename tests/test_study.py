@@ -117,7 +117,7 @@ def test_status_tells_done_partial_missing_and_shared(tmp_path, capsys):
 
 @pytest.mark.slow   # two tiny coupled runs in subprocesses: ~60-90 s
 def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path):
-    path = _study(tmp_path, _entry("a") + _entry("b"))
+    path = _study(tmp_path, _entry("a") + _entry("b") + _entry("c", seeds="[2]"))
     runs, summ = tmp_path / "runs", tmp_path / "summ"
     env = dict(os.environ, PYTHONPATH=ROOT)
     cmd = [sys.executable, "-m", "fibrejax", "study", path]
@@ -131,14 +131,17 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     assert proc.returncode == 143, out
     first = json.loads((summ / "a-paper-s1.json").read_text())
     assert first["status"] == "partial" and (runs / "a-paper-s1" / "checkpoint.h5").exists()
-    # started again: resumed, completed; b is the same model, not run, and says so
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    # started again, two at a time: a resumed and c started together, both completed;
+    # b is the same model as a, not run, and says so
+    done = subprocess.run(cmd + ["--jobs", "2"], env=env, capture_output=True, text=True,
+                          timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "--resume" in done.stdout
     a = json.loads((summ / "a-paper-s1.json").read_text())
     b = json.loads((summ / "b-paper-s1.json").read_text())
     assert a["status"] == "complete" and b["same_model_as"] == "a-paper-s1"
     assert not (runs / "b-paper-s1").exists()
+    assert json.loads((summ / "c-paper-s2.json").read_text())["status"] == "complete"
     # the summary holds the run's numbers (read back with h5py)
     with h5py.File(runs / "a-paper-s1" / "results.h5") as f:
         assert a["scalars"]["U_mf"] == (None if np.isnan(f.attrs["U_mf"]) else f.attrs["U_mf"])

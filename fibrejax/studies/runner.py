@@ -18,7 +18,8 @@
   resumes that run.
 
 ``--only`` picks units by index, id or case, so a scheduler's job array runs the same
-study one unit per node (each writes only its own folder and summary).
+study one unit per node (each writes only its own folder and summary); ``--jobs N`` runs N
+units at a time on one machine.
 """
 from __future__ import annotations
 
@@ -34,7 +35,6 @@ from .models import DEFAULT_RATES, measured_scale, model_key, run_size
 from .spec import Study, Unit
 from .summary import read_summary, summarize, write_summary
 
-POLL_S = 20.0   # s between looks at a running unit's results.h5
 
 
 @dataclasses.dataclass
@@ -172,97 +172,114 @@ def _write_shared(p: UnitPlan, source: dict, summaries: str) -> None:
 
 
 class _Forward:
-    """SIGTERM (and SIGINT) while a unit runs: passed to the run, which checkpoints."""
+    """SIGTERM (and SIGINT) while units run: passed to every running unit, which checkpoints."""
 
     def __init__(self):
-        self.proc, self.signum = None, None
+        self.procs, self.signum = [], None
 
     def __call__(self, signum, frame):
         self.signum = signum
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                self.proc.send_signal(signum)
-            except ProcessLookupError:
-                pass
+        for proc in self.procs:
+            if proc.poll() is None:
+                try:
+                    proc.send_signal(signum)
+                except ProcessLookupError:
+                    pass
 
 
-def _run_unit(p: UnitPlan, runs: str, summaries: str, forward: _Forward) -> int:
-    out = p.unit.run_dir(runs)
-    cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
-    for s in p.unit.overrides:
-        cmd += ["--set", s]
-    if p.state == "partial":
-        cmd.append("--resume")
-    elif os.path.exists(os.path.join(out, "results.h5")):
-        cmd.append("--overwrite")          # a results.h5 with no checkpoint: nothing to resume
-    print(f"study: {p.unit.id}: {' '.join(cmd[2:])}", flush=True)
-    # its own process group: a Ctrl-C at the terminal reaches the study, which forwards it
-    proc = subprocess.Popen(cmd, start_new_session=True)
-    forward.proc = proc
-    results = os.path.join(out, "results.h5")
-    seen, peak_kb = None, 0
-    while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+class _Running:
+    """One unit's ``fibrejax run`` in its own process, and its summary kept up to date."""
+
+    def __init__(self, p: UnitPlan, runs: str, summaries: str):
+        self.p, self.runs, self.summaries = p, runs, summaries
+        out = p.unit.run_dir(runs)
+        cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
+        for s in p.unit.overrides:
+            cmd += ["--set", s]
+        if p.state == "partial":
+            cmd.append("--resume")
+        elif os.path.exists(os.path.join(out, "results.h5")):
+            cmd.append("--overwrite")      # a results.h5 with no checkpoint: nothing to resume
+        print(f"study: {p.unit.id}: {' '.join(cmd[2:])}", flush=True)
+        # its own process group: a Ctrl-C at the terminal reaches the study, which forwards it
+        self.proc = subprocess.Popen(cmd, start_new_session=True)
+        self.results = os.path.join(out, "results.h5")
+        self.seen = None
+
+    def poll(self) -> int | None:
+        """The run's exit status once it has ended (its summary then written), else None."""
+        pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
         if pid:
-            proc.returncode = os.waitstatus_to_exitcode(status)
-            peak_kb = usage.ru_maxrss
-            break
-        time.sleep(1.0 if forward.signum else POLL_S)
+            self.proc.returncode = os.waitstatus_to_exitcode(status)
+            peak = usage.ru_maxrss / 1024 ** 2 if usage.ru_maxrss else None
+            _write_unit_summary(self.p, self.runs, self.summaries, peak_gb=peak)
+            code = self.proc.returncode
+            return 128 - code if code < 0 else code
         try:
-            mtime = os.stat(results).st_mtime
+            mtime = os.stat(self.results).st_mtime
         except OSError:
             mtime = None
-        if mtime and mtime != seen:
-            seen = mtime
-            _write_unit_summary(p, runs, summaries)
-    forward.proc = None
-    _write_unit_summary(p, runs, summaries, peak_gb=peak_kb / 1024 ** 2 if peak_kb else None)
-    code = proc.returncode
-    return 128 - code if code < 0 else code
+        if mtime and mtime != self.seen:
+            self.seen = mtime
+            _write_unit_summary(self.p, self.runs, self.summaries)
+        return None
 
 
 def run_study(study: Study, only: str | None = None, runs: str | None = None,
-              summaries: str | None = None, status_only: bool = False) -> int:
-    """Print the status and cost, then run what is missing or partial (module docstring).
-    Returns 0 when every selected unit is done, the stopping run's status otherwise."""
+              summaries: str | None = None, status_only: bool = False, jobs: int = 1) -> int:
+    """Print the status and cost, then run what is missing or partial (module docstring),
+    ``jobs`` units at a time (each its own process: on a CPU, one per core uses the
+    machine without the cost of splitting one run). Returns 0 when every selected unit is
+    done, the stopping run's status otherwise."""
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError("--jobs", f"must be an integer >= 1, got {jobs!r}")
     runs = runs or study.runs
     summaries = summaries or study.summaries
     units = study.select(only)
     plans = plan(study, units, runs, summaries)
     print(f"study {study.name} ({study.path}): {len(plans)} unit(s); runs in {runs}, "
-          f"summaries in {summaries}")
+          f"summaries in {summaries}; {jobs} at a time")
     print(status_table(plans), flush=True)
     for w in warnings(plans):
         print(f"fibrejax: warning: {w}", file=sys.stderr)
     if status_only:
         return 0
     all_plans = {p.unit.id: p for p in plan(study, list(study.units), runs, summaries)}
+    todo = [p for p in plans if p.state in ("missing", "partial")]
     forward = _Forward()
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
-    failed = 0
+    failed, stopped, running = 0, 0, []
     try:
-        for p in plans:
+        while todo or running:
+            while todo and len(running) < jobs and not forward.signum:
+                p = todo.pop(0)
+                now = read_summary(p.unit.summary_path(summaries))
+                if now and now.get("status") == "complete":
+                    continue                  # finished meanwhile (another node of the study)
+                if os.path.exists(os.path.join(p.unit.run_dir(runs), "checkpoint.h5")):
+                    p.state = "partial"       # started meanwhile: resume, never restart
+                running.append(_Running(p, runs, summaries))
+                forward.procs.append(running[-1].proc)
             if forward.signum:
-                break
-            if p.state == "done":
-                continue
-            if p.state == "shared":
-                continue                      # after its source (below)
-            now = read_summary(p.unit.summary_path(summaries))
-            if now and now.get("status") == "complete":
-                continue                      # finished meanwhile (another node of the study)
-            if os.path.exists(os.path.join(p.unit.run_dir(runs), "checkpoint.h5")):
-                p.state = "partial"           # started meanwhile: resume, never restart
-            code = _run_unit(p, runs, summaries, forward)
-            if code in (130, 143) or forward.signum:
-                print(f"study: stopped in {p.unit.id} (status {code}); its checkpoint is kept: "
-                      "run the study again to resume", file=sys.stderr)
-                return code or 128 + int(forward.signum)
-            if code != 0:
-                failed = code
-                print(f"study: {p.unit.id} ended with status {code}; the study goes on",
-                      file=sys.stderr)
-            all_plans[p.unit.id].summary = p.summary
+                todo = []
+            time.sleep(1.0 if forward.signum else 2.0)
+            for r in list(running):
+                code = r.poll()
+                if code is None:
+                    continue
+                running.remove(r)
+                forward.procs.remove(r.proc)
+                all_plans[r.p.unit.id].summary = r.p.summary
+                if code in (130, 143) or forward.signum:
+                    stopped = code or 128 + int(forward.signum)
+                    print(f"study: stopped in {r.p.unit.id} (status {code}); its checkpoint is "
+                          "kept: run the study again to resume", file=sys.stderr)
+                elif code != 0:
+                    failed = code
+                    print(f"study: {r.p.unit.id} ended with status {code}; the study goes on",
+                          file=sys.stderr)
+        if stopped:
+            return stopped
         for p in plans:
             if p.state == "shared":
                 source = read_summary(all_plans[p.shared_with].unit.summary_path(summaries))
