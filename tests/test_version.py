@@ -21,6 +21,7 @@ def _pyproject():
 
 
 def test_package_version_is_pyprojects():
+    # the installed metadata: after changing pyproject.toml's version, reinstall (setup.sh)
     assert fibrejax.__version__ == _pyproject()["version"]
 
 
