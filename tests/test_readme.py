@@ -8,7 +8,6 @@ import os
 import re
 
 import numpy as np
-import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -87,7 +86,8 @@ def test_readme_indexes_every_doc_page():
     listed = re.findall(r"^- \[(docs/[a-z_]+\.md)\]\(\1\): \S", index, flags=re.M)
     pages = sorted(f"docs/{n}" for n in os.listdir(os.path.join(ROOT, "docs"))
                    if n.endswith(".md"))
-    assert not set(pages) - set(listed), f"docs/ pages missing from the README's index"
+    unlisted = sorted(set(pages) - set(listed))
+    assert not unlisted, f"docs/ pages missing from the README's index: {unlisted}"
     assert len(listed) == len(set(listed))
 
 
