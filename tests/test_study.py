@@ -230,8 +230,33 @@ def test_the_paper_study_names_every_case_at_fast_with_two_seeds():
     study = load_study(os.path.join(PAPER, "study.toml"))
     fast = {u.case for u in study.units if u.preset == "fast" and not u.label and u.seed in (1, 2)}
     assert fast == {f"case{c:02d}" for c in range(1, 17)}
-    assert sum(u.preset == "fast" for u in study.units) == 2 * 17       # + case 13 bonded
+    assert sum(u.preset == "fast" and u.label != "umf" for u in study.units) == 2 * 17  # + 13 bonded
+    umf = {u.case: u.at_umf for u in study.units if u.label == "umf"}
+    assert set(umf) == {f"case{c:02d}" for c in (6, 7, 8, 9, 10, 14, 15, 16)}
+    assert umf["case06"] == umf["case10"] == (1.0, 1.17)
     balanced = {u.case for u in study.units if u.preset == "balanced"}
     assert balanced == {"case06", "case07", "case10", "case14", "case16"}
     for u in study.units:                                  # every unit's config validates
-        config.load(u.config, list(u.overrides))
+        config.load(u.config, list(u.overrides) + (["protocol.velocities=[1.0]"] if u.at_umf
+                                                   else []))
+
+
+def test_runs_at_a_multiple_of_u_mf_wait_for_the_sweep_that_finds_it(tmp_path):
+    entry = _entry("a") + (f'[[run]]\ncase = "a"\nconfig = "{QUICK}"\npreset = "paper"\n'
+                           f'label = "umf"\nseeds = [1]\nat_umf = [1.0, 1.17]\n'
+                           f'umf_from = "paper"\nset = [{", ".join(json.dumps(s) for s in TINY)}]\n')
+    path = _study(tmp_path, entry)
+    study = load_study(path)
+    runs, summ = str(tmp_path / "runs"), str(tmp_path / "summ")
+    p = plan(study, list(study.units), runs, summ)[1]
+    assert p.state == "waiting" and "a-paper-s1" in p.shared_with
+    os.makedirs(summ)
+    with open(os.path.join(summ, "a-paper-s1.json"), "w") as f:
+        json.dump({"format": "fibrejax-study-summary/1", "status": "complete",
+                   "scalars": {"U_mf": 1.2345}, "cost": {}}, f)
+    p = plan(study, list(study.units), runs, summ)[1]
+    assert p.state == "missing"
+    assert p.overrides[-1] == "protocol.velocities=[1.234, 1.444]"     # 1.2345 x (1, 1.17)
+    assert p.cfg.protocol.velocities == (1.234, 1.444)
+    with pytest.raises(ConfigError, match="label"):
+        load_study(_study(tmp_path, entry.replace('label = "umf"\n', "")))

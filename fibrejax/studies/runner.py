@@ -5,7 +5,8 @@
 - each unit (fibrejax.studies.spec) is *done* when its summary says "complete", *partial*
   when its run folder holds a checkpoint (it is resumed with ``--resume``), *shared* when
   an earlier unit is the same model (fibrejax.studies.models.model_key: it is not run, and
-  its summary is the other's, saying so), else *missing*;
+  its summary is the other's, saying so), *waiting* when its velocities are multiples of a
+  U_mf not found yet (``at_umf``: it runs once that unit is done), else *missing*;
 - before anything runs, the status table and the cost: per unit its sphere- and cell-steps
   and the wall time the measured rates make of them (the rates rescaled by the holds the
   study has already timed), and warnings for units that are the same model;
@@ -47,11 +48,13 @@ class UnitPlan:
     shared_with: str = ""         # the unit id whose run this one shares
     summary: dict | None = None
     estimate_s: float = 0.0       # modelled wall seconds still to run
+    overrides: tuple = ()         # the --set keys of its run (the unit's, and at_umf's)
 
 
-def _unit_dict(u: Unit) -> dict:
+def _unit_dict(u: Unit, overrides=None) -> dict:
     return dict(id=u.id, case=u.case, preset=u.preset, seed=u.seed, label=u.label,
-                config=os.path.relpath(u.config), overrides=list(u.overrides))
+                config=os.path.relpath(u.config),
+                overrides=list(u.overrides if overrides is None else overrides))
 
 
 def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[UnitPlan]:
@@ -60,8 +63,13 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
     from .. import config
     plans, first = [], {}
     for u in study.units:
+        overrides, waiting = list(u.overrides), ""
+        if u.at_umf:
+            velocities, waiting = _velocities_at_umf(u, summaries)
+            if velocities:
+                overrides.append(f"protocol.velocities={velocities}")
         try:
-            cfg = config.load(u.config, list(u.overrides))
+            cfg = config.load(u.config, overrides)
         except ConfigError as e:
             raise ConfigError(e.key, f"{str(e)[len(e.key) + 2:]} (study unit {u.id}, "
                                      f"{u.config})") from None
@@ -71,8 +79,10 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
         key = model_key(cfg)
         summ = read_summary(u.summary_path(summaries))
         p = UnitPlan(unit=u, cfg=cfg, key=key, size=run_size(cfg), state="missing",
-                     summary=summ)
-        if key in first:
+                     summary=summ, overrides=tuple(overrides))
+        if waiting:
+            p.state, p.shared_with = "waiting", waiting
+        elif key in first:
             p.state, p.shared_with = "shared", first[key].id
         else:
             first[key] = u
@@ -89,6 +99,17 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
             p.estimate_s = total * (1.0 - done)
     by_id = {p.unit.id: p for p in plans}
     return [by_id[u.id] for u in units]          # in the order asked for
+
+
+def _velocities_at_umf(u: Unit, summaries: str) -> tuple[str, str]:
+    """(the TOML list of ``u``'s velocities, "") once the unit it takes U_mf from has
+    found one; ("", what it waits for) before. The velocities come from that one seed's
+    U_mf, rounded to 1 mm/s, so that they do not move once a run has started."""
+    src = read_summary(os.path.join(summaries, f"{u.umf_source}.json"))
+    umf = ((src or {}).get("scalars") or {}).get("U_mf")
+    if not src or src.get("status") != "complete" or umf is None:
+        return "", f"needs U_mf of {u.umf_source}"
+    return "[" + ", ".join(f"{round(a * umf, 3):g}" for a in u.at_umf) + "]", ""
 
 
 def _holds_done(summary) -> int:
@@ -156,7 +177,8 @@ def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) ->
     if peak_gb is None:
         peak_gb = (old.get("cost") or {}).get("peak_memory_gb")
     try:
-        summ = summarize(results, _unit_dict(p.unit), len(p.cfg.protocol.velocities), peak_gb)
+        summ = summarize(results, _unit_dict(p.unit, p.overrides),
+                         len(p.cfg.protocol.velocities), peak_gb)
     except (OSError, ValueError, KeyError):
         return None          # a file being replaced, or one without a sweep yet
     write_summary(p.unit.summary_path(summaries), summ)
@@ -194,7 +216,7 @@ class _Running:
         self.p, self.runs, self.summaries = p, runs, summaries
         out = p.unit.run_dir(runs)
         cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
-        for s in p.unit.overrides:
+        for s in p.overrides:
             cmd += ["--set", s]
         if p.state == "partial":
             cmd.append("--resume")
@@ -246,11 +268,20 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
         return 0
     all_plans = {p.unit.id: p for p in plan(study, list(study.units), runs, summaries)}
     todo = [p for p in plans if p.state in ("missing", "partial")]
+    waiting = [p.unit for p in plans if p.state == "waiting"]
     forward = _Forward()
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     failed, stopped, running = 0, 0, []
     try:
-        while todo or running:
+        while todo or running or waiting:
+            if not todo and not running:
+                # the units that waited for a U_mf: those whose source has finished now run
+                ready = [p for p in plan(study, waiting, runs, summaries)
+                         if p.state in ("missing", "partial")]
+                if not ready:
+                    break
+                waiting = [u for u in waiting if u.id not in {p.unit.id for p in ready}]
+                todo = ready
             while todo and len(running) < jobs and not forward.signum:
                 p = todo.pop(0)
                 now = read_summary(p.unit.summary_path(summaries))

@@ -14,6 +14,8 @@
     seeds = [1, 2]                   # scene.seed of each run
     set = ["protocol.velocities=[1.3, 1.4, 1.5]"]   # more --set keys (optional)
     label = ""                       # optional, tells apart entries of one case and preset
+    at_umf = [1.0, 1.17]             # optional: the velocities as multiples of the U_mf ...
+    umf_from = "fast"                # ... that this case's run at this preset (same seed) found
 
 A *unit* is one (entry, seed): one ``fibrejax run`` into ``<runs>/<id>`` and one summary
 ``<summaries>/<id>.json``. Every unit's config is built (and validated) when the study
@@ -29,7 +31,7 @@ import tomllib
 from ..errors import ConfigError
 
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+$")
-ENTRY_KEYS = ("case", "config", "preset", "seeds", "set", "label")
+ENTRY_KEYS = ("case", "config", "preset", "seeds", "set", "label", "at_umf", "umf_from")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +46,13 @@ class Unit:
     label: str
     config: str                  # path of the scene config
     overrides: tuple[str, ...]   # the --set keys, in order: preset, seed, then the entry's
+    at_umf: tuple[float, ...] = ()   # velocities as multiples of another unit's U_mf ...
+    umf_from: str = ""               # ... the unit <case>-<umf_from>-s<seed>
+
+    @property
+    def umf_source(self) -> str:
+        """The id of the unit whose U_mf sets this one's velocities ("" for none)."""
+        return f"{self.case}-{self.umf_from}-s{self.seed}" if self.at_umf else ""
 
     def summary_path(self, summaries: str) -> str:
         return os.path.join(summaries, f"{self.id}.json")
@@ -148,6 +157,19 @@ def load_study(path: str) -> Study:
         extra = _need(entry, "set", list, where, [])
         if not all(isinstance(s, str) and "=" in s for s in extra):
             raise ConfigError(f"{where}.set", "must be a list of \"section.key=value\" strings")
+        at_umf = _need(entry, "at_umf", list, where, [])
+        if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and 0 < a <= 10
+                   for a in at_umf):
+            raise ConfigError(f"{where}.at_umf", f"must be a list of multiples of U_mf in "
+                                                 f"(0, 10], got {at_umf!r}")
+        umf_from = _need(entry, "umf_from", str, where, "")
+        if bool(at_umf) != bool(umf_from):
+            raise ConfigError(f"{where}.umf_from", "at_umf and umf_from go together (the "
+                                                   "velocities are multiples of the U_mf of "
+                                                   "this case's run at preset umf_from)")
+        if at_umf and not label:
+            raise ConfigError(f"{where}.label", "an entry with at_umf needs a label (e.g. "
+                                                "\"umf\") to tell its runs from the sweep's")
         for seed in seeds:
             uid = f"{case}-{preset}{'-' + label if label else ''}-s{seed}"
             if uid in seen:
@@ -156,7 +178,8 @@ def load_study(path: str) -> Study:
             seen.add(uid)
             overrides = (f"fidelity.preset={preset}", f"scene.seed={seed}", *extra)
             units.append(Unit(index=len(units), id=uid, case=case, preset=preset, seed=seed,
-                              label=label, config=cfg_path, overrides=overrides))
+                              label=label, config=cfg_path, overrides=overrides,
+                              at_umf=tuple(float(a) for a in at_umf), umf_from=umf_from))
     return Study(path=path, name=name,
                  runs=_need(head, "runs", str, "study", os.path.join("runs", "studies", name)),
                  summaries=_need(head, "summaries", str, "study", os.path.join("studies", name)),
