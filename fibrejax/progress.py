@@ -82,7 +82,8 @@ def _format_fields(fields: dict) -> str:
 
 class _LineBar:
     def __init__(self, meter: "LineMeter", label: str, total: float, unit: str):
-        self.meter, self.label, self.total, self.unit = meter, label, float(total), unit
+        self.meter, self.label, self.total = meter, label, float(total)
+        self.unit = f" {unit}" if unit else ""
         self.start = meter.clock()
         self.last_line = self.start
         self.done, self.fields = 0.0, {}
@@ -90,7 +91,7 @@ class _LineBar:
     def _progress(self) -> str:
         pct = f" ({100 * self.done / self.total:.0f} %)" if self.total > 0 else ""
         extra = _format_fields(self.fields)
-        return (f"{self.done:.4g}/{self.total:.4g} {self.unit}{pct}, "
+        return (f"{self.done:.4g}/{self.total:.4g}{self.unit}{pct}, "
                 f"{self.meter.clock() - self.start:.0f} s" + (f", {extra}" if extra else ""))
 
     def update(self, done: float, **fields) -> None:
@@ -114,7 +115,7 @@ class LineMeter:
     @contextlib.contextmanager
     def phase(self, label: str, total: float, unit: str = ""):
         bar = _LineBar(self, label, total, unit)
-        self.message(f"{label}: started ({bar.total:.4g} {unit})")
+        self.message(f"{label}: started ({bar.total:.4g}{bar.unit})")
         try:
             yield bar
         finally:
