@@ -13,7 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Pages the README links that the seed-paper study work (issue 22) is writing; remove a name
 # here once its file is in the tree (the test then checks it like any other link).
-PENDING = {"docs/reproduction.md", "configs/paper/study.toml"}
+PENDING = {"docs/reproduction.md"}
 
 
 def _read(*parts):
