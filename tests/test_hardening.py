@@ -296,3 +296,81 @@ def test_a_corrupted_results_file_is_refused(tmp_path, capsys):
     old = tmp_path / "old.h5"                               # a file without a checksum: read
     write_results(old, name="unsealed")
     read_results(str(old))
+
+
+# ------------------------------------------------------------------ #4 a full disk
+def test_a_failed_write_keeps_the_previous_file_in_one_line(tmp_path, monkeypatch):
+    import errno
+
+    import fibrejax.io.atomic as atomic
+    from fibrejax.io.checkpoint import load_checkpoint, save_checkpoint
+    path = str(tmp_path / "checkpoint.h5")
+    save_checkpoint(path, {"x": np.arange(4.0)}, {"step": 1})
+    before = open(path, "rb").read()
+
+    class FullDisk:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(atomic, "open", FullDisk, raising=False)
+    with pytest.raises(atomic.WriteError) as e:
+        save_checkpoint(path, {"x": np.arange(4.0) + 1}, {"step": 2})
+    msg = str(e.value)
+    assert "\n" not in msg and path in msg and "No space left" in msg and "kept" in msg
+    assert open(path, "rb").read() == before
+    assert os.listdir(tmp_path) == ["checkpoint.h5"]          # no temporary file left
+    monkeypatch.undo()
+    np.testing.assert_array_equal(load_checkpoint(path, {"x": np.zeros(4)})["x"], np.arange(4.0))
+
+
+@pytest.mark.slow      # a tiny deposition into a 64 KiB tmpfs (root and mount needed)
+def test_a_run_onto_a_full_filesystem_stops_in_one_line(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        scene = tmp_path / "tiny.toml"
+        scene.write_text(TINY_DRY)
+        r = subprocess.run([sys.executable, "-m", "fibrejax", "run", str(scene), "--out",
+                            str(mnt / "run")], capture_output=True, text=True, timeout=600,
+                           cwd=ROOT)
+        assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+        err = [ln for ln in r.stderr.splitlines() if ln.startswith("fibrejax: error")]
+        assert len(err) == 1 and "No space left on device" in err[0] and "kept" in err[0]
+        assert "Traceback" not in r.stderr and "HDF5" not in r.stderr
+        assert not [n for n in os.listdir(mnt / "run") if n.startswith(".tmp-")]
+    finally:
+        subprocess.run(["umount", str(mnt)])
+
+
+TINY_DRY = """
+[fibres]
+n_fibres = 8
+spheres_per_fibre = 3
+[material]
+E_c = 4.4e5
+E_b = 4.4e5
+[domain]
+size = [0.03, 0.03, 0.03]
+[dem]
+chunk_steps = 200
+[deposition]
+time = 0.004
+[gas]
+enabled = false
+[output]
+snapshots = 2
+[fidelity]
+precision = "float64"
+"""

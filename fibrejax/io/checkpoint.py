@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .atomic import atomic_path
+from .atomic import atomic_h5
 
 FORMAT = "fibrejax-checkpoint"
 FORMAT_VERSION = 2
@@ -147,24 +147,23 @@ def save_checkpoint(path: str, state_pytree, meta: dict | None = None) -> None:
     records = [_leaf_record(leaf) for _, leaf in leaves_with_path]
     digest = _digest(meta_json, ((f"{k:05d}", r[0]) for k, r in enumerate(records)), arrays)
 
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["fibrejax_version"] = __version__
-            f.attrs["n_leaves"] = len(leaves_with_path)
-            f.attrs["meta"] = meta_json
-            f.attrs["sha256"] = digest
-            g = f.create_group("leaves")
-            for k, ((kp, leaf), (data, kind, extra)) in enumerate(zip(leaves_with_path, records)):
-                ds = g.create_dataset(f"{k:05d}", data=data)
-                ds.attrs["path"] = jax.tree_util.keystr(kp)
-                ds.attrs["kind"] = kind
-                for a, v in extra.items():
-                    ds.attrs[a] = v
-            m = f.create_group("meta_arrays")
-            for name, arr in arrays:
-                m.create_dataset(name, data=arr)
+    with atomic_h5(path) as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["fibrejax_version"] = __version__
+        f.attrs["n_leaves"] = len(leaves_with_path)
+        f.attrs["meta"] = meta_json
+        f.attrs["sha256"] = digest
+        g = f.create_group("leaves")
+        for k, ((kp, leaf), (data, kind, extra)) in enumerate(zip(leaves_with_path, records)):
+            ds = g.create_dataset(f"{k:05d}", data=data)
+            ds.attrs["path"] = jax.tree_util.keystr(kp)
+            ds.attrs["kind"] = kind
+            for a, v in extra.items():
+                ds.attrs[a] = v
+        m = f.create_group("meta_arrays")
+        for name, arr in arrays:
+            m.create_dataset(name, data=arr)
 
 
 def _open_checked(f: h5py.File, path: str):

@@ -31,7 +31,7 @@ import os
 import h5py
 import numpy as np
 
-from .atomic import atomic_path
+from .atomic import atomic_h5
 from .hdf5 import ATTR_UNITS, DATASET_UNITS, sphere_snapshot_arrays
 
 PHASES = ("deposition", "fluidization")
@@ -356,10 +356,9 @@ class ResultsRecorder:
         """
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
-        with atomic_path(path) as tmp:
-            with h5py.File(tmp, "w") as f:
-                self._write_into(f, compression)
-            _seal(tmp)
+        with atomic_h5(path) as f:
+            self._write_into(f, compression)
+            _seal(f)
         if xdmf:
             from .xdmf import write_xdmf
             write_xdmf(path)
@@ -485,18 +484,17 @@ def write_ensemble(path: str, recorders: list, attrs: dict, ensemble: dict,
     data = {k: _host(v) for k, v in ensemble.get("data", {}).items()}
     explicit = {f"ensemble/{k}": u for k, u in _check_units_arg(ensemble.get("units"), data,
                                                                 "write_ensemble").items()}
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            _write_attrs(f, dict(attrs, fibrejax_version=__version__), ATTR_UNITS["/"])
-            g = f.create_group("ensemble")
-            _write_attrs(g, {k: _check_attr_value(k, v)
-                             for k, v in ensemble.get("attrs", {}).items()}, {})
-            for k, a in data.items():
-                _dataset(g, k, a, _unit_for("ensemble", k, explicit), compression)
-            members = f.create_group(MEMBERS)
-            for m, rec in enumerate(recorders):
-                rec._write_into(members.create_group(_snapshot_name(m)), compression)
-        _seal(tmp)
+    with atomic_h5(path) as f:
+        _write_attrs(f, dict(attrs, fibrejax_version=__version__), ATTR_UNITS["/"])
+        g = f.create_group("ensemble")
+        _write_attrs(g, {k: _check_attr_value(k, v)
+                         for k, v in ensemble.get("attrs", {}).items()}, {})
+        for k, a in data.items():
+            _dataset(g, k, a, _unit_for("ensemble", k, explicit), compression)
+        members = f.create_group(MEMBERS)
+        for m, rec in enumerate(recorders):
+            rec._write_into(members.create_group(_snapshot_name(m)), compression)
+        _seal(f)
     if xdmf:
         from .xdmf import write_xdmf
         write_xdmf(path)
@@ -528,10 +526,10 @@ def _digest(f) -> str:
     return h.hexdigest()
 
 
-def _seal(path: str) -> None:
-    """Store the checksum of a written file in its root attribute ``content_sha256``."""
-    with h5py.File(path, "a") as f:
-        f.attrs[CHECKSUM] = _digest(f)
+def _seal(f) -> None:
+    """Store the checksum of a file being written (open) in its root attribute
+    ``content_sha256``."""
+    f.attrs[CHECKSUM] = _digest(f)
 
 
 def _verify(f, path: str) -> None:
