@@ -119,6 +119,9 @@ def _pdf_figure(groups, out, name, title, cases, panels, legend):
         for c in cases:
             g = _best(groups, c, "fast")
             r = _fgf_pdf(g, target, at_umf) if g else None
+            g_umf = groups.get((c, "fast", "umf"))
+            if at_umf and g_umf and g_umf.complete:      # the run held at U_mf itself
+                r = _fgf_pdf(g_umf, float(g_umf.complete[0]["per_U"]["U"][0]))
             if r is None:
                 continue
             x, p, U = r
