@@ -374,3 +374,46 @@ snapshots = 2
 [fidelity]
 precision = "float64"
 """
+
+
+# ------------------------------------------------------------------ #7, #12 calibration data files
+def _hdf5_data(path, U, dp=np.array([10.0, 20.0, 30.0])):
+    import h5py
+    with h5py.File(path, "w") as f:
+        if isinstance(U, str):
+            f.create_group("U")
+        else:
+            f["U"] = U
+        f["pressure_drop"] = dp
+
+
+@pytest.mark.parametrize("name,U,dp,needle", [
+    ("group", "group", np.array([10.0, 20.0, 30.0]), "is a group"),
+    ("scalar", np.float64(0.3), np.array([10.0, 20.0, 30.0]), "must be 1-D"),
+    ("matrix", np.ones((3, 2)), np.array([10.0, 20.0, 30.0]), "must be 1-D"),
+    ("strings", np.array([b"a", b"b", b"c"]), np.array([10.0, 20.0, 30.0]), "must hold numbers"),
+    ("mismatched", np.array([0.1, 0.2, 0.3]), np.array([10.0, 20.0]), "2 values for 3 U"),
+])
+def test_bad_hdf5_calibration_data_is_one_line(tmp_path, name, U, dp, needle):
+    from fibrejax.experiments.calibration import load_target_data
+    path = tmp_path / f"{name}.h5"
+    _hdf5_data(path, U, dp)
+    cal = config.from_dict({"calibration": {"data": str(path)}}).calibration
+    with pytest.raises(ConfigError) as e:
+        load_target_data(cal)
+    assert e.value.key == "calibration.data" and needle in str(e.value), str(e.value)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("name,data,needle", [
+    ("latin1", "U,pressure_drop\n0.1,10\n0.2,20 \xb0C\n".encode("latin-1"), "not UTF-8"),
+    ("header", b"U,pressure_drop\n", "no data rows"),
+])
+def test_bad_csv_calibration_data_is_one_line(tmp_path, name, data, needle):
+    from fibrejax.experiments.calibration import load_target_data
+    path = tmp_path / f"{name}.csv"
+    path.write_bytes(data)
+    cal = config.from_dict({"calibration": {"data": str(path)}}).calibration
+    with pytest.raises(ConfigError) as e:
+        load_target_data(cal)
+    assert e.value.key == "calibration.data" and needle in str(e.value), str(e.value)

@@ -95,8 +95,16 @@ def _read_csv(path: str) -> dict:
             rows = [r for r in csv.reader(f) if r and not r[0].lstrip().startswith("#")]
     except OSError as e:
         raise ConfigError("calibration.data", f"cannot read {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError("calibration.data", f"{path} is not UTF-8 text (byte {e.start} is "
+                          f"0x{e.object[e.start]:02x}); a data file is CSV in UTF-8 or "
+                          "HDF5") from None
+    except csv.Error as e:
+        raise ConfigError("calibration.data", f"{path} is not CSV ({e})") from None
     if not rows:
         raise ConfigError("calibration.data", f"{path} is empty")
+    if len(rows) < 2:
+        raise ConfigError("calibration.data", f"{path} has a header line but no data rows")
     header = [h.strip() for h in rows[0]]
     try:
         cols = {h: np.array([float(r[i]) for r in rows[1:]]) for i, h in enumerate(header)}
@@ -117,7 +125,7 @@ def _read_hdf5(path: str) -> dict:
                 g = f[where] if where in f else None
                 if g is not None and "U" in g and ("pressure_drop" in g or any(
                         c in g for c in PRESSURE_COLUMNS.values())):
-                    cols = {k: np.asarray(g[k][()], float) for k in names if k in g}
+                    cols = {k: _hdf5_column(g, k, path) for k in names if k in g}
                     cols["_where"] = where.rstrip("/")
                     if "pressure_drop" in g and "pressure" in g["pressure_drop"].attrs:
                         a = g["pressure_drop"].attrs["pressure"]
@@ -127,6 +135,22 @@ def _read_hdf5(path: str) -> dict:
         raise ConfigError("calibration.data", f"{path} is not a readable HDF5 file ({e})") from None
     raise ConfigError("calibration.data", f"{path} has no datasets U and pressure_drop (at the "
                       "root or in /summary)")
+
+
+def _hdf5_column(g, name: str, path: str) -> np.ndarray:
+    """Dataset ``name`` of group ``g``: a 1-D array of numbers, else ConfigError naming it."""
+    where = f"{path}:{g.name.rstrip('/')}/{name}"
+    obj = g[name]
+    if not isinstance(obj, h5py.Dataset):
+        raise ConfigError("calibration.data", f"{where} must be a dataset of numbers, one per "
+                          "point; it is a group")
+    a = np.asarray(obj[()])
+    if a.dtype.kind not in "iuf":
+        raise ConfigError("calibration.data", f"{where} must hold numbers, got {a.dtype}")
+    if a.ndim != 1:
+        raise ConfigError("calibration.data", f"{where} must be 1-D (one value per point), "
+                          f"got shape {a.shape}")
+    return a.astype(float)
 
 
 def _pressure_column(cols: dict, path: str, pressure: str) -> str:
@@ -167,6 +191,9 @@ def load_target_data(cal) -> TargetData:
                               f"{', '.join(missing)} (has {', '.join(cols)})")
         column = _pressure_column(cols, path, cal.pressure)
         U, dp, sigma = cols["U"], cols[column], cols.get("uncertainty")
+        if len(dp) != len(U):
+            raise ConfigError("calibration.data", f"{path}: {column} has {len(dp)} values for "
+                              f"{len(U)} U; give one per point")
         source = f"{path} ({cols.get('_where', '')}/{column}: the {cal.pressure} pressure drop)"
     else:
         if not cal.velocities:
