@@ -143,9 +143,17 @@ def _pdf_figure(groups, out, name, title, cases, panels, legend):
     return _save(fig, out, name)
 
 
+PAPER_UMF = {"case08": 1.15, "case10": 1.45, "case11": 1.45, "case12": 1.45, "case13": 1.45}
+"""U_mf (m/s) the paper states: AR 3 from U = 1.4 m/s = 1.22 U_mf (fig 8), AR 6 from
+U = 1.7 m/s = 1.172 U_mf (fig 9), the same for E_b >= 4.4e6 Pa (fig 16b)."""
+
+
 def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=False):
     fig, axes = _fig(len(items))
     for ax, (scalar, ylabel) in zip(axes, items):
+        if scalar == "U_mf":
+            pts = [(xval[c], PAPER_UMF[c]) for c in cases if c in PAPER_UMF]
+            ax.plot(*zip(*pts), "k*", ms=10, label="the paper (stated)")
         for preset in PRESET_ORDER:
             pts = [(xval[c],) + g.scalar(scalar)[:2] for c in cases
                    for g in [groups.get((c, preset, ""))] if g and g.complete]
@@ -158,6 +166,8 @@ def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=Fa
             ax.legend(fontsize=7)
         else:
             _empty(ax, ", ".join(cases))
+            if ax.lines:
+                ax.legend(fontsize=7)
         if logx:
             ax.set_xscale("log")
         ax.set_xlabel(xlabel)
