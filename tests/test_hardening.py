@@ -102,14 +102,17 @@ def test_a_hold_shorter_than_two_records_is_refused():
                                         "output.series_interval=0.2"], "series_interval <= 0.05")
 
 
-def test_a_hold_that_whole_records_would_stretch_is_refused():
+def test_a_hold_that_whole_records_stretch_is_warned_of():
     rec = _record(["output.series_interval=0.03"])
-    hold = 3.5 * rec                               # would run 4 records: 14 % longer
-    _refused("protocol.hold_time", ["output.series_interval=0.03", f"protocol.hold_time={hold}",
-                                    f"protocol.average_time={rec}"], "% longer")
-    check_scene(config.load(QUICK, SMALL + ["output.series_interval=0.03",   # 4 records: fine
-                                            f"protocol.hold_time={4 * rec}",
-                                            f"protocol.average_time={rec}"]))
+    hold = 3.5 * rec                               # runs 4 records: 14 % longer
+    warnings = check_scene(config.load(QUICK, SMALL + ["output.series_interval=0.03",
+                                                       f"protocol.hold_time={hold}",
+                                                       f"protocol.average_time={rec}"]))
+    assert len(warnings) == 1 and "protocol.hold_time" in warnings[0], warnings
+    assert "runs as 4 records" in warnings[0] and "14 % longer" in warnings[0]
+    assert check_scene(config.load(QUICK, SMALL + ["output.series_interval=0.03",  # 4 records
+                                                   f"protocol.hold_time={4 * rec}",
+                                                   f"protocol.average_time={rec}"])) == []
 
 
 def test_an_averaging_window_shorter_than_a_record_is_refused():

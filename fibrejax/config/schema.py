@@ -247,8 +247,8 @@ class ProtocolSection(Section):
         (0.2, 0.4, 0.6, 0.8, 1.0), unit="m/s", lo=0.0, lo_open=True,
         doc="superficial gas velocities U of the sweep, in ascending order")
     hold_time: float = _positive(0.5, "s", "simulated time at each U, run as whole records of "
-                                 "`output.series_interval` (at least two); a hold those would "
-                                 "lengthen by more than 5 % is refused")
+                                 "`output.series_interval` (at least two; a hold they lengthen "
+                                 "by more than 1 % is warned of)")
     average_time: float = _positive(0.25, "s", "averaging window at the end of each hold (means "
                                     "and the pdfs of `results.h5`); at most `protocol.hold_time`, "
                                     "at least one record of `output.series_interval`")

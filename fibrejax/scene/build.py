@@ -125,8 +125,10 @@ def check_step_counts(cfg: Config, params: DEMParams, dt: float) -> None:
                               f"{cfg.deposition.quench_steps} steps), {limit}")
 
 
-def check_scene(cfg: Config) -> None:
-    """All static checks that need no arrays (memory, sizes, fits, time steps)."""
+def check_scene(cfg: Config) -> list[str]:
+    """All static checks that need no arrays (memory, sizes, fits, time steps): ConfigError
+    (one line) for what cannot run; returns the warnings about what runs otherwise than
+    asked (a hold stretched to whole records), for the caller to say."""
     check_memory(cfg)
     d = sphere_diameter(cfg)
     f, dom = cfg.fibres, cfg.domain
@@ -164,7 +166,8 @@ def check_scene(cfg: Config) -> None:
             raise ConfigError("protocol.average_time", f"must be <= protocol.hold_time = "
                               f"{proto.hold_time} s, got {proto.average_time}")
         dt_gas, _ = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt_dem)
-        check_holds(cfg, dt_gas)
+        return check_holds(cfg, dt_gas)
+    return []
 
 
 def build_scene(cfg: Config) -> Scene:

@@ -86,9 +86,9 @@ def check_gas_dt(cfg: Config, grid: Grid, gas_params: GasParams) -> None:
                           "than asked")
 
 
-HOLD_STRETCH = 0.05
+HOLD_STRETCH = 0.01
 """A hold runs as whole records of ``output.series_interval`` (whole gas steps each); one
-that this would lengthen by more than this fraction of ``protocol.hold_time`` is refused."""
+that this lengthens by more than this fraction of ``protocol.hold_time`` is warned of."""
 
 
 def record_time(cfg: Config, dt_gas: float) -> float:
@@ -97,11 +97,11 @@ def record_time(cfg: Config, dt_gas: float) -> float:
     return max(1, int(round(cfg.output.series_interval / dt_gas))) * dt_gas
 
 
-def check_holds(cfg: Config, dt_gas: float) -> None:
-    """Refuse holds and averaging windows that the records cannot carry as asked: a hold of
-    fewer than two records, one that whole records would lengthen by more than
-    HOLD_STRETCH, a window shorter than one record (fibrejax/experiments/fluidization.py
-    runs each hold as ``max(2, ceil(hold_time / record))`` records)."""
+def check_holds(cfg: Config, dt_gas: float) -> list[str]:
+    """Refuse holds and averaging windows that the records cannot carry: a hold of fewer
+    than two records, a window shorter than one record (fibrejax/experiments/fluidization.py
+    runs each hold as ``max(2, ceil(hold_time / record))`` records). Returns the warning
+    for a hold that whole records lengthen by more than HOLD_STRETCH ([] if none)."""
     hold, series = cfg.protocol.hold_time, cfg.output.series_interval
     rec = record_time(cfg, dt_gas)
     if 2 * rec > hold * (1 + 1e-9):
@@ -110,17 +110,19 @@ def check_holds(cfg: Config, dt_gas: float) -> None:
                           f"{hold:g} s, output.series_interval = {series:g} s ({rec:.4g} s as "
                           f"whole gas steps of {dt_gas:.4g} s); allowed: hold_time >= "
                           f"{2 * rec:.4g} s, or series_interval <= {hold / 2:.4g} s")
-    ran = math.ceil(hold / rec) * rec
-    if ran > hold * (1 + HOLD_STRETCH):
-        below = math.floor(hold / rec) * rec
-        raise ConfigError("protocol.hold_time", f"{hold:g} s is not a whole number of records "
-                          f"of output.series_interval ({rec:.4g} s as whole gas steps): a hold "
-                          f"would run {ran:.4g} s, {100 * (ran / hold - 1):.0f} % longer "
-                          f"(allowed: {100 * HOLD_STRETCH:g} %); use {below:.4g} s or {ran:.4g} s")
     if cfg.protocol.average_time < rec * (1 - 1e-9):
         raise ConfigError("protocol.average_time", f"{cfg.protocol.average_time:g} s is shorter "
                           f"than one record of output.series_interval ({rec:.4g} s): the window "
                           f"would hold no record; allowed: >= {rec:.4g} s")
+    n = math.ceil(hold / rec)
+    ran = n * rec
+    if ran > hold * (1 + HOLD_STRETCH):
+        below = math.floor(hold / rec) * rec
+        return [f"protocol.hold_time = {hold:g} s runs as {n} records of output.series_interval "
+                f"({rec:.4g} s in whole gas steps of {dt_gas:.4g} s): {ran:.4g} s, "
+                f"{100 * (ran / hold - 1):.0f} % longer than asked; {below:.4g} s or "
+                f"{ran:.4g} s run as asked"]
+    return []
 
 
 def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: float):
