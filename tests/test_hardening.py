@@ -420,3 +420,35 @@ def test_bad_csv_calibration_data_is_one_line(tmp_path, name, data, needle):
     with pytest.raises(ConfigError) as e:
         load_target_data(cal)
     assert e.value.key == "calibration.data" and needle in str(e.value), str(e.value)
+
+
+# ------------------------------------------------------------------ #7 a checkpoint as the bed
+@pytest.mark.parametrize("job", ["deposition", "fluidization"])
+def test_a_jobs_checkpoint_is_a_calibration_bed(tmp_path, job):
+    # the layout the jobs write: one entry per member, float32 positions as x + x_lo
+    import collections
+
+    from fibrejax.config import to_toml
+    from fibrejax.experiments.calibration import bed_from_file
+    from fibrejax.io.checkpoint import save_checkpoint
+    from fibrejax.scene.sizes import sphere_diameter
+    Spheres = collections.namedtuple("Spheres", "x x_lo")
+    State = collections.namedtuple("State", "spheres")
+    cfg = config.load(QUICK, SMALL)
+    rng = np.random.default_rng(0)
+    x = rng.random((20, 4, 3)).astype(np.float32) * 0.02
+    lo = (rng.random((20, 4, 3)).astype(np.float32) - 0.5) * 1e-9
+    bed = [State(Spheres(x, lo))]
+    if job == "deposition":
+        tree, meta = {"state": bed}, {"deposition": [{"stage": 10 ** 6}]}
+    else:
+        tree, meta = {"deposited": bed, "state": bed}, {"stage": "sweep"}
+    path = str(tmp_path / "checkpoint.h5")
+    save_checkpoint(path, tree, dict(meta, config=to_toml(cfg), job=job))
+    got = bed_from_file(cfg, path)
+    np.testing.assert_array_equal(got.x, (x.astype(float) + lo.astype(float)).reshape(-1, 3))
+    assert got.radius == pytest.approx(sphere_diameter(cfg) / 2, rel=1e-12)
+    if job == "fluidization":                     # an ensemble's two beds: refused, named
+        save_checkpoint(path, {"deposited": bed * 2}, dict(meta, config=to_toml(cfg), job=job))
+        with pytest.raises(ConfigError, match="calibration.bed: .*ensemble"):
+            bed_from_file(cfg, path)

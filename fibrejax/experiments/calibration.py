@@ -234,15 +234,33 @@ class FrozenBed:
 
 def _check_bed_box(cfg: Config, path: str, box, diameter: float) -> None:
     size = np.asarray(cfg.domain.size, float)
-    if not np.allclose(np.asarray(box, float), size, rtol=1e-9, atol=0.0):
+    # float32's precision: a float32 run stores its box and radius in float32
+    if not np.allclose(np.asarray(box, float), size, rtol=1e-6, atol=0.0):
         raise ConfigError("calibration.bed", f"{path} holds a bed in a box "
                           f"{list(map(float, box))} m, the config's domain.size is "
                           f"{list(size)} m: calibrate with the config the bed was made with")
     d = sphere_diameter(cfg)
-    if not math.isclose(diameter, d, rel_tol=1e-9):
+    if not math.isclose(diameter, d, rel_tol=1e-6):
         raise ConfigError("calibration.bed", f"{path} holds spheres of {diameter:.6g} m, the "
                           f"config's are {d:.6g} m: calibrate with the config the bed was "
                           "made with")
+
+
+def _checkpoint_positions(path: str, root: str) -> np.ndarray:
+    """The sphere centres stored under ``root`` of a checkpoint: a run's one member
+    (``root[0]``, as jobs store them) or a plain state; the float32 low words added."""
+    leaves = {p for p, _, _ in ckpt.checkpoint_leaves(path)}
+    if f"{root}[1].spheres.x" in leaves:
+        raise ConfigError("calibration.bed", f"{path} holds the beds of an ensemble's members: "
+                          "give one member's bed (a results.h5 or bed.h5) instead")
+    for base in (f"{root}[0].spheres", f"{root}.spheres"):
+        if f"{base}.x" in leaves:
+            x = np.asarray(ckpt.read_checkpoint_leaf(path, f"{base}.x"), float)
+            if f"{base}.x_lo" in leaves:
+                x = x + np.asarray(ckpt.read_checkpoint_leaf(path, f"{base}.x_lo"), float)
+            return x
+    raise ConfigError("calibration.bed", f"{path} holds no bed under {root}: give a "
+                      "results.h5 or bed.h5")
 
 
 def bed_from_file(cfg: Config, path: str) -> FrozenBed:
@@ -260,14 +278,20 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
         try:
             meta = ckpt.read_checkpoint_meta(path)
             stored = loads(meta["config"])
+            dep = meta.get("deposition")
+            dep = dep[0] if isinstance(dep, list) and len(dep) == 1 else dep
             if meta.get("stage") == "sweep":
-                which, leaf = "deposited bed", "['deposited'].spheres.x"
-            elif meta.get("job") == "deposition" and meta["deposition"]["stage"] >= 10 ** 6:
-                which, leaf = "final state", "['state'].spheres.x"
+                which, root = "deposited bed", "['deposited']"
+            elif meta.get("job") == "deposition" and isinstance(dep, dict) \
+                    and dep["stage"] >= 10 ** 6:
+                which, root = "final state", "['state']"
+            elif isinstance(dep, list):
+                raise ConfigError("calibration.bed", f"{path} holds the beds of an ensemble of "
+                                  f"{len(dep)} members: give one member's results.h5 instead")
             else:
                 raise ConfigError("calibration.bed", f"{path} holds a deposition that has not "
                                   "finished (continue it with fibrejax run --resume)")
-            x = ckpt.read_checkpoint_leaf(path, leaf)
+            x = _checkpoint_positions(path, root)
         except ckpt.CheckpointError as e:
             raise ConfigError("calibration.bed", str(e)) from None
         d = sphere_diameter(stored)
