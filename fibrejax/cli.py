@@ -3,7 +3,9 @@
 
 ``fibrejax sweep CONFIG --vary KEY=v1,v2,... [--out DIR] [--set ...] [--resume | --overwrite]``
 runs the members (the config with KEY at each value) as one batched program (the ensemble
-job, docs/ensembles.md); ``fibrejax analyze`` and ``fibrejax plot`` read either file.
+job, docs/ensembles.md). ``fibrejax analyze`` and ``fibrejax plot`` read the results file of
+any registered job: the file names its job and the job's ``summarize`` and ``plot`` do the
+rest (fibrejax.experiments.base.Job); this module names no job.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
 a time step above the limit, a scene larger than the memory, a folder that holds a
@@ -70,6 +72,7 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
 
 def cmd_sweep(args) -> int:
     from . import config as config_mod
+    from .experiments import job_for_command
     cfg, sources = config_mod.load_with_sources(args.config, args.set or [])
     if args.vary:
         if len(args.vary) > 1:
@@ -79,7 +82,7 @@ def cmd_sweep(args) -> int:
     elif not cfg.ensemble.vary:
         raise ConfigError("--vary", "give --vary KEY=v1,v2,... (or an [ensemble] section with "
                                     "vary and values in the config)")
-    cfg = config_mod.replace(cfg, "scene.job", "ensemble")
+    cfg = config_mod.replace(cfg, "scene.job", job_for_command("sweep").name)
     return _run(cfg, args, members=len(cfg.ensemble.values), sources=sources)
 
 
@@ -88,30 +91,25 @@ def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
     check_memory(cfg, members)  # before the engine is imported: a scene too big is refused at once
-    configs = [cfg]
-    if cfg.ensemble.vary or cfg.scene.job == "ensemble":
-        from .experiments.ensemble import member_configs
-        configs = member_configs(cfg)   # refuses a key or value the members cannot take
+    from .experiments import job_for
+    return _start(cfg, args, out, job_for(cfg), sources)
+
+
+def _start(cfg, args, out: str, job_cls, sources: dict | None = None) -> int:
+    """The job's own static checks (``Job.check``: every one before anything is written),
+    what it says before it starts, then the run."""
+    args.job_cls = job_cls          # what an interrupt message says is kept
     from .precision import use_config_precision
     use_config_precision(cfg.fidelity.precision)
-    from .scene.build import check_scene
-    for member in configs:
-        check_scene(member)  # every static check before anything is written
-    if len(configs) > 1:
-        from .studies.models import sweep_notes
-        line, notes = sweep_notes(configs, cfg.ensemble.vary,
-                                  [f"{cfg.ensemble.vary}={v:g}" for v in cfg.ensemble.values])
+    briefing = job_cls.check(cfg)
+    for line in briefing.lines:
         print(line)
-        for note in notes:
-            print(f"fibrejax: warning: {note}", file=sys.stderr)
-    from .experiments import job_for
-    if cfg.scene.job == "calibration":
-        from .experiments.calibration import check_calibration
-        check_calibration(cfg)
+    for note in briefing.warnings:
+        print(f"fibrejax: warning: {note}", file=sys.stderr)
     if sources is not None:
         say_knobs(sources)
-    return _run_in(cfg, out, job_for(cfg).name, resume=args.resume, overwrite=args.overwrite,
-                   knob_sources=sources)
+    return _run_in(cfg, out, job_cls.name, resume=getattr(args, "resume", False),
+                   overwrite=args.overwrite, knob_sources=sources)
 
 
 def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
@@ -145,11 +143,8 @@ def cmd_calibrate(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
     out = config_mod.output_dir(cfg, args.out)
-    from .precision import use_config_precision
-    use_config_precision(cfg.fidelity.precision)
-    from .experiments.calibration import check_calibration
-    check_calibration(cfg)  # every static check before anything is written
-    return _run_in(cfg, out, "calibration", resume=False, overwrite=args.overwrite)
+    from .experiments import job_for_command
+    return _start(cfg, args, out, job_for_command("calibrate"))
 
 
 def cmd_study(args) -> int:
@@ -177,16 +172,26 @@ def _results_path(path: str) -> str:
     return path
 
 
+def _results_and_job(path: str):
+    """(results dict, the job class that wrote it): the registry reads every job's file."""
+    from .experiments import results_job
+    from .plots import load_results
+    res = load_results(path)
+    return res, results_job(res, path)
+
+
 def cmd_analyze(args) -> int:
-    from .plots import summary_table
-    print(summary_table(_results_path(args.results)))
+    res, job_cls = _results_and_job(_results_path(args.results))
+    print(job_cls.summarize(res))
     return 0
 
 
 def cmd_plot(args) -> int:
-    from .plots import plot_all
     path = _results_path(args.results)
-    for png in plot_all(path, args.out or os.path.dirname(os.path.abspath(path))):
+    res, job_cls = _results_and_job(path)
+    out = args.out or os.path.dirname(os.path.abspath(path))
+    os.makedirs(out, exist_ok=True)
+    for png in job_cls.plot(res, out):
         print(png)
     return 0
 
@@ -265,9 +270,8 @@ def main(argv=None) -> int:
         return 3
     except KeyboardInterrupt as e:
         signum = getattr(e, "signum", signal.SIGINT)
-        kept = ("calibration.h5 and fitted.toml hold the best parameters so far, if the fit "
-                "had started" if args.command == "calibrate" else
-                "the checkpoint is kept (continue with --resume)")
+        from .experiments.base import Job
+        kept = getattr(args, "job_cls", Job).kept_on_interrupt
         print(f"fibrejax: interrupted by {signal.Signals(signum).name}; {kept}",
               file=sys.stderr)
         return 128 + int(signum)

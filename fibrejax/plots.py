@@ -14,7 +14,7 @@ Figures follow the seed paper's:
   fraction of fibres with theta in [0, 45] deg (fig 8c, d);
 * :func:`plot_mixing`: mean mixing rate of eq 4.2 against U / U_mf (figs 14b, 21b).
 
-An ensemble's file (``/members``, docs/ensembles.md) is drawn the way the paper's
+An ensemble's file (docs/ensembles.md) is drawn the way the paper's
 flexibility figures compare cases 10-16: one curve per member, labelled with its value of
 the varied key (:func:`plot_ensemble`: dP*-U, H/H_mf-U/U_mf, the fraction of vertical
 fibres, R_mix and S_mean against U/U_mf, and U_mf against the varied value).
@@ -366,15 +366,25 @@ def plot_calibration(cal: dict, path: str) -> str:
 def plot_all(h5_path: str, out_dir: str) -> list[str]:
     """Write the plots of a results.h5 into out_dir; return their paths.
 
-    A sweep: pressure_drop.png, bed_expansion.png, orientation.png (left out when the
-    file has no orientation pdf: no /orientation group, or an all-NaN pdf, a bed of
-    spheres) and mixing.png. A dry deposition: deposition.png. An ensemble: the
-    overlays of :func:`plot_ensemble`.
+    What is drawn is the plot of the job that wrote the file (``Job.plot`` of
+    :func:`fibrejax.experiments.results_job`): a deposition's or a fluidization's,
+    :func:`plot_run`; an ensemble's, the overlays of :func:`plot_ensemble`.
     """
+    from .experiments import results_job
     res = load_results(h5_path)
     os.makedirs(out_dir, exist_ok=True)
-    if "members" in res:
-        return plot_ensemble(res, out_dir)
+    return results_job(res, h5_path).plot(res, out_dir)
+
+
+def plot_run(res: dict, out_dir: str) -> list[str]:
+    """The plots of a run's results (a deposition's or a fluidization's) in out_dir; paths.
+
+    A sweep: pressure_drop.png, bed_expansion.png, orientation.png (left out when the
+    file has no orientation pdf: no /orientation group, or an all-NaN pdf, a bed of
+    spheres) and mixing.png. A dry deposition (or a run stopped in its deposition):
+    deposition.png.
+    """
+    os.makedirs(out_dir, exist_ok=True)
     if not _summary(res) and "bed_height" in (res.get("deposition") or {}):
         return [plot_deposition(res, os.path.join(out_dir, "deposition.png"))]
     if _summary(res) and "dP_star" not in _summary(res):
@@ -654,14 +664,16 @@ def summary_table(h5_path: str) -> str:
     eq 4.2), S_mean (eqs 5.2), the walls' share of the bed weight and the momentum
     budget's closure without and with the bed's momentum storage (%); window means,
     4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
-    A partial sweep (a stopped run) shows its finished velocities and says so. An
-    ensemble's file: :func:`format_ensemble_table`.
+    A partial sweep (a stopped run) shows its finished velocities and says so. The text
+    is the summary of the job that wrote the file (``Job.summarize`` of
+    :func:`fibrejax.experiments.results_job`); an ensemble's: :func:`format_ensemble_table`.
     """
+    from .experiments import results_job
     res = load_results(h5_path)
-    return format_ensemble_table(res) if "members" in res else format_summary_table(res)
+    return results_job(res, h5_path).summarize(res)
 
 
 __all__ = ["load_results", "scene_name", "plot_pressure_drop", "plot_bed_expansion",
-           "plot_orientation", "plot_mixing", "plot_deposition", "plot_all", "format_summary_table",
+           "plot_orientation", "plot_mixing", "plot_deposition", "plot_all", "plot_run", "format_summary_table",
            "summary_table", "SUMMARY_KEYS", "TABLE_COLUMNS", "plot_ensemble", "plot_umf",
            "plot_ensemble_deposition", "member_labels", "format_ensemble_table"]

@@ -90,6 +90,7 @@ def test_dry_deposition_writes_results(tmp_path, capsys):
     assert "bed height (eq 4.1)" in text and "porosity" in text
     with h5py.File(out / "results.h5") as f:
         assert "config" in f.attrs
+        assert f.attrs["job"] == "deposition"          # analyze and plot dispatch on it
         # each fidelity knob's value and where it came from (TINY writes the precision only)
         sources = json.loads(f.attrs["fidelity_sources"])
         assert sources["fidelity.precision"] == {"value": "float64", "source": "file"}

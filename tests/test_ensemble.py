@@ -320,6 +320,7 @@ def test_a_stopped_dry_sweep_resumes_where_it_stopped(tmp_path):
     run_job(cfg, b, quiet=True, resume=True)
     ra, rb = (read_results(os.path.join(d, "results.h5")) for d in (str(tmp_path / "a"), b))
     assert len(rb["members"]) == 2
+    assert ra["attrs"]["job"] == rb["attrs"]["job"] == "ensemble"
     for ma, mb in zip(ra["members"], rb["members"]):
         for k in ("time", "kinetic_energy", "bed_height"):
             np.testing.assert_array_equal(mb["deposition"][k], ma["deposition"][k], err_msg=k)

@@ -5,7 +5,7 @@ config asks for in an output folder. A new job is a :class:`~fibrejax.experiment
 subclass in a file of its own plus one registration here.
 """
 from ..registry import Registry
-from .base import Job, JobContext, RunFolder
+from .base import Briefing, Job, JobContext, RunFolder
 
 JOBS: Registry = Registry("job")
 
@@ -19,6 +19,7 @@ JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 JOBS.register(CalibrationJob.name, CalibrationJob)
 
-from .run import job_class, job_for, run_job  # noqa: E402
+from .run import job_class, job_for, job_for_command, results_job, run_job  # noqa: E402
 
-__all__ = ["JOBS", "Job", "JobContext", "RunFolder", "job_class", "job_for", "run_job"]
+__all__ = ["JOBS", "Briefing", "Job", "JobContext", "RunFolder", "job_class", "job_for",
+           "job_for_command", "results_job", "run_job"]

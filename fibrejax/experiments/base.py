@@ -263,6 +263,15 @@ class JobContext:
             {k: {"value": v, "source": src} for k, (v, src) in sources.items()}))
 
 
+@dataclasses.dataclass
+class Briefing:
+    """What :meth:`Job.check` tells the user before a run starts: ``lines`` (printed as
+    they are) and ``warnings`` (printed as ``fibrejax: warning: ...`` on stderr)."""
+
+    lines: list = dataclasses.field(default_factory=list)
+    warnings: list = dataclasses.field(default_factory=list)
+
+
 class Job:
     """A run a user asks for: built from a config, it writes its results into a folder.
 
@@ -270,12 +279,23 @@ class Job:
     :data:`fibrejax.experiments.JOBS`. ``applies(cfg)`` says whether ``scene.job =
     "auto"`` picks this job for a config. ``run_files``, ``outputs`` and ``resumable``
     tell :class:`RunFolder` what a run of this job is in a folder.
+
+    A job owns its edges too, so that the command line names no job: :meth:`check`
+    (every static check before anything is written), :meth:`summarize` (what
+    ``fibrejax analyze`` prints of its results file) and :meth:`plot` (what ``fibrejax
+    plot`` draws); the results file records the job that wrote it (root attribute
+    ``job``) and those two commands dispatch on it (:func:`fibrejax.experiments.results_job`).
+    ``command`` is a sub-command of its own that runs the job whatever ``scene.job``
+    says (``fibrejax calibrate``, ``fibrejax sweep``); ``kept_on_interrupt`` is what the
+    command line says is kept when Ctrl-C or SIGTERM stops it.
     """
 
     name: ClassVar[str] = ""
     run_files: ClassVar[tuple] = RUN_FILES
     outputs: ClassVar[tuple] = OUTPUTS
     resumable: ClassVar[bool] = True
+    command: ClassVar[str] = ""
+    kept_on_interrupt: ClassVar[str] = "the checkpoint is kept (continue with --resume)"
 
     def __init__(self, cfg: Config, ctx: JobContext):
         self.cfg, self.ctx = cfg, ctx
@@ -291,12 +311,37 @@ class Job:
         """(config key, path) of the files the job reads (guarded against --overwrite)."""
         return []
 
+    @classmethod
+    def check(cls, cfg: Config) -> Briefing:
+        """Every static check of a run of ``cfg`` before anything is written (ConfigError,
+        one line); what to tell the user before it starts. Default: the scene
+        (:func:`fibrejax.scene.build.check_scene`) and its warnings."""
+        from ..scene.build import check_scene
+        return Briefing(warnings=list(check_scene(cfg) or []))
+
+    @staticmethod
+    def summarize(res: dict) -> str:
+        """The text ``fibrejax analyze`` prints of a results file of this job (``res``:
+        :func:`fibrejax.io.results.read_results` without snapshots). Default: a run's file
+        (:func:`fibrejax.plots.format_summary_table`)."""
+        from ..plots import format_summary_table
+        return format_summary_table(res)
+
+    @staticmethod
+    def plot(res: dict, out_dir: str) -> list[str]:
+        """Draw the plots of a results file of this job into ``out_dir``; their paths.
+        Default: a run's file (:func:`fibrejax.plots.plot_run`)."""
+        from ..plots import plot_run
+        return plot_run(res, out_dir)
+
     def run(self) -> dict:
         raise NotImplementedError
 
     # -- what an ensemble (fibrejax/experiments/ensemble.py) does per member ------------------
     def write_results(self, recorders: list) -> None:
-        """Write the run's results.h5 from its recorders (one; an ensemble: one per member)."""
+        """Write the run's results.h5 from its recorders (one; an ensemble: one per member),
+        with the root attribute ``job`` (this job's name)."""
+        recorders[0].set_attrs(dict(job=self.name))
         recorders[0].write(self.ctx.folder.results)
 
     def summary(self, members: list[dict]) -> dict:

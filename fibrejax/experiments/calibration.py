@@ -46,7 +46,7 @@ from ..io.results import read_results
 from ..scene.gasbuild import PACKED_POROSITY, grid_from_config
 from ..scene.sizes import sphere_diameter
 from ..coupling.mapping import EPS_MIN
-from .base import Job
+from .base import Briefing, Job
 from .calibration_fit import (BedModel, ModelSettings, Objective, describe_combination,
                               gauss_newton, make_steps, parameter_space)
 
@@ -391,6 +391,15 @@ class CalibrationJob(Job):
     run_files = (CALIBRATION,)
     outputs = (CALIBRATION, FIGURE, FITTED, BED)
     resumable = False
+    command = "calibrate"
+    kept_on_interrupt = ("calibration.h5 and fitted.toml hold the best parameters so far, if "
+                         "the fit had started")
+
+    @classmethod
+    def check(cls, cfg: Config) -> Briefing:
+        """:func:`check_calibration` (the scene only where the bed is deposited)."""
+        check_calibration(cfg)
+        return Briefing()
 
     @staticmethod
     def inputs(cfg: Config) -> list[tuple[str, str]]:

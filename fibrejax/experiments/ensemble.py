@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import jax
 import numpy as np
@@ -48,6 +49,7 @@ from ..runner import Ensemble
 from ..scene.build import build_scene, check_scene, fibre_model, params_from_config, time_step
 from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
 from ..scene.sizes import sphere_diameter
+from .base import Briefing
 from .deposition import Beds, DepositionJob
 from .fluidization import FluidizationJob, FluidizationSetup
 
@@ -129,10 +131,43 @@ class EnsembleJob(FluidizationJob, DepositionJob):
     runs what ``fibrejax run`` of its config would (fluidization, or a dry deposition)."""
 
     name = "ensemble"
+    command = "sweep"
 
     @staticmethod
     def applies(cfg) -> bool:
         return bool(cfg.ensemble.vary)
+
+    @classmethod
+    def check(cls, cfg: Config) -> Briefing:
+        """The members' configs (:func:`member_configs` refuses a key or value they cannot
+        take), the memory of all of them and every member's scene (its warnings, once
+        each); the sweep's cost line and its warnings
+        (:func:`fibrejax.studies.models.sweep_notes`)."""
+        from ..scene.budget import check_memory
+        configs = member_configs(cfg)
+        check_memory(cfg, len(configs))
+        briefing = Briefing()
+        for member in configs:
+            briefing.warnings += [w for w in check_scene(member) or []
+                                  if w not in briefing.warnings]
+        if len(configs) > 1:
+            from ..studies.models import sweep_notes
+            key = cfg.ensemble.vary
+            line, notes = sweep_notes(configs, key, [f"{key}={v:g}" for v in cfg.ensemble.values])
+            briefing.lines.append(line)
+            briefing.warnings.extend(notes)
+        return briefing
+
+    @staticmethod
+    def summarize(res: dict) -> str:
+        from ..plots import format_ensemble_table
+        return format_ensemble_table(res)
+
+    @staticmethod
+    def plot(res: dict, out_dir: str) -> list[str]:
+        from ..plots import plot_ensemble
+        os.makedirs(out_dir, exist_ok=True)
+        return plot_ensemble(res, out_dir)
 
     def __init__(self, cfg: Config, ctx):
         super().__init__(cfg, ctx)
@@ -208,7 +243,7 @@ class EnsembleJob(FluidizationJob, DepositionJob):
             attrs=dict(vary=self.key, failures="\n".join(
                 f"{self.labels[m]}{msg}" for m, msg in sorted(self.runner.failed.items()))))
         from ..config import to_toml
-        root = dict(config=to_toml(self.cfg), ensemble_vary=self.key, n_members=n,
+        root = dict(job=self.name, config=to_toml(self.cfg), ensemble_vary=self.key, n_members=n,
                     dt_dem=scenes[0].dt, dt_dem_member=int(np.argmin(self.own_dt)),
                     devices=len(self.runner.devices), lanes=self.runner.lanes,
                     clocks=self.clocks_line())

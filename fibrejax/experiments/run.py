@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from ..config import Config
+from ..errors import ConfigError
 from ..progress import NullMeter
 from ..runner import deferred_interrupts
 from .base import JobContext, RunFolder
@@ -23,6 +24,44 @@ def job_class(cfg: Config, job: str | None = None):
     """The job class named ``job`` (a registered name), else the one ``cfg`` runs."""
     from . import JOBS
     return job_for(cfg) if job is None else JOBS.get(job)
+
+
+def job_for_command(command: str):
+    """The registered job whose own sub-command is ``command`` (``Job.command``)."""
+    from . import JOBS
+    for name in JOBS:
+        if JOBS.get(name).command == command:
+            return JOBS.get(name)
+    raise LookupError(f"no registered job has the command {command!r}")
+
+
+def results_job(res: dict, path: str = "results"):
+    """The job class that reads a results file (``res``: :func:`fibrejax.io.results.read_results`).
+
+    The file's root attribute ``job`` names it; a file without one (written before the
+    attribute was) is read by its content, as it always was: an ensemble's if it has
+    ``/members``, a dry deposition's if it has a ``/deposition`` group and no ``/summary``,
+    else a fluidization's. A job that is not registered here is a ConfigError naming it.
+    """
+    from . import JOBS
+    from .deposition import DepositionJob
+    from .ensemble import EnsembleJob
+    from .fluidization import FluidizationJob
+    name = (res.get("attrs") or {}).get("job")
+    if isinstance(name, bytes):
+        name = name.decode()
+    if name:
+        if name not in JOBS:
+            raise ConfigError("results", f"{path} was written by the job {name!r}, which is "
+                              f"not registered here (registered: {', '.join(JOBS)}); import "
+                              "the module that registers it")
+        return JOBS.get(name)
+    if "members" in res:
+        return EnsembleJob
+    if not (res.get("summary") or {}).keys() - {"attrs"} and "bed_height" in (
+            res.get("deposition") or {}):
+        return DepositionJob
+    return FluidizationJob
 
 
 def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
