@@ -12,8 +12,8 @@ A job opens one meter per phase::
 the stream is a terminal, plain lines (:class:`LineMeter`) where it is not (CI, a
 cluster's batch log, a file), since a bar redrawn into a file writes every update.
 
-The runner knows nothing of meters: the jobs turn chunk reports into
-``update`` calls through a hook (:func:`meter_hook`).
+The runner knows nothing of meters: the jobs turn its chunk reports into ``update``
+calls in their own after-chunk hooks (fibrejax/experiments/deposition.py, fluidization.py).
 """
 from __future__ import annotations
 
@@ -138,14 +138,3 @@ def console_meter(file=None, interval: float = 10.0):
     every ``interval`` seconds (and per phase) elsewhere."""
     file = file if file is not None else sys.stderr
     return TqdmMeter(file) if _is_terminal(file) else LineMeter(file, interval)
-
-
-def meter_hook(bar, scale: float = 1.0, offset: float = 0.0, fields=None):
-    """A runner hook that moves ``bar`` to offset + scale * steps_done after each chunk.
-
-    ``fields(report) -> dict`` adds values to the bar (e.g. the loss, the bed height).
-    """
-    def hook(report):
-        extra = fields(report) if fields is not None else {}
-        bar.update(offset + scale * report.steps_done, **extra)
-    return hook

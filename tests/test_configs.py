@@ -1,7 +1,9 @@
 """Scene configs and reference docs: every shipped config validates and builds its static
 checks; the paper's sixteen cases match Table 1 of the seed paper, typed in below from
 the paper (not from the files); docs/configs.md, docs/model.md and the maps of
-docs/calibration.md and docs/accuracy.md stay true to the code.
+docs/calibration.md and docs/accuracy.md stay true to the code, and every doc page's
+`fibrejax.x` names, module tables and signature blocks and every package's docstring name
+what exists.
 """
 import dataclasses
 import glob
@@ -245,30 +247,145 @@ def test_configs_doc_quickstart_table_matches_the_files():
 
 MODEL_REF = re.compile(r"`(fibrejax(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`")
 TEST_REF = re.compile(r"`(tests/test_[a-z0-9_]+\.py)::([A-Za-z0-9_]+)`")
+DOC_PAGES = sorted(n for n in os.listdir(os.path.join(ROOT, "docs")) if n.endswith(".md"))
+# pages whose tables name many functions: fewer would mean a table was lost
+AT_LEAST = {"model.md": 40, "calibration.md": 10, "output.md": 10}
+PACKAGES = sorted(glob.glob(os.path.join(ROOT, "fibrejax", "**", "__init__.py"), recursive=True))
 
 
-@pytest.mark.parametrize("doc,at_least",
-                         [("model.md", 40), ("calibration.md", 10), ("accuracy.md", 0)])
-def test_model_doc_names_functions_that_exist(doc, at_least):
+def _resolve(ref: str) -> bool:
+    """Whether the dotted name ``ref`` (fibrejax.pkg.module.attr...) exists: the longest
+    importable module prefix, then attributes."""
+    parts = ref.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+            break
+        except ImportError:
+            continue
+    try:
+        for attr in parts[i:]:
+            obj = getattr(obj, attr)
+    except AttributeError:
+        return False
+    return True
+
+
+def _module_tables(text: str):
+    """(package, file, names) of every row ``| `file.py` | ... |`` or ``| `folder/` | ... |``
+    of a page's module tables (the package: the last heading's backticked ``fibrejax.X``),
+    and of its signature blocks (a ``# fibrejax.X.Y`` line, then lines ``name(...``)."""
+    package, module, fenced = None, None, False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            fenced, module = not fenced, None
+            continue
+        if fenced:
+            m = re.match(r"^# (fibrejax(?:\.\w+)+)\s*$", line)
+            if m:
+                module = m.group(1)
+                continue
+            m = re.match(r"^([a-z_][a-z0-9_]*)\(", line)
+            if m and module:
+                yield module, None, [m.group(1)]
+            continue
+        if line.startswith("#"):
+            m = re.search(r"`(fibrejax(?:\.\w+)*)`", line)
+            package = m.group(1) if m else package
+            continue
+        m = re.match(r"^\| `([a-z0-9_]+(?:\.py|/))` \|(.*)\|\s*$", line)
+        if m and package:
+            names = [n for n in re.findall(r"`([A-Za-z_][A-Za-z0-9_]*(?:\.py)?)(?:\([^`]*\))?`",
+                                           m.group(2))]
+            yield package, m.group(1), names
+
+
+def _module_table_problems(text: str) -> list[str]:
+    problems = []
+    for package, file, names in _module_tables(text):
+        if file is None:                      # a signature block: module.name
+            problems += [f"{package}.{n}" for n in names if not _resolve(f"{package}.{n}")]
+            continue
+        folder = os.path.join(ROOT, *package.split("."))
+        path = os.path.join(folder, file)
+        if not os.path.exists(path):
+            problems.append(f"{package.replace('.', '/')}/{file} (no such file)")
+            continue
+        if file.endswith("/"):
+            here = path
+            modules = [f"{package}.{file[:-1]}"] + [
+                f"{package}.{file[:-1]}.{n[:-3]}" for n in os.listdir(path) if n.endswith(".py")]
+        else:
+            here = folder
+            modules = [f"{package}.{file[:-3]}"]
+        for n in names:
+            if n.endswith(".py"):
+                if not os.path.exists(os.path.join(here, n)):
+                    problems.append(f"{file}: {n} (no such file)")
+            elif not any(_resolve(f"{m}.{n}") for m in modules):
+                problems.append(f"{file}: {n}")
+    return problems
+
+
+def _docstring_problems(path: str) -> list[str]:
+    """What a package's docstring names that does not exist: ``fibrejax.x.y`` names, and
+    the files (``name.py``) and folders (``name/``) it names in or below its package (or
+    by a path from the repository's root)."""
+    import ast
+    with open(path, encoding="utf-8") as f:
+        doc = ast.get_docstring(ast.parse(f.read())) or ""
+    folder = os.path.dirname(path)
+    problems = [r for r in sorted(set(re.findall(r"\bfibrejax(?:\.[A-Za-z_]\w*)+", doc)))
+                if not _resolve(r)]
+    for name in sorted(set(re.findall(r"(?<![\w./-])((?:[\w-]+/)*[a-z_0-9]+(?:\.py|/))(?![\w/])",
+                                      doc))):
+        candidates = [os.path.join(ROOT, name), os.path.join(folder, name),
+                      os.path.join(os.path.dirname(folder), name)]
+        if name.endswith(".py"):
+            candidates += glob.glob(os.path.join(folder, "**", name), recursive=True)
+        if not any(os.path.exists(c) for c in candidates):
+            problems.append(name)
+    return problems
+
+
+def _path_exists(path: str) -> bool:
+    """A path named from the repository's root; ``NN`` stands for any two digits."""
+    return bool(glob.glob(os.path.join(ROOT, path.replace("NN", "[0-9][0-9]"))))
+
+
+@pytest.mark.parametrize("doc", DOC_PAGES + ["../README.md"])
+def test_every_doc_names_what_exists(doc):
+    # every page: the `fibrejax.x.y` names, the files it names from the repository's root,
+    # and its module tables (`| `file.py` | `name`, ... |` under a heading naming the
+    # package) and signature blocks (`# fibrejax.x.y`, then `name(...`) resolve in the code
     text = _doc(doc)
     refs = sorted(set(MODEL_REF.findall(text)))
-    assert len(refs) > at_least  # model.md maps every equation; a handful would mean it lost its tables
-    missing = []
-    for ref in refs:
-        parts = ref.split(".")
-        # longest importable module prefix, then attributes
-        for i in range(len(parts), 0, -1):
-            try:
-                obj = importlib.import_module(".".join(parts[:i]))
-                break
-            except ImportError:
-                continue
-        try:
-            for attr in parts[i:]:
-                obj = getattr(obj, attr)
-        except AttributeError:
-            missing.append(ref)
+    assert len(refs) >= AT_LEAST.get(doc, 0)
+    missing = [r for r in refs if not _resolve(r)]
+    missing += [f"{p} (no such file)" for p in sorted(set(re.findall(
+        r"`((?:fibrejax|tests|benchmarks|configs|notebooks|scripts)/[A-Za-z0-9_./-]*)`", text)))
+        if not _path_exists(p)]
+    missing += _module_table_problems(text)
     assert not missing, f"docs/{doc} names what does not exist: {missing}"
+
+
+def test_module_tables_are_read():
+    # the two pages with module tables: every row is read (a format change would skip them)
+    rows = {doc: [f for _, f, _ in _module_tables(_doc(doc)) if f] for doc in ("gas.md",
+                                                                               "coupling.md")}
+    assert len(rows["gas.md"]) == 5 and "projection.py" in rows["gas.md"]
+    assert len(rows["coupling.md"]) == 7 and "drag/" in rows["coupling.md"]
+    assert _module_table_problems("# x (`fibrejax.coupling`)\n| `run.py` | `run_coupled` |") \
+        == ["fibrejax/coupling/run.py (no such file)"]
+    assert _module_table_problems("# x (`fibrejax.cfd`)\n| `grid.py` | `Grid`, `nope` |") \
+        == ["grid.py: nope"]
+
+
+@pytest.mark.parametrize("path", PACKAGES, ids=lambda p: os.path.relpath(p, ROOT))
+def test_package_docstrings_name_what_exists(path):
+    problems = _docstring_problems(path)
+    assert not problems, f"{os.path.relpath(path, ROOT)}'s docstring names what does not " \
+                         f"exist: {problems}"
 
 
 @pytest.mark.parametrize("doc,at_least",

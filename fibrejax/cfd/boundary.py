@@ -119,24 +119,6 @@ def apply_velocity_bc(v, eps_face_y, bc: GasBC):
     return bc.outlet_condition.prescribe(v)
 
 
-def updated_v_faces(grid: Grid, bc: GasBC) -> slice:
-    """y-face indices whose v is advanced by the momentum equation.
-
-    Faces 1..ny for a pressure outlet (the outlet face is an unknown, its
-    momentum equation sees p = p_out on the plane); 1..ny-1 for a wall.
-    """
-    ny = grid.shape[1]
-    return slice(1, ny + 1) if bc.pressure_outlet else slice(1, ny)
-
-
-def v_face_mask(grid: Grid, bc: GasBC, dtype=None):
-    """1.0 on the y-faces whose velocity is solved for, 0.0 where it is prescribed."""
-    nx, ny, nz = grid.shape
-    m = jnp.zeros((ny + 1,), dtype=dtype or jnp.result_type(float))
-    m = m.at[updated_v_faces(grid, bc)].set(1.0)
-    return jnp.broadcast_to(m[None, :, None], (nx, ny + 1, nz))
-
-
 # --- pressure gradients --------------------------------------------------------------
 
 def correction_gradient(p, grid: Grid, bc: GasBC):

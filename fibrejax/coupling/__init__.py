@@ -4,8 +4,9 @@ and the coupled DEM-CFD step on two clocks.
 Modules: drag/ (the registry of drag laws), kernels.py (the registry of mapping
 kernels), mapping.py, system.py (CoupledSystem, CoupledState), exchange.py (one
 exchange between the phases), step.py (the coupled step), timestep.py (the two
-clocks' step sizes), run.py (coupled runs). See docs/coupling.md for the
-equations, the kernel and the momentum bookkeeping.
+clocks' step sizes). Runs of coupled steps are fibrejax.runner.CoupledProgram with
+fibrejax.runner.advance. See docs/coupling.md for the equations, the kernel and the
+momentum bookkeeping.
 """
 from .drag import (  # noqa: F401
     DRAG_LAWS, RE_FLOOR, DiFelice, DiFeliceParams, DragLaw, Gidaspow, GidaspowParams,

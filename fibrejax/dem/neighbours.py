@@ -35,27 +35,6 @@ from .._pytree import pytree_dataclass, static
 from . import vectors as vec
 
 
-def slab_displacement(lengths):
-    """Displacement R_a - R_b: minimum image in x and z, free in y (m)."""
-    Lx, _, Lz = (float(v) for v in lengths)
-    period = jnp.array([Lx, 0.0, Lz])
-    has_period = jnp.array([1.0, 0.0, 1.0])
-
-    def displacement(Ra, Rb, **unused):
-        dR = Ra - Rb
-        safe = jnp.where(has_period > 0, period, 1.0)
-        return dR - has_period * safe * jnp.round(dR / safe)
-
-    return displacement
-
-
-def minimum_image(dR, lengths):
-    """Apply the x/z minimum-image convention to displacement vectors [..., 3]."""
-    Lx, _, Lz = (float(v) for v in lengths)
-    return dR.at[..., 0].add(-Lx * jnp.round(dR[..., 0] / Lx)).at[..., 2].add(
-        -Lz * jnp.round(dR[..., 2] / Lz))
-
-
 @pytree_dataclass
 class NeighbourSpec:
     """Static description of the neighbour search.

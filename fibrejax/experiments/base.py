@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import os
 import time
 import tomllib
@@ -359,11 +358,6 @@ def restore_failures(members, failed: dict) -> None:
     for m, msg in failed.items():
         members.failed[int(m)] = msg
         members.live[int(m)] = False
-
-
-def finite_or_nan(value) -> float:
-    v = float(value)
-    return v if math.isfinite(v) else math.nan
 
 
 def as_arrays(rows: list[dict]) -> dict:

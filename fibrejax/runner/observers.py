@@ -94,7 +94,3 @@ def gas_force(state, aux, program):
     """Gas force on every sphere, eq 2.13, [F, n, 3] (N)."""
     return state.gas_force
 
-
-def pressure_iterations(state, aux, program):
-    """Largest pressure-solver iteration count of the last gas step."""
-    return jnp.max(aux.exchange.gas_info["iterations"])
