@@ -459,6 +459,21 @@ def _overlay(res: dict, path: str, what: str, column: str, ylabel: str, scaled_x
     return _save(fig, path)
 
 
+def member_plateaus(res: dict) -> np.ndarray:
+    """The plateau pressure drop (Pa) of every member of an ensemble's results, NaN where
+    the member's sweep found none (its ``plateau_deviation`` is NaN: ``dP_plateau`` then
+    holds the bed weight only as the scale of dP*)."""
+    ens = res.get("ensemble") or {}
+    members = res.get("members") or []
+    dp = np.atleast_1d(np.asarray(ens.get("dP_plateau", np.full(len(members), math.nan)),
+                                  float)).copy()
+    for k, member in enumerate(members[:len(dp)]):
+        if _attr(member, "plateau_deviation", None) is not None \
+                and not math.isfinite(_float_attr(member, "plateau_deviation")):
+            dp[k] = math.nan
+    return dp
+
+
 def plot_umf(res: dict, path: str) -> str:
     """U_mf and the plateau pressure drop of every member against its value of the varied
     key (log axis for a key spanning more than a decade)."""
@@ -468,7 +483,8 @@ def plot_umf(res: dict, path: str) -> str:
     unit = (res.get("units") or {}).get("ensemble/values", "")
     fig, (a, b) = _figure(2, width=9.6, height=4.0)
     for ax, name, lab in ((a, "U_mf", r"$U_{mf}$ (m/s)"), (b, "dP_plateau", "plateau dP (Pa)")):
-        ax.plot(v, np.asarray(ens[name], float), "o-", color="C0")
+        y = member_plateaus(res) if name == "dP_plateau" else np.asarray(ens[name], float)
+        ax.plot(v, y, "o-", color="C0")
         if np.all(v > 0) and v.max() > 10 * v.min():
             ax.set_xscale("log")
         ax.set_xlabel(f"{key} ({unit})" if unit not in ("", "1") else key)
@@ -634,7 +650,8 @@ def format_ensemble_table(res: dict) -> str:
     if attrs.get("clocks"):
         lines.append(str(attrs["clocks"]))
     failed = np.atleast_1d(ens.get("failed", np.zeros(len(res["members"]))))
-    col = lambda n: np.atleast_1d(ens.get(n, np.full(len(res["members"]), math.nan)))
+    col = lambda n: (member_plateaus(res) if n == "dP_plateau" else
+                     np.atleast_1d(ens.get(n, np.full(len(res["members"]), math.nan))))
     lines.append("  member  " + "value".rjust(18) + "  U_mf (m/s)  plateau (Pa)  H_mf (mm)  status")
     for k, label in enumerate(labels):
         status = "FAILED" if k < len(failed) and failed[k] else "ok"

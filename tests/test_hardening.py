@@ -452,3 +452,19 @@ def test_a_jobs_checkpoint_is_a_calibration_bed(tmp_path, job):
         save_checkpoint(path, {"deposited": bed * 2}, dict(meta, config=to_toml(cfg), job=job))
         with pytest.raises(ConfigError, match="calibration.bed: .*ensemble"):
             bed_from_file(cfg, path)
+
+
+def test_an_ensemble_member_without_a_plateau_shows_none(tmp_path):
+    from fibrejax import plots
+    W = 123.0
+    members = [{"attrs": {"plateau_deviation": 0.02, "dP_plateau": 1.02 * W}},
+               {"attrs": {"plateau_deviation": np.nan, "dP_plateau": W}}]   # no plateau
+    res = {"attrs": {}, "members": members,
+           "ensemble": {"values": np.array([1.0, 2.0]), "failed": np.array([0, 0]),
+                        "U_mf": np.array([0.5, np.nan]), "dP_plateau": np.array([1.02 * W, W]),
+                        "H_mf": np.array([0.01, np.nan]), "attrs": {"vary": "material.rho"}}}
+    got = plots.member_plateaus(res)
+    assert got[0] == pytest.approx(1.02 * W) and np.isnan(got[1])
+    rows = [ln for ln in plots.format_ensemble_table(res).splitlines()
+            if ln.strip().startswith(("0 ", "1 "))]
+    assert "125.5" in rows[0] and "123.0" not in rows[1] and "nan" in rows[1], rows
