@@ -468,3 +468,15 @@ def test_an_ensemble_member_without_a_plateau_shows_none(tmp_path):
     rows = [ln for ln in plots.format_ensemble_table(res).splitlines()
             if ln.strip().startswith(("0 ", "1 "))]
     assert "125.5" in rows[0] and "123.0" not in rows[1] and "nan" in rows[1], rows
+
+
+def test_a_record_of_more_than_a_million_dem_steps_is_refused():
+    cfg = config.load(QUICK, SMALL)
+    dt = time_step(cfg, params_from_config(cfg))
+    # 2e6 steps of the quickstart's step per record (a hold of 2 records, 20 such holds' worth
+    # stays below the 1e9-step cap of a sweep)
+    series = 2e6 * dt
+    _refused("output.series_interval", [f"output.series_interval={series}",
+                                        f"protocol.hold_time={2 * series}",
+                                        f"protocol.average_time={series}"],
+             "one compiled chunk", "at most 1e+06 steps")

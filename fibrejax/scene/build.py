@@ -85,6 +85,11 @@ sweep ~1e7): more cannot finish in any reasonable time on any machine (at 1e5 st
 fast for this code, 1e9 steps are 3 hours) and are refused before anything runs."""
 
 
+MAX_CHUNK_STEPS = 1_000_000
+"""The most DEM steps of one compiled chunk (``dem.chunk_steps``, ``deposition.quench_steps``,
+a sweep's record): the host sees Ctrl-C, SIGTERM, NaN and progress only between chunks."""
+
+
 def _step_setter(cfg: Config, params: DEMParams, dt: float) -> tuple[str, str]:
     """(key, phrase): the setting that made the DEM step ``dt`` what it is."""
     if cfg.dem.dt > 0:
@@ -155,7 +160,7 @@ def check_scene(cfg: Config) -> list[str]:
                           "(a negative bed weight) and no bed forms or fluidizes")
     if cfg.gas.enabled:
         from .gasbuild import (check_holds, gas_dt_and_substeps, gas_params_from_config,
-                               grid_from_config)
+                               grid_from_config, record_time)
         grid = grid_from_config(cfg, d)
         proto = cfg.protocol
         U = proto.velocities
@@ -166,7 +171,16 @@ def check_scene(cfg: Config) -> list[str]:
             raise ConfigError("protocol.average_time", f"must be <= protocol.hold_time = "
                               f"{proto.hold_time} s, got {proto.average_time}")
         dt_gas, _ = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt_dem)
-        return check_holds(cfg, dt_gas)
+        warnings = check_holds(cfg, dt_gas)
+        per_record = record_time(cfg, dt_gas) / dt_dem
+        if per_record > MAX_CHUNK_STEPS and not cfg.gas.frozen_bed:
+            raise ConfigError("output.series_interval", f"a record of "
+                              f"{cfg.output.series_interval:g} s is {per_record:.3g} DEM steps "
+                              f"of {dt_dem:.3g} s, one compiled "
+                              f"chunk that Ctrl-C and SIGTERM wait for; allowed: at most "
+                              f"{MAX_CHUNK_STEPS:.0e} steps, i.e. output.series_interval <= "
+                              f"{MAX_CHUNK_STEPS * dt_dem:.3g} s")
+        return warnings
     return []
 
 
