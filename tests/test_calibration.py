@@ -204,7 +204,7 @@ def test_same_config_same_result(bed, synthetic, tmp_path):
     for g in a:
         assert a[g].keys() == b[g].keys()
         for k in a[g]:
-            if isinstance(a[g][k], np.ndarray):
+            if isinstance(a[g][k], (np.ndarray, float)):    # NaN (chi2 without sigma) = NaN
                 np.testing.assert_array_equal(a[g][k], b[g][k], err_msg=f"{g}/{k}")
             else:
                 assert a[g][k] == b[g][k], f"{g}/{k}"
@@ -607,9 +607,15 @@ def test_plenum_pressure_is_the_face_pressure_plus_the_inlet_momentum_excess(bed
     assert face.settings.pressure == "face"          # configs/calibrate.toml fits Ergun's
     cfg = config.replace(face.cfg, "calibration.pressure", "plenum")
     plenum = CalibrationSetup(cfg, face.bed)
-    zeros = np.zeros(len(U))
-    dp_face = face.objective._run(truth, 0.0, zeros)[0]
-    dp_plenum = plenum.objective._run(truth, 0.0, zeros)[0]
+    assert plenum.settings == dataclasses.replace(face.settings, pressure="plenum")
+
+    def forward(s):      # the forward program only (compiles in seconds, not the gradient's)
+        return np.asarray(jax.jit(lambda th: calibration_fit.bed_pressure_drops(
+            s.settings, s.model, th, s.space.n_law)[0])(jnp.asarray(truth)))
+
+    dp_face, dp_plenum = forward(face), forward(plenum)
+    np.testing.assert_allclose(dp_face, face.objective._run(truth, 0.0, np.zeros(len(U)))[0],
+                               rtol=1e-12)   # the same steady state in the gradient's program
     geom = bed_geometry(jnp.asarray(face.bed.x), face.bed.radius, face.grid)
     eps_in = np.asarray(geom.eps_f[1])[:, 0, :]
     want = np.asarray(plenum_pressure_drop(dp_face, np.array(U), eps_in, cfg.gas.rho_g))
