@@ -416,8 +416,12 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17", "-",
                          "not run yet", ""))
     # fig 12: AR 6 bed height unchanged before fluidization; spheres expand before it
+    why = {"case10": "H_mf is the mean bed height at U_mf, interpolated between sweep points",
+           "case06": "fibrejax's spheres stay packed up to their U_mf, which is where Ergun puts "
+                     "it; the paper's spheres fluidize near 1.2 m/s (the known tension, below), "
+                     "so its bed moves well before its own U_mf"}
     for case, claim, test in (("case10", "AR 6: H stays at H_mf below U_mf", lambda h: h < 1.02),
-                              ("case06", "spheres: the bed expands before U_mf",
+                              ("case06", "AR <= 4, spheres too: the bed expands before U_mf",
                                lambda h: h > 1.0)):
         g = _best(groups, case)
         X, M, _ = g.curve("H_over_Hmf", "U/Umf", complete_only=True) if g else ([], [], [])
@@ -425,8 +429,7 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
         if pre:
             h = float(np.max(pre))
             rows.append(("12", case, claim, f"max H/H_mf over 0.7-0.97 U_mf: {h:.3f} [{g.preset}]",
-                         "yes" if test(h) else "no", "" if test(h) else
-                         "H_mf is the bed at U_mf (interpolated); a few mm of the eq 4.1 height"))
+                         "yes" if test(h) else "no", "" if test(h) else why[case]))
         else:
             rows.append(("12", case, claim, "-", "not run yet", ""))
     # fig 14: the mean mixing rate rises with U above U_mf
