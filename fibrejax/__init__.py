@@ -22,13 +22,17 @@ The few things a user needs are here (the rest lives in its package, docs/archit
   (fibrejax.experiments), :func:`read_results` (fibrejax.io.results; docs/output.md);
 - the precision: :func:`set_precision`, :func:`get_precision`; ``__version__``.
 
-Everything but the precision switch is imported when it is first used, so that
-``import fibrejax`` (and the command line's start) stays cheap.
+Everything is imported when it is first used, so that ``import fibrejax`` (and the
+command line's start, and ``import fibrejax.config``) imports neither JAX nor the engine;
+with ``FIBREJAX_PRECISION`` set, ``import fibrejax`` applies it at once (fibrejax.precision,
+which imports JAX).
 """
+import os as _os
 from importlib import import_module as _import_module
 from importlib import metadata as _metadata
 
-from .precision import get_precision, set_precision
+if _os.environ.get("FIBREJAX_PRECISION"):
+    from . import precision as _precision  # noqa: F401  (applies the variable)
 
 try:
     __version__ = _metadata.version("fibrejax")   # pyproject.toml's version, as installed
@@ -50,9 +54,11 @@ _LAZY = {
     "JOBS": (".experiments", "JOBS"),
     "Job": (".experiments", "Job"),
     "read_results": (".io.results", "read_results"),
+    "set_precision": (".precision", "set_precision"),
+    "get_precision": (".precision", "get_precision"),
 }
 
-__all__ = ["__version__", "set_precision", "get_precision", *_LAZY]
+__all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name: str):

@@ -90,7 +90,7 @@ def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     from . import config as config_mod
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
-    check_memory(cfg, members)  # before the engine is imported: a scene too big is refused at once
+    check_memory(cfg, members)  # before any scene is checked or built: refused at once
     from .experiments import job_for
     return _start(cfg, args, out, job_for(cfg), sources)
 

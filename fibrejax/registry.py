@@ -12,7 +12,8 @@ registration::
 
 The config's allowed values for the matching key come from the registry
 (``DRAG_LAWS.names()``), so a registered entry is usable from a TOML file at
-once, and an unknown name is refused with the list of registered ones.
+once, and an unknown name is refused with the list of registered ones where the
+scene is built (fibrejax.scene.names; the config itself imports no registry).
 """
 from __future__ import annotations
 

@@ -3,6 +3,8 @@ drag constants from the config reaching the engine, the up-front memory and gas-
 import dataclasses
 import math
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from fibrejax.coupling import drag as drag_mod
 from fibrejax.errors import ConfigError
 from fibrejax.scene import budget
 from fibrejax.scene.build import check_scene
+from fibrejax.scene.names import check_names
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
@@ -54,7 +57,8 @@ def test_replace_gives_a_validated_copy():
     assert config.replace(cfg, "drag.constants.c0", 0.7).drag.constants == (("c0", 0.7),)
     _raises("material.E_c", config.replace, cfg, "material.E_c", -1.0, match="> 0 Pa")
     _raises("protocol.velocities", config.replace, cfg, "protocol.velocities", [0.1, -1])
-    _raises("dem.tangential", config.replace, cfg, "dem.tangential", "coulomb",
+    # a model's name is the engine's: checked where the scene is built (fibrejax.scene.names)
+    _raises("dem.tangential", check_names, config.replace(cfg, "dem.tangential", "coulomb"),
             match="thornton-yin, mindlin-coulomb")
     _raises("material.colour", config.replace, cfg, "material.colour", 1)
 
@@ -89,12 +93,15 @@ def test_to_toml_round_trips_drag_constants():
 
 # --------------------------------------------------------------------------- one-line errors
 def test_unknown_drag_constant_is_refused_with_the_allowed_names(tmp_path):
-    msg = _raises("drag.constants.cc", config.load, QUICK, ["drag.constants.cc=1.0"])
+    # the constants are the law's (its Params pytree): checked where the scene is built
+    msg = _raises("drag.constants.cc", check_scene, config.load(QUICK, ["drag.constants.cc=1.0"]))
     assert "c0, c1, chi0, chi1, chi_center" in msg
     p = tmp_path / "g.toml"
     p.write_text('[drag]\nlaw = "gidaspow"\nconstants = { c0 = 0.6 }\n')
-    msg = _raises("drag.constants.c0", config.load, str(p))
+    msg = _raises("drag.constants.c0", check_names, config.load(str(p)))
     assert "ergun_viscous" in msg and "cd_newton" in msg
+    _raises("drag.constants.c0", check_names, config.load(QUICK, ["drag.constants.c0=-1.0"]),
+            match="must be in")
     _raises("drag.constants.c0", config.load, QUICK, ['drag.constants.c0="big"'])
     _raises("drag.constants", config.load, QUICK, ["drag.constants=3"])
 
@@ -129,12 +136,39 @@ def test_unreadable_path_names_the_file(tmp_path):
     _raises("config", config.load, str(tmp_path / "none.toml"), match="file not found")
 
 
-def test_choices_are_read_from_the_engine_table_at_validation_time(monkeypatch):
+def test_choices_are_read_from_the_engine_table_where_the_scene_is_built(monkeypatch):
     # a law registered after import is allowed at once (the registry is the table of choices)
-    _raises("drag.law", config.from_dict, {"drag": {"law": "my_law"}}, match="di_felice, gidaspow")
+    cfg = config.from_dict({"drag": {"law": "my_law"}})          # the config checks the form
+    _raises("drag.law", check_names, cfg, match="di_felice, gidaspow")
     monkeypatch.setitem(drag_mod.DRAG_LAWS._entries, "my_law", drag_mod.DRAG_LAWS.get("gidaspow"))
-    assert config.from_dict({"drag": {"law": "my_law"}}).drag.law == "my_law"
+    check_names(cfg)
     assert choices.drag_laws()[-1] == "my_law"
+
+
+def test_importing_and_building_a_config_imports_no_engine():
+    # fibrejax.config is a leaf: a config is built (validated, overridden) with no JAX, h5py,
+    # job or engine module imported; the names of models are checked where the scene is built
+    code = ("import sys, fibrejax.config as c; cfg = c.load(sys.argv[1], ['dem.tangential=\"x\"']);"
+            " c.replace(cfg, 'drag.constants.c0', 0.6); c.Config(); print(sorted(m for m in "
+            "sys.modules if m.split('.')[0] in ('jax', 'h5py', 'numpy', 'matplotlib') or "
+            "m.startswith(('fibrejax.experiments', 'fibrejax.scene', 'fibrejax.dem', "
+            "'fibrejax.coupling', 'fibrejax.cfd', 'fibrejax.runner', 'fibrejax.registry'))))")
+    env = {k: v for k, v in os.environ.items() if k != "FIBREJAX_PRECISION"}
+    r = subprocess.run([sys.executable, "-c", code, QUICK], capture_output=True, text=True,
+                       cwd=ROOT, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
+
+
+def test_auto_is_one_rule_and_a_job_name_is_checked_where_the_job_is_picked():
+    from fibrejax.experiments import JOBS, auto_job, job_for
+    dry = config.load(QUICK, ["gas.enabled=false"])
+    assert auto_job(config.load(QUICK)) == "fluidization" and auto_job(dry) == "deposition"
+    sweep = config.replace_keys(config.load(QUICK), {"ensemble.vary": "material.E_b",
+                                                    "ensemble.values": [1e5, 1e6]})
+    assert auto_job(sweep) == "ensemble" and job_for(sweep) is JOBS.get("ensemble")
+    bad = config.replace(config.load(QUICK), "scene.job", "my_job")   # the config: form only
+    _raises("scene.job", job_for, bad, match="auto, ensemble, deposition")
 
 
 def test_output_dir_needs_a_plain_scene_name():
@@ -231,3 +265,30 @@ def test_drag_constants_reach_the_built_scene():
     np.testing.assert_allclose(changed, np.asarray(direct), rtol=1e-12)
     assert np.all(changed > 1.5 * default)                # c1 doubled: the Stokes part x4
     assert math.isfinite(float(changed.sum()))
+
+
+def test_names_are_one_line_before_anything_is_written_on_every_path(tmp_path, capsys):
+    # the names the config no longer checks are refused in one line, nothing written, by
+    # `fibrejax run`, `sweep` (also a varied drag constant of an unknown law, or out of
+    # the law's range) and `calibrate`
+    from fibrejax import set_precision
+    from fibrejax.cli import main
+    from fibrejax.experiments.ensemble import member_configs
+    cfg = config.replace_keys(config.load(QUICK), {"ensemble.vary": "drag.constants.c0",
+                                                  "ensemble.values": [0.5, -1.0]})
+    _raises("drag.constants.c0", member_configs, cfg, match="must be in")
+    out = tmp_path / "out"
+    cases = [(["run", QUICK, "--set", 'fibres.shape="zigzag"'], "fibres.shape"),
+             (["run", QUICK, "--set", 'scene.job="my_job"'], "scene.job"),
+             (["sweep", QUICK, "--vary", "drag.constants.c0=0.5,0.6", "--set",
+               'drag.law="nope"'], "drag.law"),
+             (["calibrate", os.path.join(ROOT, "configs", "calibrate.toml"), "--set",
+               'gas.kernel="ngp"'], "gas.kernel")]
+    try:
+        for argv, key in cases:
+            assert main(argv + ["--out", str(out)]) == 2, argv
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and err[0].startswith(f"fibrejax: config error: {key}: "), err
+            assert not out.exists()
+    finally:
+        set_precision("float64")

@@ -64,6 +64,7 @@ def test_a_bed_blown_to_the_outlet_is_reported(tmp_path, capsys):
 
 
 def test_registries_are_the_configs_choices():
+    from fibrejax.scene.names import check_names
     from fibrejax.coupling.drag import DRAG_LAWS
     from fibrejax.coupling.kernels import KERNELS
     from fibrejax.dem.tangential import TANGENTIAL_MODELS
@@ -73,7 +74,9 @@ def test_registries_are_the_configs_choices():
         for name in reg.names():
             assert getattr(config.replace(config.Config(), key, name),
                            key.split(".")[0]).__getattribute__(key.split(".")[1]) == name
+        # the config checks the form; the name is checked where the scene is built
+        unknown = config.replace(config.Config(), key, "no-such-thing")
         with pytest.raises(config.ConfigError, match=", ".join(reg.names())):
-            config.replace(config.Config(), key, "no-such-thing")
+            check_names(unknown)
     assert config.replace(config.Config(), "scene.job", "fluidization").scene.job == "fluidization"
     assert set(JOBS.names()) >= {"deposition", "fluidization"}

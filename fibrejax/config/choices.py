@@ -1,8 +1,10 @@
 """Allowed values of the keys that name a part of the engine: one function per key.
 
-Each function is evaluated when a value is checked (not at import), so the
-engine's registries (:mod:`fibrejax.registry`) are imported only then, and an
-entry registered by a user's module is allowed as soon as it is registered.
+Each function is evaluated when a value is checked (not at import, nor when a config is
+built): where the scene is built (:func:`fibrejax.scene.names.check_names`), the job
+picked (``scene.job``) and the docs generated. So the engine's registries
+(:mod:`fibrejax.registry`) are imported only then, and an entry registered by a user's
+module is allowed as soon as it is registered.
 """
 from __future__ import annotations
 

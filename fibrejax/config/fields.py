@@ -33,8 +33,10 @@ class Meta:
       lo, hi: allowed range of a number (of every entry of a list).
       lo_open, hi_open: whether the ends are excluded.
       doc: one line for the documentation.
-      choices: allowed strings: a tuple, or a zero-argument callable evaluated
-        when a value is checked (so registries filled later are seen).
+      choices: allowed strings: a tuple (checked when the config is built), or a
+        zero-argument callable giving the names an engine registry holds (a model, a job):
+        those are checked where the scene is built (:func:`fibrejax.scene.names.check_names`)
+        or the job picked, so that building a config imports no engine.
       length: required number of list entries (None: one or more).
       empty: whether a list may also be empty (``[]``, e.g. "not given").
       rule: extra check of the normalised value: returns a message or None.
@@ -55,6 +57,16 @@ class Meta:
         """The allowed strings now (calls ``choices`` when it is a callable)."""
         c = self.choices() if callable(self.choices) else self.choices
         return tuple(c or ())
+
+    @property
+    def registered(self) -> bool:
+        """Whether the allowed strings are the names of an engine registry (``choices`` is
+        a callable): the config then checks the form only."""
+        return callable(self.choices)
+
+    def static_choices(self) -> tuple[str, ...]:
+        """The allowed strings the config checks (none for registry names)."""
+        return () if self.registered else tuple(self.choices or ())
 
 
 def setting(default, *, unit: str = "", lo: float = -INF, hi: float = INF, lo_open: bool = False,
@@ -173,7 +185,7 @@ def _string(key: str, meta: Meta, v):
         raise ConfigError(key, f"must be a string, got {v!r}")
     if any(0xD800 <= ord(c) <= 0xDFFF for c in v):
         raise ConfigError(key, f"must be valid Unicode text, got {v!r}")
-    choices = meta.allowed_choices()
+    choices = meta.static_choices()
     if choices and v not in choices:
         raise ConfigError(key, f"must be one of {', '.join(choices)}; got {v!r}")
     return v
@@ -207,7 +219,7 @@ def _names(key: str, meta: Meta, v):
     repeated = sorted({x for x in v if list(v).count(x) > 1})
     if repeated:
         raise ConfigError(key, f"names must be distinct, {', '.join(repeated)} repeated")
-    choices = meta.allowed_choices()
+    choices = meta.static_choices()
     for x in v:
         if choices and x not in choices:
             raise ConfigError(key, f"must name only {', '.join(choices)}; got {x!r}")

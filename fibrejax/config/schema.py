@@ -34,9 +34,10 @@ class SceneSection(Section):
     seed: int = setting(0, lo=0, doc="random seed of the fibre insertion (positions and "
                         "orientations)")
     job: str = setting("auto", choices=choices.jobs,
-                       doc="the job `fibrejax run` runs: \"auto\" = `deposition` when "
-                       "`gas.enabled` is false, else `fluidization` (a frozen bed with "
-                       "`gas.frozen_bed`); or a job's name from the registry "
+                       doc="the job `fibrejax run` runs: \"auto\" = `ensemble` when "
+                       "`ensemble.vary` is set, else `deposition` when `gas.enabled` is "
+                       "false, else `fluidization` (a frozen bed with `gas.frozen_bed`) "
+                       "(fibrejax.experiments.auto_job); or a job's name from the registry "
                        "(fibrejax/experiments/__init__.py); \"fluidization\" needs "
                        "`gas.enabled` = true")
 
@@ -214,18 +215,8 @@ class DragSection(Section):
                                "`{ c0 = 0.63 }`; the names are those of the law's parameters "
                                "(table below); constants not given take the law's defaults")
 
-    def check(self) -> None:
-        if not self.constants:
-            return
-        allowed = choices.drag_law_constants(self.law)
-        for name, value in self.constants:
-            if name not in allowed:
-                raise ConfigError(f"drag.constants.{name}", f"not a constant of drag law "
-                                  f"{self.law!r}; allowed: {', '.join(allowed)}")
-            lo, hi = allowed[name]["range"]
-            if not lo <= value <= hi:
-                raise ConfigError(f"drag.constants.{name}", f"must be in [{lo:g}, {hi:g}] "
-                                  f"({allowed[name]['unit']}), got {value!r}")
+    # the names and ranges of the constants are the law's (its Params pytree, in the
+    # engine): fibrejax.scene.names.check_names checks them where the scene is built
 
 
 @dataclasses.dataclass(frozen=True)

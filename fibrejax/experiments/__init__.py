@@ -14,12 +14,12 @@ from .deposition import DepositionJob  # noqa: E402
 from .ensemble import EnsembleJob  # noqa: E402
 from .fluidization import FluidizationJob  # noqa: E402
 
-JOBS.register(EnsembleJob.name, EnsembleJob)       # first: "auto" picks it for an [ensemble]
+JOBS.register(EnsembleJob.name, EnsembleJob)
 JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 JOBS.register(CalibrationJob.name, CalibrationJob)
 
-from .run import job_class, job_for, job_for_command, results_job, run_job  # noqa: E402
+from .run import auto_job, job_class, job_for, job_for_command, results_job, run_job  # noqa: E402
 
-__all__ = ["JOBS", "Briefing", "Job", "JobContext", "RunFolder", "job_class", "job_for",
-           "job_for_command", "results_job", "run_job"]
+__all__ = ["JOBS", "Briefing", "Job", "JobContext", "RunFolder", "auto_job", "job_class",
+           "job_for", "job_for_command", "results_job", "run_job"]

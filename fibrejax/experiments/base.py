@@ -275,8 +275,8 @@ class Job:
     """A run a user asks for: built from a config, it writes its results into a folder.
 
     Subclasses set ``name`` and implement :meth:`run`; register them in
-    :data:`fibrejax.experiments.JOBS`. ``applies(cfg)`` says whether ``scene.job =
-    "auto"`` picks this job for a config. ``run_files``, ``outputs`` and ``resumable``
+    :data:`fibrejax.experiments.JOBS` (what ``scene.job = "auto"`` runs is one rule,
+    :func:`fibrejax.experiments.auto_job`). ``run_files``, ``outputs`` and ``resumable``
     tell :class:`RunFolder` what a run of this job is in a folder.
 
     A job owns its edges too, so that the command line names no job: :meth:`check`
@@ -300,10 +300,6 @@ class Job:
         self.cfg, self.ctx = cfg, ctx
         self.checkpointer = Checkpointer(ctx.folder.checkpoint, cfg, self.name,
                                          cfg.output.checkpoint_interval)
-
-    @staticmethod
-    def applies(cfg: Config) -> bool:
-        return False
 
     @staticmethod
     def inputs(cfg: Config) -> list[tuple[str, str]]:

@@ -397,7 +397,10 @@ class CalibrationJob(Job):
 
     @classmethod
     def check(cls, cfg: Config) -> Briefing:
-        """:func:`check_calibration` (the scene only where the bed is deposited)."""
+        """The names of models (:func:`fibrejax.scene.names.check_names`), then
+        :func:`check_calibration` (the scene only where the bed is deposited)."""
+        from ..scene.names import check_names
+        check_names(cfg)
         check_calibration(cfg)
         return Briefing()
 

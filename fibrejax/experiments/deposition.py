@@ -444,10 +444,6 @@ class DepositionJob(Job):
 
     name = "deposition"
 
-    @staticmethod
-    def applies(cfg) -> bool:
-        return not cfg.gas.enabled
-
     def beds(self) -> Beds:
         """The beds to deposit: this config's one scene (an ensemble: its members')."""
         return Beds.one(build_scene(self.cfg))

@@ -47,6 +47,7 @@ from ..errors import ConfigError
 from ..io.results import write_ensemble
 from ..runner import Ensemble
 from ..scene.build import build_scene, check_scene, fibre_model, params_from_config, time_step
+from ..scene.names import check_drag_constants, check_names
 from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
 from ..scene.sizes import sphere_diameter
 from .base import Briefing
@@ -90,7 +91,11 @@ def member_configs(cfg: Config) -> list[Config]:
     if key == "protocol.velocities" and not cfg.gas.enabled:
         raise ConfigError(key, "a dry config (gas.enabled = false) has no velocities to vary")
     base = replace_keys(cfg, {"ensemble.vary": "", "ensemble.values": [], "scene.job": "auto"})
-    return [replace(base, key, member_value(key, v)) for v in values]
+    members = [replace(base, key, member_value(key, v)) for v in values]
+    if key.startswith("drag.constants."):
+        for member in members:
+            check_drag_constants(member)        # the law's range (the config checks form only)
+    return members
 
 
 def key_unit(cfg: Config, key: str) -> str:
@@ -133,10 +138,6 @@ class EnsembleJob(FluidizationJob, DepositionJob):
     name = "ensemble"
     command = "sweep"
 
-    @staticmethod
-    def applies(cfg) -> bool:
-        return bool(cfg.ensemble.vary)
-
     @classmethod
     def check(cls, cfg: Config) -> Briefing:
         """The members' configs (:func:`member_configs` refuses a key or value they cannot
@@ -144,6 +145,7 @@ class EnsembleJob(FluidizationJob, DepositionJob):
         each); the sweep's cost line and its warnings
         (:func:`fibrejax.studies.models.sweep_notes`)."""
         from ..scene.budget import check_memory
+        check_names(cfg)
         configs = member_configs(cfg)
         check_memory(cfg, len(configs))
         briefing = Briefing()

@@ -190,10 +190,6 @@ class FluidizationJob(Job):
 
     name = "fluidization"
 
-    @staticmethod
-    def applies(cfg) -> bool:
-        return cfg.gas.enabled
-
     def members(self):
         """(setups, members, labels): one FluidizationSetup per member, what runs them
         (fibrejax.runner.Single here), and the prefix of each member's messages."""

@@ -8,16 +8,24 @@ from ..runner import deferred_interrupts
 from .base import JobContext, RunFolder
 
 
+def auto_job(cfg: Config) -> str:
+    """What ``scene.job = "auto"`` runs, one rule whatever the order jobs register in:
+    ``"ensemble"`` when ``ensemble.vary`` is set, else ``"deposition"`` when
+    ``gas.enabled`` is false, else ``"fluidization"``."""
+    if cfg.ensemble.vary:
+        return "ensemble"
+    return "fluidization" if cfg.gas.enabled else "deposition"
+
+
 def job_for(cfg: Config):
-    """The job class a config runs: ``scene.job``, or for "auto" the first registered job
-    that applies (deposition for a dry config, else fluidization)."""
+    """The job class a config runs: ``scene.job``, or for "auto" :func:`auto_job`'s.
+    A name no job is registered under is a ConfigError (one line, the registered names)."""
     from . import JOBS
-    if cfg.scene.job != "auto":
-        return JOBS.get(cfg.scene.job)
-    for name in JOBS:
-        if JOBS.get(name).applies(cfg):
-            return JOBS.get(name)
-    raise LookupError("no registered job applies to this config")
+    name = auto_job(cfg) if cfg.scene.job == "auto" else cfg.scene.job
+    if name not in JOBS:
+        raise ConfigError("scene.job", f"must be one of {', '.join(('auto',) + JOBS.names())}; "
+                                       f"got {name!r}")
+    return JOBS.get(name)
 
 
 def job_class(cfg: Config, job: str | None = None):

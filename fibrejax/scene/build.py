@@ -12,6 +12,7 @@ from ..dem.timestep import choose_time_step
 from ..errors import ConfigError
 from ..params import DEMModel, DEMParams, Domain
 from .budget import check_memory
+from .names import check_names
 from .fibres import check_fits, insert_fibres
 from .shapes import FIBRE_SHAPES
 from .sizes import sphere_diameter
@@ -133,7 +134,9 @@ def check_step_counts(cfg: Config, params: DEMParams, dt: float) -> None:
 def check_scene(cfg: Config) -> list[str]:
     """All static checks that need no arrays (memory, sizes, fits, time steps): ConfigError
     (one line) for what cannot run; returns the warnings about what runs otherwise than
-    asked (a hold stretched to whole records), for the caller to say."""
+    asked (a hold stretched to whole records), for the caller to say. The names of models
+    first (fibrejax.scene.names: the config checks only form and ranges)."""
+    check_names(cfg)
     check_memory(cfg)
     d = sphere_diameter(cfg)
     f, dom = cfg.fibres, cfg.domain
