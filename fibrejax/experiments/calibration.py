@@ -194,7 +194,8 @@ def load_target_data(cal) -> TargetData:
         if len(dp) != len(U):
             raise ConfigError("calibration.data", f"{path}: {column} has {len(dp)} values for "
                               f"{len(U)} U; give one per point")
-        source = f"{path} ({cols.get('_where', '')}/{column}: the {cal.pressure} pressure drop)"
+        where = f"{cols['_where']}/{column}" if "_where" in cols else f"column {column}"
+        source = f"{path} ({where}: the {cal.pressure} pressure drop)"
     else:
         if not cal.velocities:
             raise ConfigError("calibration.velocities", "no target data: give "
