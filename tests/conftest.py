@@ -14,6 +14,15 @@ def calibration_bed(tmp_path_factory):
     return deposit(tmp_path_factory.mktemp("calibration_bed"))
 
 
+@pytest.fixture(autouse=True)
+def _float64_again():
+    """A test that runs the command line takes its config's precision (float32 by default):
+    the next test starts in float64 again, whatever the order the suite runs in."""
+    yield
+    if _p.get_precision() != "float64":
+        _p.set_precision("float64")
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
     """Drop JAX's compiled programs after each test module. Every XLA:CPU executable keeps
