@@ -11,9 +11,9 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# Pages the README links that the seed-paper study work (issue 22) is writing; remove a name
-# here once its file is in the tree (the test then checks it like any other link).
-PENDING = {"docs/reproduction.md"}
+# Pages the README links that are still being written; remove a name here once its file is
+# in the tree (the test then checks it like any other link).
+PENDING: set = set()
 
 
 def _read(*parts):
