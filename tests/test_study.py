@@ -260,3 +260,17 @@ def test_runs_at_a_multiple_of_u_mf_wait_for_the_sweep_that_finds_it(tmp_path):
     assert p.cfg.protocol.velocities == (1.234, 1.444)
     with pytest.raises(ConfigError, match="label"):
         load_study(_study(tmp_path, entry.replace('label = "umf"\n', "")))
+
+
+def test_docs_reproduction_is_what_the_committed_summaries_make(tmp_path):
+    # docs/reproduction.md is generated: remade from studies/paper/ it must come out the same
+    # (rerun `fibrejax study configs/paper/study.toml --report` after summaries land)
+    from fibrejax.studies.report import write_report
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    write_report(study, os.path.join(ROOT, "studies", "paper"), str(tmp_path))
+    made = (tmp_path / "reproduction.md").read_text()
+    with open(os.path.join(ROOT, "docs", "reproduction.md")) as f:
+        assert f.read() == made, "docs/reproduction.md is stale: run fibrejax study " \
+                                 "configs/paper/study.toml --report"
+    figures = sorted(os.listdir(tmp_path / "reproduction"))
+    assert figures == sorted(os.listdir(os.path.join(ROOT, "docs", "reproduction")))
