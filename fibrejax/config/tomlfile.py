@@ -13,14 +13,22 @@ _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
+MAX_CONFIG_BYTES = 1 << 20
+"""A scene file is a few kB; one larger than 1 MiB (``/dev/zero``, a results file by
+mistake) is refused before it is read whole."""
+
+
 def _read(path: str) -> dict:
     try:
         with open(path, "rb") as f:
-            data = f.read()
+            data = f.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError("config", f"file not found: {path}") from None
     except OSError as e:
         raise ConfigError("config", f"cannot read {path}: {e.strerror or e}") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError("config", f"{path} is larger than {MAX_CONFIG_BYTES // 1024} KiB: "
+                                    "not a scene file (a scene file is TOML of a few kB)")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -30,6 +38,9 @@ def _read(path: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("config", f"{path} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError("config", f"{path} nests tables or arrays too deeply to be a scene "
+                                    "file (sections hold keys, one level deep)") from None
 
 
 def load(path: str, overrides=()) -> Config:

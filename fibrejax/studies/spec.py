@@ -107,13 +107,20 @@ def _need(table: dict, key: str, kind, where: str, default=None):
 
 def load_study(path: str) -> Study:
     """Read and check a study file (module docstring); ConfigError, one line, on bad input."""
+    from ..config.tomlfile import MAX_CONFIG_BYTES
     try:
         with open(path, "rb") as f:
-            raw = tomllib.load(f)
+            data = f.read(MAX_CONFIG_BYTES + 1)
+        if len(data) > MAX_CONFIG_BYTES:
+            raise ConfigError("study", f"{path} is larger than {MAX_CONFIG_BYTES // 1024} KiB: "
+                                       "not a study file")
+        raw = tomllib.loads(data.decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError("study", f"file not found: {path}") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise ConfigError("study", f"{path} is not a readable TOML file: {e}") from None
+    except RecursionError:
+        raise ConfigError("study", f"{path} nests too deeply to be a study file") from None
     unknown = set(raw) - {"study", "run"}
     if unknown:
         raise ConfigError(sorted(unknown)[0], "unknown table of a study file; allowed: [study], "
