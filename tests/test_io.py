@@ -840,3 +840,103 @@ def test_docs_tables_match_the_units_table():
         assert tables[group] == units, group
     documented_root = {k: u for k, u in tables["/"].items() if u}
     assert documented_root == ATTR_UNITS["/"]
+
+
+def _docs_rows(text):
+    """{section: {name: (shape, units)}} of the dataset tables of docs/output.md (the root
+    attributes: {name: ("", units)})."""
+    out, section = {}, None
+    for line in text.splitlines():
+        if line.startswith("#"):
+            m = re.match(r"^#{2,3} (?:/(\w+)/|(Root attributes))", line)
+            section = (m.group(1) or "/") if m else None
+            continue
+        m = re.match(r"^\| `(\w+)` \|(.*)\|$", line)
+        if m and section is not None:
+            cells = [c.strip() for c in m.group(2).split("|")]
+            row = ("", cells[0]) if section == "/" else (cells[0], cells[1])
+            out.setdefault(section, {})[m.group(1)] = row
+    return out
+
+
+# the root attributes docs/output.md marks "an ensemble's file only"
+_ENSEMBLE_ONLY = {"ensemble_vary", "n_members", "dt_dem_member", "devices", "lanes", "clocks"}
+# attributes of the groups, as the prose of docs/output.md lists them
+_GROUP_ATTRS = {
+    "deposition": {"porosity", "bed_height", "settled", "simulated_time", "steps",
+                   "rms_speed", "wall_seconds"},
+    "particles": {"time", "U", "phase", "run_time"},
+    "gas": {"axes", "time", "U", "run_time", "origin", "spacing"},
+}
+
+
+@pytest.mark.slow   # one tiny coupled run: ~15-30 s on 2 cores
+def test_a_real_runs_file_is_what_docs_output_md_says(tmp_path):
+    # Compared with: the tables of docs/output.md as written (not the code's units table):
+    # every documented group, dataset and root attribute of a fluidization run is in the
+    # file with the documented shape (the symbols evaluated from the run's own sizes) and
+    # the documented unit; nothing in the file is undocumented; group attributes carry the
+    # `NAME_units` the docs give. A dataset added, dropped, renamed, reshaped or with
+    # another unit fails it.
+    from fibrejax import config
+    from fibrejax.experiments import run_job
+    quick = os.path.join(ROOT, "configs", "quickstart.toml")
+    cfg = config.load(quick, [
+        "fibres.n_fibres=20", "domain.size=[0.03, 0.05, 0.015]", "deposition.time=0.02",
+        "protocol.velocities=[0.6, 1.2]", "protocol.hold_time=0.02",
+        "protocol.average_time=0.01", "output.series_interval=0.005",
+        "output.snapshot_interval=0.01", 'fidelity.precision="float64"'])
+    run_job(cfg, str(tmp_path / "run"), quiet=True)
+    docs = _docs_rows(open(DOCS).read())
+    run_groups = {"summary", "timeseries", "deposition", "particles", "gas", "orientation",
+                  "forces"}
+    assert run_groups | {"/", "ensemble"} == set(docs), set(docs)   # the docs' sections
+    with h5py.File(tmp_path / "run" / "results.h5") as f:
+        assert set(f) == run_groups, sorted(f)
+        A = dict(f.attrs)
+        n, F = int(A["spheres_per_fibre"]), int(A["n_fibres"])
+        assert (F, n) == (20, 4)
+        nx, ny, nz = (int(c) for c in A["grid_cells"])
+        sizes = dict(n_U=2, n_t=f["timeseries/time"].shape[0], F=F, N=F * n,
+                     n_d=f["deposition/time"].shape[0], nx=nx, ny=ny, nz=nz,
+                     n_bins=f["orientation/theta_pdf"].shape[1])
+        assert sizes["n_t"] > 2 and sizes["n_d"] > 2 and min(nx, ny, nz) > 1
+
+        def shape_of(text):                # "[n_t, F]" -> (n_t, F); "[n_bins + 1]"
+            return tuple(int(eval(t, {}, sizes)) for t in text.strip("[]").split(","))
+
+        def check_group(g, table, where):
+            assert set(g) == set(table), (where, sorted(set(g) ^ set(table)))
+            for name, (shape, units) in table.items():
+                ds = g[name]
+                assert ds.shape == shape_of(shape), (where, name, ds.shape, shape)
+                assert ds.attrs["units"] == units, (where, name, ds.attrs["units"], units)
+
+        for group in ("summary", "timeseries", "deposition", "orientation", "forces"):
+            check_group(f[group], docs[group], group)
+        for group in ("particles", "gas"):
+            snaps = sorted(f[group])
+            assert snaps and snaps == [f"{i:05d}" for i in range(len(snaps))], (group, snaps)
+            for name in snaps:
+                check_group(f[group][name], docs[group], f"{group}/{name}")
+        # group attributes: the documented ones, each with its documented unit
+        for group, names in _GROUP_ATTRS.items():
+            units = ATTR_UNITS[group]
+            gs = [f[group]] if group == "deposition" else [f[group][k] for k in f[group]]
+            for g in gs:
+                plain = {k for k in g.attrs if not k.endswith("_units")}
+                assert plain == names, (g.name, sorted(plain ^ names))
+                assert {k[:-6] for k in g.attrs if k.endswith("_units")} == set(units), g.name
+                for k, u in units.items():
+                    assert g.attrs[k + "_units"] == u, (g.name, k)
+        assert f["particles/00000"].attrs["phase"] == "deposition"
+        # root attributes: every documented one of a run (not the ensemble's), nothing else
+        root = {k: u for k, (_, u) in docs["/"].items() if k not in _ENSEMBLE_ONLY}
+        plain = {k for k in A if not k.endswith("_units")}
+        assert plain == set(root), sorted(plain ^ set(root))
+        with_units = {k for k, u in root.items() if u}
+        assert {k[:-6] for k in A if k.endswith("_units")} == with_units
+        for k in with_units:
+            assert A[k + "_units"] == root[k], (k, A[k + "_units"], root[k])
+        assert A["job"] == "fluidization"
+        assert A["box"].shape == (3,) and A["gravity"].shape == (3,)
