@@ -12,7 +12,9 @@ a time step above the limit, a scene larger than the memory, a folder that holds
 run) prints one line, ``fibrejax: config error: <key>: <message>``, naming the key and
 the allowed range, and exits with status 2, before any output directory is made.
 A stopped simulation (NaN, runaway energy) exits with 3; Ctrl-C with 130 and SIGTERM
-with 143, each after a checkpoint was written.
+with 143, each after a checkpoint was written. A sweep that completed with some members
+failed and masked (docs/ensembles.md, "Failing members") exits with 4, ``PARTIAL``, after
+one line naming them; its results.h5 is complete for the others.
 """
 from __future__ import annotations
 
@@ -23,6 +25,9 @@ import signal
 import sys
 
 from .errors import ConfigError, SimulationError
+
+PARTIAL = 4
+"""Exit status of a sweep that completed with members failed and masked."""
 
 
 def cmd_run(args) -> int:
@@ -124,8 +129,8 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
     from .progress import console_meter
     created = not os.path.exists(out)
     try:
-        run_job(cfg, out, meter=console_meter(), resume=resume, overwrite=overwrite, job=job,
-                knob_sources=knob_sources)
+        summary = run_job(cfg, out, meter=console_meter(), resume=resume, overwrite=overwrite,
+                          job=job, knob_sources=knob_sources)
     except FolderInUse:
         raise                 # the folder of a run that is going: not this run's to remove
     except ConfigError:
@@ -136,6 +141,14 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
         if created and os.path.isdir(out) and not os.listdir(out):
             shutil.rmtree(out, ignore_errors=True)
         raise
+    failed = summary.get("failed") if isinstance(summary, dict) else None
+    if isinstance(failed, dict) and failed:
+        names = ", ".join(str(m) for m in sorted(int(k) for k in failed))
+        print(f"fibrejax: partial sweep: member{'s' if len(failed) > 1 else ''} {names} of "
+              f"{len(summary.get('values', ())) or '?'} failed and "
+              f"{'were' if len(failed) > 1 else 'was'} masked; the others are complete in "
+              f"{os.path.join(out, 'results.h5')} (exit status {PARTIAL})", file=sys.stderr)
+        return PARTIAL
     return 0
 
 
@@ -165,8 +178,11 @@ def _one_line(error: BaseException) -> str:
 
 
 def _results_path(path: str) -> str:
+    """The results file of ``path``: the file itself, or the one a folder holds
+    (fibrejax.experiments.results_file: results.h5, else a registered job's own file)."""
     if os.path.isdir(path):
-        path = os.path.join(path, "results.h5")
+        from .experiments import results_file
+        path = results_file(path)
     if not os.path.exists(path):
         raise ConfigError("results", f"no such file: {path}")
     return path
@@ -243,9 +259,11 @@ def main(argv=None) -> int:
     st.add_argument("--report", action="store_true",
                     help="make the figures and the report from the summaries alone")
     st.add_argument("--report-dir", default="docs", help="where --report writes (default docs)")
-    a = sub.add_parser("analyze", help="print the summary table of a results.h5")
+    a = sub.add_parser("analyze", help="print the summary table of a results.h5 (or a "
+                       "calibration.h5)")
     a.add_argument("results")
-    pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5")
+    pl = sub.add_parser("plot", help="redraw the PNG plots of a results.h5 (or a "
+                        "calibration.h5)")
     pl.add_argument("results")
     pl.add_argument("--out", default=None, help="folder for the PNGs (default: beside the file)")
     args = p.parse_args(argv)

@@ -180,10 +180,14 @@ def test_a_failing_member_is_masked_and_the_others_are_bit_identical():
 
 
 @pytest.mark.slow
-def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeypatch):
-    # The sweep of the fixture with member 1's state poisoned (NaN) at the start of the hold:
-    # the run goes on, says so, marks member 1 failed with NaN rows; members 0 and 2 are bit
-    # for bit the healthy sweep's.
+def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeypatch, capsys):
+    # The sweep of the fixture through the command line, with member 1's state poisoned
+    # (NaN) at the start of the hold: the run goes on, says so, marks member 1 failed with
+    # NaN rows; members 0 and 2 are bit for bit the healthy sweep's. Compared with: the
+    # healthy sweep (the fixture), the documented exit status of a partial sweep (4,
+    # docs/ensembles.md; it was 0 before), and the member's name in `analyze`'s table and
+    # in every plot's legend.
+    from fibrejax.cli import PARTIAL
     from fibrejax.runner import ensemble as ens_mod
     real = ens_mod.Ensemble.stack
 
@@ -195,19 +199,17 @@ def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeyp
         return out
 
     monkeypatch.setattr(ens_mod.Ensemble, "stack", poisoned)
-    cfg = config.replace_keys(config.load(QUICK, TINY),
-                              {"ensemble.vary": "material.E_b", "ensemble.values": E_B})
-    class Messages(NullMeter):
-        said = []
-
-        def message(self, text):
-            self.said.append(text)
-
-    summary = run_job(cfg, str(tmp_path / "poisoned"), meter=Messages(), quiet=False)
-    assert list(summary["failed"]) == [1]
+    out = tmp_path / "poisoned"
+    args = ["sweep", QUICK, "--vary", "material.E_b=" + ",".join(f"{e:g}" for e in E_B),
+            "--out", str(out)] + sum((["--set", t] for t in TINY), [])
+    capsys.readouterr()
+    assert PARTIAL == 4 and main(args) == PARTIAL
+    said = capsys.readouterr()
     assert any(t.startswith("member 1 (material.E_b = 44000): failed and is masked")
-               and "non-finite" in t for t in Messages.said)
-    res = read_results(str(tmp_path / "poisoned" / "results.h5"))
+               and "non-finite" in t for t in (said.out + said.err).splitlines()), said
+    last = said.err.strip().splitlines()[-1]
+    assert last.startswith("fibrejax: partial sweep: member 1 of 3 failed") and "4" in last
+    res = read_results(str(out / "results.h5"))
     assert list(res["ensemble"]["failed"]) == [0, 1, 0]
     assert np.isnan(res["members"][1]["summary"]["pressure_drop"]).all()
     healthy = sweep[1]
@@ -215,6 +217,30 @@ def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeyp
         for key in ("pressure_drop", "bed_height", "fibre_height"):
             np.testing.assert_array_equal(res["members"][k]["timeseries"][key],
                                           healthy["members"][k]["timeseries"][key])
+    # the table: member 1 FAILED (the others ok), and the failure's line
+    assert main(["analyze", str(out)]) == 0
+    table = capsys.readouterr().out.splitlines()
+    status = {int(line.split()[0]): line.split()[-1] for line in table
+              if line.strip() and line.split()[0].isdigit() and line.split()[-1] in ("ok", "FAILED")}
+    assert status == {0: "ok", 1: "FAILED", 2: "ok"}, table
+    assert any(line.startswith("failed: member 1 (material.E_b = 44000)") for line in table)
+    # the plots: every legend names member 1 "(failed)" and no other member so
+    import fibrejax.plots as plots_mod
+    legends = []
+    real_save = plots_mod._save
+
+    def keep_legend(fig, path):
+        for ax in fig.axes:
+            if ax.get_legend() is not None:
+                legends.append([t.get_text() for t in ax.get_legend().get_texts()])
+        return real_save(fig, path)
+
+    monkeypatch.setattr(plots_mod, "_save", keep_legend)
+    assert main(["plot", str(out), "--out", str(tmp_path / "figs")]) == 0
+    assert legends, "no plot with a legend"
+    for texts in legends:
+        assert [t.endswith("(failed)") for t in texts] == [False, True, False], texts
+        assert texts[1].startswith("E_b = 4.4e+04"), texts
 
 
 def test_a_frozen_bed_over_velocities_equals_the_serial_frozen_beds(tmp_path):
