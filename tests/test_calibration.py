@@ -302,6 +302,98 @@ def test_calibrate_command_deposits_fits_and_guards_its_folder(calibration_bed, 
     assert not (out / "bed.h5").exists()      # an output of the earlier run, removed
 
 
+def test_analyze_and_plot_read_a_calibrations_folder_and_fitted_toml_runs_as_is(
+        calibration_bed, tmp_path, capsys):
+    # the file names its job; `fibrejax analyze DIR` / `fibrejax plot DIR` find calibration.h5
+    # in the folder and dispatch to the calibration job's summarize / plot
+    from fibrejax.experiments import job_for, results_job
+    from fibrejax.experiments.calibration import CalibrationJob
+    from fibrejax.io.results import read_results
+    from fibrejax.scene.build import check_scene
+    folder = calibration_bed
+    path = os.path.join(folder, "calibration.h5")
+    r = read_calibration(path)
+    assert r["attrs"]["job"] == "calibration"
+    assert results_job(read_results(path, snapshots=False), path) is CalibrationJob
+    capsys.readouterr()
+    assert main(["analyze", folder]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"calibration: {r['attrs']['status']}, 1 steps")
+    assert "fitted to the face pressure drop" in out and "condition number" in out
+    for name, v in zip(r["parameters"]["name"], r["parameters"]["final"]):
+        assert any(line.split()[:1] == [name] and f"{v:.8g}" in line for line in out.splitlines())
+    assert len([line for line in out.splitlines() if line.strip().startswith(("0.", "1."))
+                and len(line.split()) == 5]) == len(r["data"]["U"])
+    assert main(["plot", folder, "--out", str(tmp_path / "figs")]) == 0
+    assert capsys.readouterr().out.split() == [str(tmp_path / "figs" / "calibration.png")]
+    assert (tmp_path / "figs" / "calibration.png").stat().st_size > 10_000
+    # a calibration.h5 without the attribute (written before it was) is read by its content
+    old = tmp_path / "old" / "calibration.h5"
+    old.parent.mkdir()
+    shutil.copy(path, old)
+    with h5py.File(old, "a") as f:
+        del f.attrs["job"]
+    assert main(["analyze", str(old.parent)]) == 0
+    assert capsys.readouterr().out == out
+    # fitted.toml is a whole config: it loads, passes the scene's static checks, runs the
+    # scene (not the fit again) and differs from the calibration's config by the fitted keys only
+    fitted = config.load(os.path.join(folder, "fitted.toml"))
+    check_scene(fitted)
+    assert job_for(fitted) is not CalibrationJob
+    stored = config.to_dict(config.loads(r["attrs"]["config"]))
+    got = config.to_dict(fitted)
+    assert got["drag"]["constants"] == dict(stored["drag"]["constants"], **dict(
+        zip(r["parameters"]["name"], map(float, r["parameters"]["final"]))))
+    for t in (stored, got):
+        t["drag"].pop("constants")
+    assert got == stored
+
+
+@pytest.mark.parametrize("columns, where", [
+    (("U", "pressure_drop", "sigma"), "csv"),
+    (("U", "pressure_drop", "pressure_drop_std"), "csv"),
+    (("U", "pressure_drop_plenum", "Uncertainty"), "csv"),
+    (("U", "pressure_drop", "sigma"), "h5"),
+    (("U", "pressure_drop", "uncertainty_Pa"), "h5:summary"),
+])
+def test_an_uncertainty_column_not_named_as_documented_is_refused(tmp_path, columns, where):
+    # never silently dropped (the fit would then run unweighted, without chi^2): refused,
+    # one line naming the columns found
+    values = {"U": U, "pressure_drop": [1.0 + k for k in range(6)]}
+    if where == "csv":
+        path = tmp_path / "points.csv"
+        path.write_text(",".join(columns) + "\n" + "".join(
+            f"{u},{1 + k},0.1\n" for k, u in enumerate(U)))
+    else:
+        path = tmp_path / "points.h5"
+        group = "summary/" if where.endswith("summary") else ""
+        with h5py.File(path, "w") as f:
+            for c in columns:
+                f.create_dataset(group + c, data=values.get(c, [0.1] * 6))
+    cfg = config.load(CALIBRATE, [f'calibration.data="{path}"'])
+    with pytest.raises(config.ConfigError) as e:
+        load_target_data(cfg.calibration)
+    msg = str(e.value)
+    assert e.value.key == "calibration.data" and "\n" not in msg
+    assert f"columns found: {', '.join(sorted(columns) if where != 'csv' else columns)}" in msg
+    assert f"{columns[2]} looks like an uncertainty: name it 'uncertainty'" in msg
+
+
+def test_a_fluidization_results_summary_is_data_whatever_else_it_holds(tmp_path):
+    # a fluidization's /summary: pressure_drop_std (a hold's fluctuation, not an
+    # uncertainty) and the other datasets beside the columns are not refused
+    path = tmp_path / "results.h5"
+    with h5py.File(path, "w") as f:
+        for k, v in (("U", U), ("pressure_drop", [1.0 + k for k in range(6)]),
+                     ("pressure_drop_plenum", [1.1 + k for k in range(6)]),
+                     ("pressure_drop_std", [0.1] * 6), ("bed_height_std", [0.1] * 6)):
+            f.create_dataset(f"summary/{k}", data=v)
+    got = load_target_data(config.load(CALIBRATE, [f'calibration.data="{path}"',
+                                                   'calibration.pressure="plenum"']).calibration)
+    np.testing.assert_array_equal(got.pressure_drop, [1.1 + k for k in range(6)])
+    assert got.uncertainty is None
+
+
 def test_fitted_porosity_knobs_reach_the_coupled_model(bed, synthetic, tmp_path):
     dp, _, _ = synthetic
     out = tmp_path / "knobs"

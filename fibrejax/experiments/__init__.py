@@ -19,7 +19,8 @@ JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 JOBS.register(CalibrationJob.name, CalibrationJob)
 
-from .run import auto_job, job_class, job_for, job_for_command, results_job, run_job  # noqa: E402
+from .run import (auto_job, job_class, job_for, job_for_command, results_file,  # noqa: E402
+                  results_job, run_job)
 
 __all__ = ["JOBS", "Briefing", "Job", "JobContext", "RunFolder", "auto_job", "job_class",
-           "job_for", "job_for_command", "results_job", "run_job"]
+           "job_for", "job_for_command", "results_file", "results_job", "run_job"]

@@ -27,6 +27,7 @@ import csv
 import dataclasses
 import math
 import os
+import re
 import time
 
 import h5py
@@ -35,7 +36,7 @@ import numpy as np
 
 from .. import analysis
 from ..cfd.projection import GasParams, gas_time_step
-from ..config import Config, loads, to_toml
+from ..config import Config, loads, to_dict, to_toml
 from ..config.schema import POROSITY_KNOBS
 from ..config.tomlfile import toml_string, toml_value
 from ..errors import ConfigError, SimulationError
@@ -87,6 +88,31 @@ class TargetData:
 PRESSURE_COLUMNS = {"plenum": "pressure_drop_plenum", "face": "pressure_drop_face"}
 """Columns that name which pressure drop they hold (a fluidization's results.h5 holds
 ``pressure_drop_plenum`` and, for the face, ``pressure_drop``)."""
+DATA_COLUMNS = ("U", "pressure_drop", "uncertainty") + tuple(PRESSURE_COLUMNS.values())
+"""The columns (datasets) of a data file that a calibration reads (docs/calibration.md)."""
+_UNCERTAINTY_LIKE = re.compile(r"sigma|uncert|err|std|stdev|deviation|^s$|^sd$|^se$|^ci$|\u00b1",
+                               re.IGNORECASE)
+
+
+def _looks_like_uncertainty(name: str) -> bool:
+    """Whether a column name not among DATA_COLUMNS reads as an uncertainty (sigma, std,
+    err, ...): such a column is refused, never silently dropped."""
+    return name not in DATA_COLUMNS and bool(_UNCERTAINTY_LIKE.search(name))
+
+
+def _refuse_unread_columns(path: str, found: list, unread: list, where: str = "") -> None:
+    """ConfigError naming the columns found when ``unread`` (columns the fit would not
+    read) is not empty."""
+    if not unread:
+        return
+    hint = [c for c in unread if _looks_like_uncertainty(c)]
+    say = (f"; {', '.join(hint)} looks like an uncertainty: name it 'uncertainty' (one "
+           "standard deviation of pressure_drop, Pa)" if hint else
+           "; remove it or rename it to a documented column")
+    raise ConfigError("calibration.data", f"{path}{where} has the column(s) "
+                      f"{', '.join(unread)}, which a calibration does not read (columns "
+                      f"found: {', '.join(found)}; read: U, pressure_drop or "
+                      f"{' / '.join(PRESSURE_COLUMNS.values())}, optional uncertainty){say}")
 
 
 def _read_csv(path: str) -> dict:
@@ -106,6 +132,9 @@ def _read_csv(path: str) -> dict:
     if len(rows) < 2:
         raise ConfigError("calibration.data", f"{path} has a header line but no data rows")
     header = [h.strip() for h in rows[0]]
+    # a CSV is made for the fit: every column is one it reads, so a misnamed uncertainty
+    # (sigma, std, ...) is refused instead of dropped
+    _refuse_unread_columns(path, header, [h for h in header if h not in DATA_COLUMNS])
     try:
         cols = {h: np.array([float(r[i]) for r in rows[1:]]) for i, h in enumerate(header)}
     except (ValueError, IndexError):
@@ -118,13 +147,21 @@ def _read_hdf5(path: str) -> dict:
     """The columns of an HDF5 data file (root or /summary), with "results" = True where the
     group is a fluidization's /summary (it holds pressure_drop_plenum: then pressure_drop
     is the inlet face's) and the ``pressure`` attribute of a pressure_drop dataset."""
-    names = ("U", "pressure_drop", "uncertainty") + tuple(PRESSURE_COLUMNS.values())
+    names = DATA_COLUMNS
     try:
         with h5py.File(path, "r") as f:
             for where in ("/", "/summary"):
                 g = f[where] if where in f else None
                 if g is not None and "U" in g and ("pressure_drop" in g or any(
                         c in g for c in PRESSURE_COLUMNS.values())):
+                    # a fluidization's /summary holds many datasets (pressure_drop_std is a
+                    # hold's fluctuation, not an uncertainty: docs/calibration.md); any other
+                    # file's uncertainty-like dataset not named "uncertainty" is refused
+                    if not (where == "/summary" and PRESSURE_COLUMNS["plenum"] in g):
+                        found = [k for k in g if isinstance(g[k], h5py.Dataset)]
+                        _refuse_unread_columns(path, found, [k for k in found
+                                                             if _looks_like_uncertainty(k)],
+                                               f":{where.rstrip('/') or '/'}")
                     cols = {k: _hdf5_column(g, k, path) for k in names if k in g}
                     cols["_where"] = where.rstrip("/")
                     if "pressure_drop" in g and "pressure" in g["pressure_drop"].attrs:
@@ -406,6 +443,18 @@ class CalibrationJob(Job):
         return Briefing()
 
     @staticmethod
+    def summarize(res: dict) -> str:
+        """What ``fibrejax analyze DIR`` prints of a calibration.h5 (:func:`calibration_summary`)."""
+        return calibration_summary(_as_calibration(res))
+
+    @staticmethod
+    def plot(res: dict, out_dir: str) -> list[str]:
+        """``fibrejax plot DIR``: calibration.png redrawn into ``out_dir``
+        (:func:`fibrejax.plots.plot_calibration`)."""
+        from ..plots import plot_calibration
+        return [plot_calibration(_as_calibration(res), os.path.join(out_dir, FIGURE))]
+
+    @staticmethod
     def inputs(cfg: Config) -> list[tuple[str, str]]:
         cal = cfg.calibration
         return ([("calibration.bed", cal.bed)] if cal.bed != "deposit" else []) + (
@@ -574,7 +623,8 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
     evs = history.evaluations
     D, sigma = setup.data.pressure_drop, setup.data.uncertainty
     w = setup.data.raw_weight
-    attrs = dict(config=to_toml(setup.cfg), status=r["status"], optimizer=setup.cfg.calibration.optimizer,
+    attrs = dict(job=CalibrationJob.name, config=to_toml(setup.cfg), status=r["status"],
+                 optimizer=setup.cfg.calibration.optimizer,
                  pressure=setup.cfg.calibration.pressure,
                  steps=r["steps"], evaluations=r["evaluations"], loss_initial=r["loss_initial"],
                  loss_final=r["loss_final"], gradient_norm=r["gradient_norm"],
@@ -634,31 +684,55 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
     return attrs, groups
 
 
-def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None:
-    """DIR/fitted.toml: the fitted values as the config keys ``fibrejax run`` reads
-    (``[drag] constants``, the [gas] porosity knobs), written atomically; values are
-    printed with repr, so reading the file back gives the same floats."""
+def fitted_config(setup: CalibrationSetup, best) -> Config:
+    """The calibration's config with the fitted values in place (``drag.constants``, the
+    [gas] porosity knobs), ``scene.job = "calibration"`` turned back to ``"auto"`` (so that
+    ``fibrejax run`` runs the scene, not the fit again)."""
+    from ..config import replace_keys
     cfg, sp = setup.cfg, setup.space
     values = dict(zip(sp.names, (float(v) for v in best.theta_full)))
     fitted = set(sp.fitted_names)
     constants = dict(cfg.drag.constants)
     constants.update({k: values[k] for k in sp.names[:sp.n_law] if k in fitted})
-    knobs = {k: values[k] for k in POROSITY_KNOBS if k in fitted}
+    keys = {"drag.constants": dict(sorted(constants.items()))}
+    keys.update({f"gas.{k}": values[k] for k in POROSITY_KNOBS if k in fitted})
+    if cfg.scene.job == CalibrationJob.name:
+        keys["scene.job"] = "auto"
+    return replace_keys(cfg, keys)
+
+
+def write_fitted_toml(path: str, setup: CalibrationSetup, best, r: dict) -> None:
+    """DIR/fitted.toml, written atomically: the fitted values as the config keys ``fibrejax
+    run`` reads (``[drag] constants``, the [gas] porosity knobs), first, then the rest of
+    the calibration's config (:func:`fitted_config`), so the file is a whole config that
+    runs as it is (``fibrejax run DIR/fitted.toml``: the calibrated scene with the fitted
+    constants). Values are printed with repr, so reading the file back gives the same floats."""
+    cfg, sp = fitted_config(setup, best), setup.space
+    fitted = set(sp.fitted_names)
+    knobs = [k for k in POROSITY_KNOBS if k in fitted]
     lines = [f"# fitted by fibrejax calibrate ({r['status']}); loss {r['loss_initial']:.6g} -> "
              f"{r['loss_final']:.6g}, rms relative error {r['rms_relative_initial']:.4g} -> "
              f"{r['rms_relative_final']:.4g}",
-             f"# bed: {setup.bed.source}", f"# data: {setup.data.source}"]
+             f"# bed: {setup.bed.source}", f"# data: {setup.data.source}",
+             "# the fitted keys first ([drag] constants" + (", [gas] " + ", ".join(knobs)
+                                                           if knobs else "")
+             + "), then the rest of the calibration's config: `fibrejax run` runs this file as "
+             "it is"]
     if r["undetermined"]:
         lines += [f"# NOT DETERMINED: {r['undetermined']}; the values below reproduce the data "
                   "but are one point of a valley of equally good ones"]
-    lines += [
-             "[drag]", f"law = {toml_string(cfg.drag.law)}",
-             f"constants = {toml_value(dict(sorted(constants.items())))}"]
-    if knobs:
-        lines += ["", "[gas]"] + [f"{k} = {v!r}" for k, v in knobs.items()]
+    table = to_dict(cfg)
+    first = {"drag": table.pop("drag"), "gas": table.pop("gas")}
+    for section, entries in list(first.items()) + list(table.items()):
+        lines += [f"[{section}]"]
+        if section == "drag":       # the fitted constants at the head of the file
+            entries = dict(law=entries.pop("law"), constants=entries.pop("constants"), **entries)
+        elif section == "gas":
+            entries = dict({k: entries.pop(k) for k in knobs}, **entries)
+        lines += [f"{k} = {toml_value(v)}" for k, v in entries.items()] + [""]
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
-            f.write("\n".join(lines) + "\n")
+            f.write("\n".join(lines))
 
 
 PRESSURE_WORDS = {"plenum": "a plenum below the distributor minus the outlet, what a rig's "
@@ -699,7 +773,66 @@ def calibration_table(setup: CalibrationSetup, r: dict) -> str:
     return "\n".join(rows)
 
 
+def _as_calibration(res: dict) -> dict:
+    """A calibration.h5 as :func:`fibrejax.io.results.read_results` gives it, in the form of
+    :func:`fibrejax.io.calibration.read_calibration` (strings decoded)."""
+    from ..io.calibration import _plain
+    return {k: ({kk: _plain(vv) for kk, vv in v.items()} if isinstance(v, dict) and k != "units"
+                else v) for k, v in res.items()}
+
+
+def calibration_summary(cal: dict) -> str:
+    """The summary of a calibration.h5 (:func:`fibrejax.io.calibration.read_calibration`):
+    status, loss, which pressure was fitted, the parameters with their standard errors (in
+    parentheses and starred where the data do not determine them), conditioning, chi^2 and
+    the data points against the model; what ``fibrejax analyze DIR`` prints."""
+    a, par, data = cal["attrs"], cal["parameters"], cal["data"]
+    pressure = a.get("pressure", "face")
+    rows = [f"calibration: {a['status']}, {int(a['steps'])} steps ({int(a['evaluations'])} "
+            f"evaluations, {a['optimizer']}), {float(a['wall_seconds']):.1f} s",
+            f"  loss {float(a['loss_initial']):.4g} -> {float(a['loss_final']):.4g}; rms relative "
+            f"error {float(a['rms_relative_initial']):.4g} -> {float(a['rms_relative_final']):.4g}",
+            f"  fitted to the {pressure} pressure drop ({PRESSURE_WORDS.get(pressure, '?')}); "
+            f"data: {a['data_source']}",
+            f"  bed: {a['bed_source']}; {int(a['n_spheres'])} spheres of "
+            f"{1e3 * float(a['sphere_diameter']):.4g} mm, height {1e3 * float(a['bed_height']):.4g} "
+            f"mm, porosity {float(a['bed_porosity']):.4f} (eq 4.1)",
+            f"  drag law {a['drag_law']}",
+            f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"]
+    names = list(par["name"])
+    determined = np.asarray(par.get("determined", np.ones(len(names))), int)
+    for n, i, f, se, ok in zip(names, np.atleast_1d(par["initial"]), np.atleast_1d(par["final"]),
+                               np.atleast_1d(par["standard_error"]), determined):
+        fitted = f"{float(f):.8g}" if ok else f"({float(f):.6g})*"
+        rows.append(f"  {n:<20}{float(i):>12.6g}{fitted:>14}{float(se):>12.3g}")
+    if names:
+        least = cal.get("covariance", {}).get("attrs", {}).get("least_determined", "")
+        rows.append(f"  condition number of the scaled J^T W J: "
+                    f"{float(a['condition_number']):.3g}; least determined: {least}")
+    if a.get("undetermined"):
+        rows.append(f"  * NOT A RESULT: {a['undetermined']}. The values in parentheses are one "
+                    "point of a valley of equally good fits (their standard errors say how "
+                    "long it is)")
+    if np.isfinite(float(a.get("chi2_per_dof", math.nan))):
+        line = f"  chi^2 / dof = {float(a['chi2_per_dof']):.3g} ({int(a['dof'])} degrees of freedom)"
+        if int(a.get("chi2_far", 0)):
+            line += ": FAR FROM 1" + (" (above: the model cannot fit the data within their "
+                                      "uncertainties, or they are too small)"
+                                      if float(a["chi2_per_dof"]) > 1 else
+                                      " (below: the uncertainties are too large, or the points "
+                                      "are not independent)")
+        rows.append(line)
+    rows.append(f"  {'U (m/s)':>10}{'data (Pa)':>12}{'sigma (Pa)':>12}{'model (Pa)':>12}"
+                f"{'rel. residual':>15}")
+    for u, d, s, m, r in zip(data["U"], data["pressure_drop"], data["uncertainty"],
+                             data["model_final"], data["relative_residual_final"]):
+        sig = f"{float(s):>12.4g}" if np.isfinite(s) else f"{'-':>12}"
+        rows.append(f"  {float(u):>10.4g}{float(d):>12.4g}{sig}{float(m):>12.4g}{float(r):>15.3e}")
+    return "\n".join(rows)
+
+
 __all__ = ["CALIBRATION", "FITTED", "FIGURE", "BED", "TargetData", "load_target_data",
            "FrozenBed", "bed_from_file", "check_calibration", "CalibrationSetup",
            "CalibrationJob", "analyse", "calibration_content", "write_fitted_toml",
-           "calibration_table", "default_steady_tolerance"]
+           "calibration_table", "calibration_summary", "fitted_config",
+           "default_steady_tolerance", "DATA_COLUMNS"]

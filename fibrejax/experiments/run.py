@@ -48,10 +48,13 @@ def results_job(res: dict, path: str = "results"):
 
     The file's root attribute ``job`` names it; a file without one (written before the
     attribute was) is read by its content, as it always was: an ensemble's if it has
-    ``/members``, a dry deposition's if it has a ``/deposition`` group and no ``/summary``,
-    else a fluidization's. A job that is not registered here is a ConfigError naming it.
+    ``/members``, a calibration's (calibration.h5) if it has ``/parameters`` and
+    ``/covariance``, a dry deposition's if it has a ``/deposition`` group and no
+    ``/summary``, else a fluidization's. A job that is not registered here is a ConfigError
+    naming it.
     """
     from . import JOBS
+    from .calibration import CalibrationJob
     from .deposition import DepositionJob
     from .ensemble import EnsembleJob
     from .fluidization import FluidizationJob
@@ -66,10 +69,28 @@ def results_job(res: dict, path: str = "results"):
         return JOBS.get(name)
     if "members" in res:
         return EnsembleJob
+    if "parameters" in res and "covariance" in res:
+        return CalibrationJob
     if not (res.get("summary") or {}).keys() - {"attrs"} and "bed_height" in (
             res.get("deposition") or {}):
         return DepositionJob
     return FluidizationJob
+
+
+def results_file(folder: str) -> str:
+    """The results file a run's folder holds: its results.h5, else the first run file of a
+    registered job that is not a checkpoint (a calibration's calibration.h5); results.h5's
+    path when it holds none."""
+    import os
+
+    from . import JOBS
+    from .base import CHECKPOINT, RESULTS
+    names = [RESULTS] + [n for job in JOBS for n in JOBS.get(job).run_files
+                         if n not in (RESULTS, CHECKPOINT)]
+    for name in names:
+        if os.path.isfile(os.path.join(folder, name)):
+            return os.path.join(folder, name)
+    return os.path.join(folder, RESULTS)
 
 
 def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
