@@ -221,7 +221,7 @@ def test_resumed_run_equals_uninterrupted(tmp_path, monkeypatch):
     run_job(cfg, str(b), resume=True)
     ra, rb = read_results(str(a / "results.h5")), read_results(str(b / "results.h5"))
     for k, v in ra["summary"].items():
-        if k != "attrs":
+        if k not in ("attrs", "wall_time"):     # wall_time: the seconds a hold took, a cost
             np.testing.assert_array_equal(np.asarray(rb["summary"][k]), np.asarray(v), err_msg=k)
     for k in ("time", "pressure_drop", "bed_height", "fibre_height"):
         np.testing.assert_array_equal(rb["timeseries"][k], ra["timeseries"][k], err_msg=k)
