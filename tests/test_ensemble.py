@@ -24,7 +24,6 @@ from fibrejax.cli import main
 from fibrejax.experiments import JOBS, job_for, run_job
 from fibrejax.experiments.ensemble import member_configs, member_scenes
 from fibrejax.io.results import read_results
-from fibrejax.progress import NullMeter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")

@@ -870,7 +870,7 @@ _GROUP_ATTRS = {
 }
 
 
-@pytest.mark.slow   # one tiny coupled run: ~15-30 s on 2 cores
+@pytest.mark.slow   # one tiny coupled run: 205 s on 2 cores at load 8
 def test_a_real_runs_file_is_what_docs_output_md_says(tmp_path):
     # Compared with: the tables of docs/output.md as written (not the code's units table):
     # every documented group, dataset and root attribute of a fluidization run is in the
