@@ -40,3 +40,16 @@ def test_deep_nesting_is_refused_in_one_line(tmp_path, capsys):
     deep.write_text("[scene]\nname = " + "[" * 5000 + "]" * 5000 + "\n")
     assert main(["run", str(deep), "--out", str(tmp_path / "o")]) == 2
     _one_line(capsys, "nests tables or arrays too deeply")
+
+
+def test_a_voidage_exponent_beyond_any_bed_is_refused(tmp_path, capsys):
+    # issue 21 #13: chi0 = 200 ran and stopped with exit 3 blaming the time step;
+    # eps^-chi0 at a packed bed's eps = 0.4 is 4e79 there, below 1e4 at the bound of 10
+    quick = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                         "configs", "quickstart.toml")
+    assert main(["run", quick, "--set", "drag.constants.chi0=200",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "drag.constants.chi0" in err and "[0, 10]" in err
+    assert not (tmp_path / "o").exists()
+    assert 0.4 ** -10.0 < 1e4

@@ -28,7 +28,11 @@ class DiFeliceParams(LawParams):
 
     c0: jnp.ndarray = constant(0.63, "inertial term of C_D (eq 2.18)", low=0.0)
     c1: jnp.ndarray = constant(4.8, "viscous term of C_D, times Re^-1/2 (eq 2.18)", low=0.0)
-    chi0: jnp.ndarray = constant(3.7, "voidage exponent far from the dip (eq 2.20)")
+    chi0: jnp.ndarray = constant(3.7, "voidage exponent far from the dip (eq 2.20); at most "
+                                 "10, well above any measured bed's (Di Felice: 3.05-3.7; "
+                                 "Richardson-Zaki n + 1: 3.4-5.7): eps^-chi0 of a packed bed "
+                                 "is then below 1e4, where chi0 = 200 gave 1e80",
+                                 low=0.0, high=10.0)
     chi1: jnp.ndarray = constant(0.65, "depth of the voidage-exponent dip (eq 2.20)")
     chi_center: jnp.ndarray = constant(1.5, "log10 Re of the dip's centre (eq 2.20)")
 
