@@ -274,3 +274,15 @@ def test_docs_reproduction_is_what_the_committed_summaries_make(tmp_path):
                                  "configs/paper/study.toml --report"
     figures = sorted(os.listdir(tmp_path / "reproduction"))
     assert figures == sorted(os.listdir(os.path.join(ROOT, "docs", "reproduction")))
+
+
+def test_a_run_says_its_steps_and_cost_before_it_starts():
+    from fibrejax.scene.cost import DEFAULT_RATES, cost_line
+    cfg = config.load(os.path.join(PAPER, "case06.toml"), ["fidelity.preset=fast"])
+    s = run_size(cfg)
+    line = cost_line(cfg)
+    assert f"{s.dem_steps:.3g} DEM steps" in line and "1728 spheres" in line
+    # eq (C) by hand: c_dem N (t_dep + t_sweep) / dt_dem + c_gas cells t_sweep / dt_gas
+    hours = (DEFAULT_RATES["c_dem"] * 1728 * (1.0 + 57.0) / s.dt_dem
+             + DEFAULT_RATES["c_gas"] * s.n_cells * 57.0 / s.dt_gas) / 3600
+    assert f"about {hours:.2g} h" in line

@@ -190,6 +190,15 @@ class FluidizationJob(Job):
 
     name = "fluidization"
 
+    @classmethod
+    def check(cls, cfg):
+        """The scene's checks, and what the run will cost (fibrejax.scene.cost.cost_line)."""
+        briefing = super().check(cfg)
+        if not cfg.gas.frozen_bed:
+            from ..scene.cost import cost_line
+            briefing.lines.append(cost_line(cfg))
+        return briefing
+
     def members(self):
         """(setups, members, labels): one FluidizationSetup per member, what runs them
         (fibrejax.runner.Single here), and the prefix of each member's messages."""

@@ -7,14 +7,8 @@ fibre_model``) the bond keys, which a rigid body has no use for. Under the ``fas
 ``balanced`` presets cases 10-13 of the seed paper (E_b = 4.4e9 ... 4.4e6 Pa) are all rigid
 and so one model: a study runs it once and gives each case a summary saying so.
 
-The cost model: a coupled run's wall time is the DEM's plus the gas's,
-
-    wall = c_dem N (t_dep + t_sweep) / dt_dem + c_gas n_cells t_sweep / dt_gas       (C)
-
-with N spheres, n_cells gas cells, t_dep the deposition's simulated time (an upper bound:
-the fall ends once settled) and t_sweep = hold_time x velocities; c_dem (s per sphere-step)
-and c_gas (s per cell-step, the mapping included) are measured (``DEFAULT_RATES``,
-benchmarks/paper_case_cost.py), and scaled by what finished holds of the study measured.
+The cost model is eq (C) of fibrejax/scene/cost.py (a run's steps at measured rates); a
+study rescales its rates by what its finished holds measured (:func:`measured_scale`).
 """
 from __future__ import annotations
 
@@ -23,18 +17,13 @@ import hashlib
 import json
 
 from ..config import Config, to_dict
+from ..scene.cost import DEFAULT_RATES, run_size
 
 IGNORED = ("scene.name", "scene.job", "output.*", "fidelity.preset")
 """Keys that do not change what is simulated (the preset acts through the keys it sets)."""
 RIGID_IGNORED = ("material.E_b", "material.zeta", "material.beta_b",
                  "fidelity.bond_modulus_cap", "fidelity.rigid_above")
 """Keys a rigid-fibre model does not use (it has no bonds)."""
-
-DEFAULT_RATES = dict(c_dem=1.1e-6, c_gas=7.1e-6)
-"""s per sphere-step and s per cell-step (gas step with the mapping): paper case 10 under
-``fast`` (10,368 spheres as rigid AR 6 fibres, 4,590 cells), benchmarks/paper_case_cost.py on
-this project's 2-core CPU while other work shared it (load 6); the study rescales them by the
-holds it has measured (:func:`measured_scale`)."""
 
 
 def _ignored(key: str, patterns) -> bool:
@@ -48,49 +37,6 @@ def model_key(cfg: Config) -> str:
     drop = IGNORED + (RIGID_IGNORED if fibre_model(cfg) == "rigid" else ())
     kept = {k: v for k, v in sorted(flat.items()) if not _ignored(k, drop)}
     return hashlib.sha256(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-@dataclasses.dataclass(frozen=True)
-class RunSize:
-    """The work of one coupled run: spheres, cells, steps and simulated times."""
-
-    n_spheres: int
-    n_cells: int
-    dt_dem: float          # s
-    dt_gas: float          # s
-    t_deposition: float    # s of simulated time (upper bound)
-    t_sweep: float         # s of simulated time
-    fibre_model: str
-
-    @property
-    def dem_steps(self) -> float:
-        return (self.t_deposition + self.t_sweep) / self.dt_dem
-
-    @property
-    def gas_steps(self) -> float:
-        return self.t_sweep / self.dt_gas
-
-    def wall_seconds(self, c_dem: float, c_gas: float) -> float:
-        """Eq (C) of the module docstring (s)."""
-        return (c_dem * self.n_spheres * self.dem_steps
-                + c_gas * self.n_cells * self.gas_steps)
-
-
-def run_size(cfg: Config) -> RunSize:
-    """The :class:`RunSize` of a coupled run of ``cfg`` (its steps from the config's own
-    step rules, nothing built but the parameters)."""
-    from ..scene.build import fibre_model, params_from_config, sphere_diameter, time_step
-    from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
-    params = params_from_config(cfg)
-    dt = time_step(cfg, params)
-    grid = grid_from_config(cfg, sphere_diameter(cfg))
-    dt_gas, _ = gas_dt_and_substeps(cfg, grid, gas_params_from_config(cfg), dt)
-    p = cfg.protocol
-    model = "spheres" if cfg.fibres.spheres_per_fibre == 1 else fibre_model(cfg)
-    return RunSize(n_spheres=cfg.fibres.n_fibres * cfg.fibres.spheres_per_fibre,
-                   n_cells=int(grid.n_cells), dt_dem=float(dt), dt_gas=float(dt_gas),
-                   t_deposition=float(cfg.deposition.time),
-                   t_sweep=float(p.hold_time) * len(p.velocities), fibre_model=model)
 
 
 def measured_scale(pairs) -> float:
@@ -123,7 +69,7 @@ def sweep_notes(configs: list, key: str, labels=None) -> tuple[str, list[str]]:
     steps = shared[0].dem_steps if configs[0].gas.enabled else shared[0].t_deposition / dt
     line = (f"sweep of {len(configs)} members: {steps:.3g} DEM steps of {dt:.3g} s each "
             f"(the smallest member step), about {wall / 3600:.2f} h on a 2-core CPU at the "
-            "rates of fibrejax/studies/models.py (a batch of members costs 0.8-1.0x as many "
+            "rates of fibrejax/scene/cost.py (a batch of members costs 0.8-1.0x as many "
             "serial runs on one device: benchmarks/README.md, bench_ensemble.py)")
     warnings = []
     keys = [model_key(c) for c in configs]

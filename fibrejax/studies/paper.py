@@ -567,7 +567,7 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "Wall seconds on this project's 2-core CPU (other work shared the machine: an upper",
         "bound), per run: the deposition, the finished holds, and the sweep's wall seconds per",
         "simulated second. `fibrejax study FILE --status` turns these into the estimate of what",
-        "is left (eq C of fibrejax/studies/models.py).",
+        "is left (eq C of fibrejax/scene/cost.py).",
         "",
         "| run | status | holds done | deposition s | holds s | sweep s per simulated s | peak GB |",
         "|---|---|---|---|---|---|---|",

@@ -154,7 +154,7 @@ def status_table(plans: list[UnitPlan]) -> str:
     left = sum(p.estimate_s for p in plans)
     rows.append(f"\nleft to run: {sum(p.state in ('missing', 'partial') for p in plans)} "
                 f"unit(s), about {_hours(left)} h on this machine (eq C of "
-                "fibrejax/studies/models.py at the measured rates)")
+                "fibrejax/scene/cost.py at the measured rates)")
     return "\n".join(rows)
 
 
