@@ -449,6 +449,31 @@ def test_non_finite_loss_stops_with_exit_3_naming_step_and_parameters(bed, tmp_p
     assert r["attrs"]["status"] == "non-finite" and len(r["history"]["loss"]) == 2
 
 
+@pytest.mark.slow   # it recompiles the fit's gradient twice (clear_caches): minutes on 2 cores
+def test_an_adjoint_gmres_that_does_not_converge_stops_the_fit(bed, synthetic, tmp_path, capsys,
+                                                               monkeypatch):
+    # issue 21, part 2: the gradient's linear solve (I - dG/dg)^T lambda = dL/dg*, GMRES in
+    # fibrejax.implicit, given one iteration and an unreachable tolerance, fails; the
+    # parameter cotangent is then NaN by design, and the fit must stop with exit 3 naming a
+    # non-finite gradient at its first step, never step on with it
+    import jax
+    import lineax
+    real = lineax.GMRES
+    monkeypatch.setattr(lineax, "GMRES", lambda **kw: real(**dict(kw, rtol=1e-300, max_steps=1,
+                                                                   restart=1,
+                                                                   stagnation_iters=1)))
+    jax.clear_caches()                      # the compiled gradient must be traced again
+    dp, _, _ = synthetic
+    out = tmp_path / "gmres"
+    rc = main(["calibrate", CALIBRATE, "--out", str(out), "--set", f'calibration.bed="{bed}"',
+               "--set", f"calibration.pressure_drop={[float(v) for v in dp]}"])
+    err = capsys.readouterr().err
+    assert rc == 3, err
+    assert "non-finite gradient" in err and "calibration step" in err
+    monkeypatch.undo()
+    jax.clear_caches()                      # the next tests get the real solver back
+
+
 def test_ctrl_c_keeps_the_best_parameters_so_far(bed, synthetic, tmp_path, capsys, monkeypatch):
     # a real SIGINT during the fit (at the bar's third update, after step 2): the fit stops after
     # the evaluation in flight, writes calibration.h5 and fitted.toml with the best parameters
