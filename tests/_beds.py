@@ -6,6 +6,31 @@ from fibrejax.experiments.deposition import deposit_bed
 from fibrejax.progress import NullMeter
 from fibrejax.scene.build import build_scene
 
+TINY_DRY = """
+[scene]
+name = "tiny"
+[fibres]
+n_fibres = 8
+spheres_per_fibre = 3
+d_eq = 3.969e-3
+[material]
+E_c = 4.4e5
+E_b = 4.4e5
+[domain]
+size = [0.03, 0.03, 0.03]
+[dem]
+chunk_steps = 200
+[deposition]
+time = 0.004
+[gas]
+enabled = false
+[output]
+snapshots = 2
+[fidelity]
+precision = "float64"
+"""
+"""A dry scene file of 8 AR-3 fibres that deposits in a second (the command-line tests')."""
+
 
 def deposited_bed(n_fibres, n_per_fibre, size, time, d_eq=3.969e-3, E_c=4.4e6, E_b=4.4e6, seed=2,
                   mu=0.485, beta_c=1.63e-2, chunk_steps=1000, **deposition):

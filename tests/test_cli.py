@@ -5,41 +5,13 @@ import os
 import h5py
 import pytest
 
-from fibrejax import config, set_precision
+from fibrejax import config
 from fibrejax.cli import main
 from fibrejax.config.tomlfile import toml_string
 from fibrejax.scene import budget
 
-TINY = """
-[scene]
-name = "tiny"
-[fibres]
-n_fibres = 8
-spheres_per_fibre = 3
-d_eq = 3.969e-3
-[material]
-E_c = 4.4e5
-E_b = 4.4e5
-[domain]
-size = [0.03, 0.03, 0.03]
-[dem]
-chunk_steps = 200
-[deposition]
-time = 0.004
-[gas]
-enabled = false
-[output]
-snapshots = 2
-[fidelity]
-precision = "float64"
-"""
+from _beds import TINY_DRY as TINY  # noqa: E402
 
-
-@pytest.fixture(autouse=True)
-def _keep_float64():
-    # the command line switches precision per config; the rest of the suite runs in float64
-    yield
-    set_precision("float64")
 
 
 def _write(tmp_path, text):

@@ -6,40 +6,12 @@ import sys
 
 import pytest
 
-from fibrejax import set_precision
 from fibrejax.cli import main
 from fibrejax.errors import ConfigError
 from fibrejax.experiments import RunFolder
 from fibrejax.io.runlock import BACKUP, LOCK, FolderInUse, lock_folder
 
-TINY = """
-[scene]
-name = "tiny"
-[fibres]
-n_fibres = 8
-spheres_per_fibre = 3
-[material]
-E_c = 4.4e5
-E_b = 4.4e5
-[domain]
-size = [0.03, 0.03, 0.03]
-[dem]
-chunk_steps = 200
-[deposition]
-time = 0.004
-[gas]
-enabled = false
-[output]
-snapshots = 2
-[fidelity]
-precision = "float64"
-"""
-
-
-@pytest.fixture(autouse=True)
-def _keep_float64():
-    yield
-    set_precision("float64")
+from _beds import TINY_DRY as TINY  # noqa: E402
 
 
 def _scene(tmp_path):
