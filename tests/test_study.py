@@ -179,9 +179,21 @@ def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path)
                                 ("case10-fast-s2", "case10", 1.44, 0.64),
                                 ("case08-fast-s1", "case08", 1.40, 0.55)):
         (summ / f"{uid}.json").write_text(json.dumps(_fake_summary(uid, case, umf, eps)))
+    # case 6's sweep finds U_mf = 0.7 m/s; its run held at 1.0 and 1.17 U_mf (0.7, 0.819 m/s)
+    # keeps time series: fig 11's period is read at 0.819, not at the sweep's nearest 0.8
+    sweep = _fake_summary("case06-fast-s1", "case06", 0.7, 0.39)
+    sweep["per_U"]["energy_period"] = [None, 0.5, 0.5, 0.5, 0.5]
+    held = _fake_summary("case06-fast-umf-s1", "case06", 1.0, 0.39)
+    held["unit"]["label"] = "umf"
+    held["per_U"] = {"U": [0.7, 0.819], "energy_period": [0.3, 0.14]}
+    held["series"] = [{"U": u, "time": [0.01, 0.02, 0.03], "kinetic_energy": [1e-4, 2e-4, 1e-4],
+                       "potential_energy": [0.1, 0.1, 0.1]} for u in (0.7, 0.819)]
+    for s in (sweep, held):
+        (summ / f"{s['unit']['id']}.json").write_text(json.dumps(s))
     paths = write_report(study, str(summ), str(tmp_path / "docs"))
     page = (tmp_path / "docs" / "reproduction.md").read_text()
     row = lambda text: next(line for line in page.splitlines() if text in line)
+    assert "0.14 s at U = 0.819 m/s [fast] | yes" in row("| case06 | energy period T = 0.13 s")
     assert "1.45 +- 0.014 m/s (2 seeds) [fast]: +0% | yes" in row("U_mf = 1.45 m/s for AR 6")
     assert "| no |" in row("U_mf = 1.15 m/s for AR 3") and "+22%" in row("for AR 3")
     yes = sum(" | yes | " in line for line in page.splitlines())
@@ -233,7 +245,8 @@ def test_the_paper_study_names_every_case_at_fast_with_two_seeds():
     assert sum(u.preset == "fast" and u.label != "umf" for u in study.units) == 2 * 17  # + 13 bonded
     umf = {u.case: u.at_umf for u in study.units if u.label == "umf"}
     assert set(umf) == {f"case{c:02d}" for c in (6, 7, 8, 9, 10, 14, 15, 16)}
-    assert umf["case06"] == umf["case10"] == (1.0, 1.17)
+    assert umf["case06"] == (1.0, 1.17) and umf["case10"] == (1.0, 1.17, 1.31)  # figs 11, 13
+    assert umf["case08"] == (1.0, 1.22)                                          # fig 8b
     balanced = {u.case for u in study.units if u.preset == "balanced"}
     assert balanced == {"case06", "case07", "case10", "case14", "case16"}
     for u in study.units:                                  # every unit's config validates
@@ -286,3 +299,23 @@ def test_a_run_says_its_steps_and_cost_before_it_starts():
     hours = (DEFAULT_RATES["c_dem"] * 1728 * (1.0 + 57.0) / s.dt_dem
              + DEFAULT_RATES["c_gas"] * s.n_cells * 57.0 / s.dt_gas) / 3600
     assert f"about {hours:.2g} h" in line
+
+
+def test_a_held_run_keeps_each_hold_s_time_series_split_at_its_end():
+    # synthetic record, two holds of 1 s sampled every 0.01 s: the split by /summary/t_end,
+    # the clock restarted at each hold, and the mixing rate counted by hand (eq 4.2: one
+    # fibre of four crossing up between two samples is 1 / (2 x 0.01 s) = 5000 % per s)
+    from fibrejax.studies.summary import hold_series
+    t = np.round(np.arange(1, 201) * 0.01, 10)
+    y = np.tile([0.1, 0.2, 0.3, 0.4], (t.size, 1))
+    y[150:, [0, 3]] = y[150:, [3, 0]]          # fibre 0 (lowest) swaps with fibre 3 at t = 1.51
+    ts = dict(time=t, U=np.where(t <= 1.0, 0.5, 0.9), kinetic_energy=t ** 2,
+              potential_energy=np.ones_like(t), fibre_height=y)
+    holds = hold_series(ts, [1.0, 2.0])
+    assert [h["U"] for h in holds] == [0.5, 0.9]
+    assert len(holds[0]["time"]) == len(holds[1]["time"]) == 100
+    assert holds[1]["time"][0] == pytest.approx(0.01) and holds[1]["time"][-1] == pytest.approx(1.0)
+    assert holds[1]["kinetic_energy"][0] == pytest.approx(1.01 ** 2, rel=1e-5)  # 5 digits kept
+    rate = np.asarray(holds[1]["mixing_rate"])
+    assert rate.size == 99 and rate[49] == pytest.approx(5000.0) and np.sum(rate != 0) == 1
+    assert not any(holds[0]["mixing_rate"])

@@ -188,6 +188,73 @@ def _s_mean_at_umf(g: Group) -> float:
     return float(np.mean(vals)) if vals else math.nan
 
 
+def _energy_period(s: dict, U: float):
+    """The energy period of summary ``s``'s hold at velocity ``U`` (s), or None."""
+    Us = [float(u) for u in s["per_U"]["U"]]
+    k = _nearest(Us, U)
+    return s["per_U"].get("energy_period", [None] * len(Us))[k] if k >= 0 else None
+
+
+def _held_at(groups: dict, case: str, multiple: float):
+    """(summary, hold's series, U/U_mf) of the run of ``case`` held at ``multiple`` x its
+    U_mf (the study's "umf" runs), seed by seed; the multiple is the hold's U over the U_mf
+    of the sweep it was taken from."""
+    g, src = groups.get((case, "fast", "umf")), groups.get((case, "fast", ""))
+    found = []
+    for s in (g.summaries if g else []):
+        seed = s["unit"].get("seed")
+        umf = [float(x["scalars"].get("U_mf") or math.nan) for x in (src.complete if src else [])
+               if x["unit"].get("seed") == seed]
+        if not umf or not math.isfinite(umf[0]):
+            continue
+        holds = s.get("series") or []
+        k = _nearest([h["U"] / umf[0] for h in holds], multiple)
+        if k >= 0 and abs(holds[k]["U"] / umf[0] / multiple - 1) < 0.02:
+            found.append((s, holds[k], holds[k]["U"] / umf[0]))
+    return found
+
+
+def _running_mean(t, y, window: float):
+    """``y`` averaged over a centred window of ``window`` seconds (uniform samples)."""
+    t, y = np.asarray(t, float), np.asarray([math.nan if v is None else v for v in y], float)
+    n = max(1, int(round(window / np.median(np.diff(t))))) if t.size > 1 else 1
+    return np.convolve(y, np.ones(n) / n, mode="same")
+
+
+def _series_figure(groups, out, name, title, panels, ylabel):
+    """Time series of the runs held at multiples of U_mf: ``panels`` = [(case, multiple,
+    [(series key, label, smoothing window s or 0, twin axis)])]."""
+    fig, axes = _fig(len(panels))
+    for ax, (case, multiple, lines) in zip(axes, panels):
+        found = _held_at(groups, case, multiple)
+        if not found:
+            _empty(ax, f"{case} at {multiple:g} U_mf")
+        twin = None
+        for s, h, m in found[:1]:
+            for key, label, window, on_twin in lines:
+                if key not in h:
+                    continue
+                y = _running_mean(h["time"], h[key], window) if window else h[key]
+                a = (twin or (twin := ax.twinx())) if on_twin else ax
+                a.plot(h["time"], y, lw=0.8, color="C1" if on_twin else "C0",
+                       label=f"{label}, seed {s['unit']['seed']}, U = {h['U']:.3g} m/s")
+                a.set_ylabel(label)
+        handles = [ln for a in (ax, twin) if a for ln in a.get_lines()]
+        if handles:
+            ax.legend(handles=handles, labels=[ln.get_label() for ln in handles], fontsize=7)
+        ax.set_xlabel("time in the hold (s)")
+        if not found:
+            ax.set_ylabel(ylabel)
+        ax.set_title(f"{title}: {case} ({ar_name(case)}) at U/U_mf = {multiple:g} "
+                     "(preset fast)", fontsize=9)
+        ax.grid(alpha=0.3)
+    return _save(fig, out, name)
+
+
+def ar_name(case: str) -> str:
+    return f"AR {AR[case]}" if case in AR else case
+
+
 def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
     """(figure id, what it shows, path) of every figure drawn."""
     ar = lambda c: f"AR {AR.get(c, '?')}"
@@ -219,6 +286,10 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
                                               ("porosity_initial", "initial porosity")]))
     add("7c", "dP* against U/U_mf, AR 1-6",
         _curve_figure(groups, out, "fig07c", "fig 7c", ELONGATION, "dP_star", "dP*", "U/Umf"))
+    add("8b", "fraction of fibres with theta in 0-45 deg against time, AR 3 at 1.22 U_mf",
+        _series_figure(groups, out, "fig08b", "fig 8b",
+                       [("case08", 1.22, [("vertical_fraction", "fraction with theta 0-45 deg",
+                                           0.0, False)])], "fraction"))
     add("8d", "fraction of fibres with theta in 0-45 deg against U (AR 2-6)",
         _curve_figure(groups, out, "fig08d", "fig 8d", ELONGATION[1:], "vertical_fraction",
                       "fraction with theta 0-45 deg"))
@@ -245,9 +316,18 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
               ("U = 1.7 m/s", 1.7, False, False), ("U = 1.7 m/s, over F_mf", 1.7, False, True)]
     add("10a-d", "pdf of F_gf/G_f at 1.0 m/s, U_mf, 1.7 m/s; F/F_mf at 1.7 (AR 1-6)",
         _pdf_figure(groups, out, "fig10", "fig 10", ELONGATION, panels, ar))
+    energies = [("kinetic_energy", "kinetic energy (J)", 0.0, False),
+                ("potential_energy", "potential energy (J)", 0.0, True)]
+    add("11", "kinetic and potential energy against time at 1.17 U_mf, AR 1 and AR 6",
+        _series_figure(groups, out, "fig11", "fig 11", [("case06", 1.17, energies),
+                                                        ("case10", 1.17, energies)], "J"))
     add("12", "H/H_mf against U/U_mf, AR 1-6",
         _curve_figure(groups, out, "fig12", "fig 12", ELONGATION, "H_over_Hmf", "H / H_mf",
                       "U/Umf"))
+    add("13", "mixing rate against time, AR 6 at 1.31 U_mf (0.05 s running mean)",
+        _series_figure(groups, out, "fig13", "fig 13",
+                       [("case10", 1.31, [("mixing_rate", "R_mix (%/s), 0.05 s mean", 0.05,
+                                           False)])], "R_mix (%/s)"))
     add("14a", "mixing rate against U, AR 1-6",
         _curve_figure(groups, out, "fig14a", "fig 14a", ELONGATION, "mixing_rate",
                       "R_mix (%/s)"))
@@ -397,11 +477,15 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     # periods of the energy (fig 11): T = 0.13 s spheres, 0.4 s AR 6, at 1.17 U_mf
     for case, T in (("case06", 0.13), ("case10", 0.4)):
         g = _best(groups, case)
-        got = []
-        for s in (g.complete if g else []):
+        held = [(s, h, m) for s, h, m in _held_at(groups, case, 1.17)
+                if s.get("status") == "complete"]
+        got = [(h["U"], _energy_period(s, h["U"])) for s, h, m in held]
+        got = [(u, p) for u, p in got if p]
+        exact = bool(got)
+        for s in ([] if exact else (g.complete if g else [])):
             U = [float(u) for u in s["per_U"]["U"]]
             k = _nearest(U, 1.17 * float(s["scalars"].get("U_mf") or math.nan))
-            p = s["per_U"].get("energy_period", [None] * len(U))[k] if k >= 0 else None
+            p = _energy_period(s, U[k]) if k >= 0 else None
             if p:
                 got.append((U[k], p))
         if got:
@@ -409,9 +493,11 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
             ok = abs(m / T - 1) <= 0.25
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17",
                          f"{m:.3g} s at U = {', '.join(f'{u:g}' for u, _ in got)} m/s [{g.preset}]",
-                         "yes" if ok else "no", "" if ok else "the nearest U of the sweep, not "
-                         "1.17 U_mf exactly (the extra run at 1.17 U_mf is not made yet); a "
-                         "40 mm-deep periodic box holds one bubble at a time (the paper's own caveat)"))
+                         "yes" if ok else "no", "" if ok else (
+                             "" if exact else "the nearest U of the sweep, not 1.17 U_mf exactly "
+                             "(the extra run at 1.17 U_mf is not made yet); ")
+                         + "a 40 mm-deep periodic box holds one bubble at a time (the paper's "
+                         "own caveat)"))
         else:
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17", "-",
                          "not run yet", ""))
@@ -575,8 +661,11 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "",
         "## Figures",
         "",
-        "Figures 8b, 9, 11 and 13 show time series or fields of single snapshots: they are in",
-        "each run's results.h5 and results.xdmf, not in the summaries, and are not redrawn here.",
+        "Figure 9 shows fields of single snapshots: they are in each run's results.h5 and",
+        "results.xdmf (ParaView), not in the summaries, and are not redrawn here. Figures 8b, 11",
+        "and 13 are drawn from the time series that the runs held at multiples of U_mf keep in",
+        "their summaries; fig 8b shows the one range of theta the runs record (0-45 deg), not",
+        "the paper's several.",
         "",
         *[f"- fig {fid}: {what}: [{os.path.basename(p)}](reproduction/{os.path.basename(p)})"
           for fid, what, p in figs],

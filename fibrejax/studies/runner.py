@@ -178,7 +178,7 @@ def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) ->
         peak_gb = (old.get("cost") or {}).get("peak_memory_gb")
     try:
         summ = summarize(results, _unit_dict(p.unit, p.overrides),
-                         len(p.cfg.protocol.velocities), peak_gb)
+                         len(p.cfg.protocol.velocities), peak_gb, series=bool(p.unit.at_umf))
     except (OSError, ValueError, KeyError):
         return None          # a file being replaced, or one without a sweep yet
     write_summary(p.unit.summary_path(summaries), summ)

@@ -17,7 +17,12 @@ partial, and returns a plain dict:
   the pdf per U of each fibre's gas force over its weight (/forces/Fgf_over_Gf, figs 10
   and 17), 0-4 in 80 bins;
 - ``cost``: wall seconds of the deposition and of each finished hold, simulated seconds,
-  wall seconds per simulated second of the sweep, and the peak memory when known.
+  wall seconds per simulated second of the sweep, and the peak memory when known;
+- ``series`` (only when asked: the short runs held at multiples of U_mf): each hold's time
+  series at the run's own sampling, for the figures of time evolutions (8b, 11, 13): time
+  from the hold's start (s), the fibres' kinetic and potential energy (J), the plenum
+  pressure drop (Pa), the bed height (m), the fraction of fibres within 45 deg of the flow
+  and the mixing rate of eq 4.2 between consecutive samples (% per s), 5 significant digits.
 
 Figures are made from these dicts alone (fibrejax.studies.report).
 """
@@ -53,10 +58,49 @@ def _plain(v):
     return v
 
 
+SERIES = ("kinetic_energy", "potential_energy", "pressure_drop_plenum", "bed_height",
+          "vertical_fraction")
+
+
+def _rounded(a, digits: int = 5) -> list:
+    """``a`` as a list of floats of ``digits`` significant digits (NaN as None)."""
+    return [_plain(float(f"{x:.{digits}g}")) for x in np.asarray(a, dtype=float).tolist()]
+
+
+def hold_series(timeseries: dict, t_end) -> list[dict]:
+    """The time series of each hold of a sweep (the module docstring's ``series``).
+
+    Hold k spans (t_end[k-1], t_end[k]] of the run's clock (the first from the run's start);
+    its time is given from the hold's start. The mixing rate is eq 4.2 between consecutive
+    samples (:func:`fibrejax.analysis.mixing.mixing_rate_series`, lag 1), at the earlier one.
+    """
+    from ..analysis.mixing import mixing_rate_series
+    t = np.asarray(timeseries["time"], dtype=float)
+    U = np.asarray(timeseries["U"], dtype=float)
+    heights = timeseries.get("fibre_height")
+    out, start = [], -np.inf
+    for end in np.atleast_1d(np.asarray(t_end, dtype=float)):
+        k = (t > start) & (t <= end)
+        if k.sum() < 2:
+            start = end
+            continue
+        t0 = start if np.isfinite(start) else 0.0
+        rec = dict(U=_plain(float(np.median(U[k]))), time=_rounded(t[k] - t0))
+        rec.update({name: _rounded(np.asarray(timeseries[name])[k]) for name in SERIES
+                    if name in timeseries})
+        if heights is not None:
+            _, _, r = mixing_rate_series(t[k], np.asarray(heights)[k])
+            rec["mixing_rate"] = _rounded(r)
+        out.append(rec)
+        start = end
+    return out
+
+
 def summarize(results_path: str, unit: dict, n_velocities: int,
-              peak_memory_gb: float | None = None) -> dict:
+              peak_memory_gb: float | None = None, series: bool = False) -> dict:
     """The summary dict of one run's results.h5 (module docstring). ``n_velocities``: the
-    sweep's length (to tell a finished run from a partial one)."""
+    sweep's length (to tell a finished run from a partial one); ``series``: keep each
+    hold's time series too (a few hundred kB a hold at most: for short runs)."""
     from ..io.results import read_results
     res = read_results(results_path, snapshots=False)
     attrs = res.get("attrs", {})
@@ -101,8 +145,12 @@ def summarize(results_path: str, unit: dict, n_velocities: int,
         hold = loads(attrs["config"]).protocol.hold_time
         cost["sweep_simulated_s"] = hold * len(measured)
         cost["sweep_wall_per_simulated_s"] = sum(measured) / (hold * len(measured))
-    return dict(format=FORMAT, status="complete" if complete else "partial", unit=unit,
-                scalars=scalars, per_U=per_U, pdfs=pdfs, cost=cost)
+    out = dict(format=FORMAT, status="complete" if complete else "partial", unit=unit,
+               scalars=scalars, per_U=per_U, pdfs=pdfs, cost=cost)
+    ts = res.get("timeseries") or {}
+    if series and n_done and "time" in ts and "t_end" in summ:
+        out["series"] = hold_series(ts, summ["t_end"])
+    return out
 
 
 def write_summary(path: str, summary: dict) -> None:
