@@ -21,30 +21,17 @@ force (*) then has value and Jacobian finite at zero slip (the Jacobian there
 is the Stokes-like limit C_s(0) I).
 
 A law is a :class:`DragLaw` subclass with a ``Params`` pytree of traced
-constants. Every constant is a field made by :func:`constant`, whose metadata
+constants (:mod:`fibrejax.lawparams`, shared with the contact laws). Every
+constant is a field made by :func:`constant`, whose metadata
 carries its unit, a one-line doc and its allowed closed range [low, high], so
 a config layer can validate and document the constants of any registered law
 (:func:`constants`).
 """
 from __future__ import annotations
 
-import dataclasses
-import math
-
-import jax
 import jax.numpy as jnp
 
-
-def _f(v):
-    return jnp.asarray(v, dtype=jnp.result_type(float))
-
-
-def concrete(value):
-    """float(value) when it is a concrete scalar, None under tracing."""
-    try:
-        return float(value)
-    except (TypeError, jax.errors.ConcretizationTypeError):
-        return None
+from ...lawparams import LawParams, concrete, constant, constants  # noqa: F401  (the laws' Params)
 
 
 # ---------------------------------------------------------------------------
@@ -77,50 +64,6 @@ def safe_power(x, p):
 def particle_reynolds(slip, eps, diameter, rho_g, mu_g):
     """Re = rho_g d_s eps |u_g - v_s| / mu_g, eq 2.19 (dimensionless)."""
     return rho_g * diameter * eps * slip_speed(slip) / mu_g
-
-
-# ---------------------------------------------------------------------------
-# parameters: traced constants with unit, doc and allowed range
-# ---------------------------------------------------------------------------
-def constant(default: float, doc: str, unit: str = "1", low: float = -math.inf,
-             high: float = math.inf):
-    """A traced constant of a drag law: a dataclass field with its metadata.
-
-    ``metadata`` holds "unit" (SI, "1" for dimensionless), "doc" (one line) and
-    "range" = (low, high), the closed interval of allowed values.
-    """
-    return dataclasses.field(default=default,
-                             metadata={"unit": unit, "doc": doc, "range": (low, high)})
-
-
-def constants(params_cls) -> dict:
-    """{name: {"default", "unit", "doc", "range"}} of a law's ``Params`` class."""
-    return {f.name: {"default": f.default, **f.metadata} for f in dataclasses.fields(params_cls)}
-
-
-class LawParams:
-    """Mixin of the ``Params`` pytrees: :meth:`create` with defaults and range checks."""
-
-    @classmethod
-    def create(cls, **values):
-        """Parameters with the field defaults, overridden by ``values`` (as float arrays).
-
-        Concrete values outside a field's range raise ValueError naming the field;
-        unknown names raise TypeError (as a dataclass would).
-        """
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - names
-        if unknown:
-            raise TypeError(f"{cls.__name__} has no constant(s) {sorted(unknown)}; "
-                            f"known: {sorted(names)}")
-        out = {}
-        for f in dataclasses.fields(cls):
-            v = values.get(f.name, f.default)
-            x, (lo, hi) = concrete(v), f.metadata["range"]
-            if x is not None and not lo <= x <= hi:
-                raise ValueError(f"{cls.__name__}.{f.name} must be in [{lo}, {hi}], got {x}")
-            out[f.name] = _f(v)
-        return cls(**out)
 
 
 # ---------------------------------------------------------------------------
