@@ -353,6 +353,25 @@ class CalibrationSection(Section):
                        "the path of a results.h5 or bed.h5 (its last deposition snapshot, else "
                        "its last fluidization snapshot) or of a checkpoint.h5 (the deposited "
                        "bed it holds)")
+    beds: int = setting(1, lo=1, hi=64, doc="beds the fit is made on at once: with "
+                        "`calibration.bed` = \"deposit\", this many deposited from the seeds "
+                        "`scene.seed`, `scene.seed` + 1, ... (one batched deposition; kept as "
+                        "`beds/seed_<seed>.h5` when more than one), the loss the mean over the "
+                        "beds (one vmapped program), and the standard errors given with the "
+                        "between-bed scatter of the packing beside the one-bed (noise only) "
+                        "figure")
+    bed_files: tuple[str, ...] = setting(
+        (), empty=True, doc="the frozen beds of a fit on several beds, as files (results.h5, "
+        "bed.h5 or checkpoint.h5 each, as `calibration.bed`; every bed with as many spheres): "
+        "instead of `calibration.bed` and `calibration.beds`; [] = those")
+    umf: float = setting(0.0, unit="m/s", lo=0.0,
+                         doc="a measured minimum fluidization velocity fitted with the "
+                         "pressure drops: the model's U_mf is where its frozen bed's pressure "
+                         "drop (the one `calibration.pressure` names) reaches the buoyant "
+                         "weight per area; needs `calibration.umf_uncertainty` and the "
+                         "pressure drops' uncertainties; 0 = not fitted")
+    umf_uncertainty: float = setting(0.0, unit="m/s", lo=0.0,
+                                     doc="one standard deviation of `calibration.umf`")
     steady_tolerance: float = setting(
         0.0, lo=0.0, hi=0.01, doc="the gas counts as steady when one gas step changes no "
         "velocity by more than this times U (and no pressure by more than this times the "
@@ -379,6 +398,18 @@ class CalibrationSection(Section):
                     raise ConfigError(f"calibration.{name}.{k}", "bounds a parameter that is "
                                       f"not fitted; calibration.parameters = "
                                       f"{list(self.parameters)}")
+        if self.bed_files and (self.bed != "deposit" or self.beds != 1):
+            raise ConfigError("calibration.bed_files", "gives the beds as files: leave "
+                              "calibration.bed (\"deposit\") and calibration.beds (1) unset")
+        if self.beds > 1 and self.bed != "deposit":
+            raise ConfigError("calibration.beds", f"deposits {self.beds} beds, but "
+                              f"calibration.bed = {self.bed!r} reads one: set calibration.bed = "
+                              "\"deposit\", or give the beds' files as calibration.bed_files")
+        if self.umf > 0 and not self.umf_uncertainty > 0:
+            raise ConfigError("calibration.umf_uncertainty", "must be > 0 when calibration.umf "
+                              "is fitted (a joint fit weighs U_mf by its uncertainty)")
+        if self.umf_uncertainty > 0 and not self.umf > 0:
+            raise ConfigError("calibration.umf_uncertainty", "is given without calibration.umf")
         hi = dict(self.upper)
         for k, lo in self.lower:
             if k in hi and not lo < hi[k]:
