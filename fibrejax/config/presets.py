@@ -5,35 +5,19 @@ step fraction, the gas cell size, the mapping kernel, the tangential model). It 
 those the config file does not set itself: a key written in the file always wins, so
 ``preset = "fast"`` with ``precision = "float64"`` is the fast preset in float64.
 
-The values are what benchmarks/accuracy_study.py measured (docs/accuracy.md, "The trade
-table"), never guesses:
+The values are the ones benchmarks/accuracy_study.py measured; what each preset costs
+and changes, against the paper's settings and against the seed-to-seed noise floor, is
+in docs/accuracy.md ("The trade table"), and on the paper's own cases in
+docs/reproduction.md. The rules:
 
-- ``paper``: the seed paper's settings: float64, the material moduli, bonded fibres, 0.4 of
-  the critical step, cells of 2 sphere diameters, CIC, Thornton-Yin.
-- ``balanced``: the contact modulus capped at 4.4e7 Pa (a step sqrt(100) = 10x larger than
-  at the paper's 4.4e9 where the contacts set it) and fibres with E_b >= 4.4e6 Pa as rigid
-  bodies (no eq 3.1 limit). Measured against the paper's moduli: bonded AR 6 at 4.4e7
-  against 4.4e9 within the seed-to-seed noise floor (|z| <= 1.3), rigid AR 6 at 4.4e9
-  against bonded at 4.4e9 within it (|z| <= 1.6, 2.6x faster); spheres at 4.4e7 against
-  4.4e9 within it (|z| <= 0.8). Run as a preset, against the paper's 4.4e9: AR 6 within
-  (|z| <= 1.5), 13x faster; spheres within (|z| <= 0.8), 4.6x. The cap was first 4.4e6 Pa: that gives the paper's U_mf,
-  packed pressure drop and porosity but, on a fluidized AR 6 bed, a bed expansion 7 % and a
-  vertical fraction 15 % above the paper modulus' (|z| 4.2 and 3.7), so it moved to 4.4e7.
-  float64: float32 was within the noise floor on spheres at 4.4e5 and 4.4e9 Pa and on
-  bonded AR 6 fibres at 4.4e5 Pa (with the gas's freeboard damping), marginal on bonded AR 6
-  at 4.4e7 (packed pressure drop +3 %, |z| 2.0; one seed of four fluidized late), and not
-  measured on rigid fibres, whose body positions float32 stores uncompensated
-  (docs/accuracy.md).
-  Flexible fibres (E_b < 4.4e6) keep their bonds.
-- ``fast``: the contact modulus capped at 4.4e5 Pa, stiff fibres rigid, 0.5 of the critical
-  step. Spheres at the 4.4e5 cap: U_mf 3.3 % and the porosity 2.2 % below the paper
-  modulus' (|z| 3-4, outside the noise floor: said so), 16x faster; AR 6 rigid at 4.4e5
-  against bonded at 4.4e6: within the floor; the 0.5 step alone: within it for AR 6, one
-  spheres result +1.7 %. Run as a preset: AR 6 within the floor of bonded fibres at
-  4.4e6 (|z| <= 1.9), 4.2x; spheres outside it as the cap alone was (U_mf -3.1 %,
-  porosity -2.1 %), 16x; AR 6 against the paper's 4.4e9 outside too (bed expansion +5.3 %,
-  packed pressure drop +3.7 %; |z| 4.6 and 2.8; U_mf -1.3 %), 41x. For exploratory
-  sweeps, not for numbers to publish.
+- ``paper``: the seed paper's settings (the material moduli, bonded fibres, float64, 0.4 of
+  the critical step, cells of 2 sphere diameters, CIC mapping, Thornton-Yin friction).
+- ``balanced``: contacts at a modulus of at most 4.4e7 Pa (the contact step grows as
+  E^-1/2: 10x at the paper's 4.4e9) and fibres with E_b >= 4.4e6 Pa as rigid bodies (their
+  bending never limits the step); flexible fibres keep their bonds. For results.
+- ``fast``: contacts capped at 4.4e5 Pa, the same rigid rule, 0.5 of the critical step.
+  For exploring and sweeping; its offsets from the paper's settings are in
+  docs/accuracy.md.
 """
 from __future__ import annotations
 
