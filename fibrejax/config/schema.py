@@ -12,6 +12,7 @@ Annotations here are real types (no ``from __future__ import annotations``):
 import dataclasses
 from typing import ClassVar
 
+from .. import defaults
 from ..errors import ConfigError
 from . import choices
 from .fields import INF, Section, Table, setting
@@ -163,18 +164,18 @@ class DepositionSection(Section):
 class GasSection(Section):
     NAME: ClassVar[str] = "gas"
     enabled: bool = setting(True, doc="false = dry run: deposition only, no gas phase, no sweep")
-    rho_g: float = _positive(1.204, "kg/m^3", "gas density (the paper's value, air at 20 C and "
-                             "1 atm)")
-    mu_g: float = _positive(1.81e-5, "Pa s", "gas viscosity; the paper does not state it: air "
-                            "at 20 C")
-    kernel: str = setting("cic", choices=choices.mapping_kernels,
+    rho_g: float = _positive(defaults.RHO_G, "kg/m^3", "gas density (the paper's value, air at "
+                             "20 C and 1 atm)")
+    mu_g: float = _positive(defaults.MU_G, "Pa s", "gas viscosity; the paper does not state "
+                            "it: air at 20 C")
+    kernel: str = setting(defaults.MAPPING_KERNEL, choices=choices.mapping_kernels,
                           doc="sphere-grid mapping kernel for porosity, interpolation and force "
                           "spreading: trilinear cloud-in-cell (8 nodes) or triangular-shaped "
                           "cloud (27 nodes, smoother)")
-    cfl: float = setting(0.3, lo=0.0, lo_open=True, hi=1.0,
+    cfl: float = setting(defaults.GAS_CFL, lo=0.0, lo_open=True, hi=1.0,
                          doc="CFL number of the gas step (advective and viscous limits)")
     advection_damping: float = setting(
-        1.0, lo=0.0, hi=1.0,
+        defaults.ADVECTION_DAMPING, lo=0.0, hi=1.0,
         doc="kappa of the grid-scale (fourth-difference) dissipation added to the central "
         "advection where the gas is dilute (face porosity above 0.9: the freeboard): 1 = that "
         "of a third-order upwind scheme, 0 = central alone (the setting the trade table was "
@@ -207,7 +208,7 @@ class GasSection(Section):
 @dataclasses.dataclass(frozen=True)
 class DragSection(Section):
     NAME: ClassVar[str] = "drag"
-    law: str = setting("di_felice", choices=choices.drag_laws,
+    law: str = setting(defaults.DRAG_LAW, choices=choices.drag_laws,
                        doc="drag law: Di Felice (1994), the paper's eqs 2.17-2.20; or Gidaspow "
                        "(1994): Ergun below eps = 0.8, Wen & Yu above; `\"ergun_wen_yu\"` is "
                        "another name for the same law")
