@@ -92,10 +92,15 @@ def cmd_sweep(args) -> int:
 
 
 def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
+    # cfg's form and ranges were checked by the config (no JAX, no engine imported yet); the
+    # memory estimate next imports no job, gas solver, coupling or h5py (fibrejax.scene.budget
+    # needs the DEM's parameter pytree, fibrejax.params: JAX), so both refuse at once.
+    # job_for then imports the jobs, loads the plugins (fibrejax.plugins) and checks
+    # scene.job; Job.check the other names (tests/test_layers.py holds the CLI to this order)
     from . import config as config_mod
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
-    check_memory(cfg, members)  # before any scene is checked or built: refused at once
+    check_memory(cfg, members)
     from .experiments import job_for
     return _start(cfg, args, out, job_for(cfg), sources)
 

@@ -14,6 +14,10 @@ The config's allowed values for the matching key come from the registry
 (``DRAG_LAWS.names()``), so a registered entry is usable from a TOML file at
 once, and an unknown name is refused with the list of registered ones where the
 scene is built (fibrejax.scene.names; the config itself imports no registry).
+
+A registration in a user's own package reaches the command line as a plugin
+(:mod:`fibrejax.plugins`: an entry point of the group ``fibrejax.plugins``, or a
+module a scene file lists in ``[scene] plugins``; docs/architecture.md, "Plugins").
 """
 from __future__ import annotations
 

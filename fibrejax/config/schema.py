@@ -26,6 +26,14 @@ def _fraction(default, doc, **kw):
     return setting(default, lo=0.0, hi=1.0, doc=doc, **kw)
 
 
+def _module_names(names: tuple) -> str | None:
+    """``scene.plugins``: every entry a dotted Python module name (``mypkg.models``)."""
+    for name in names:
+        if not all(part.isidentifier() for part in name.split(".")):
+            return f"every entry must be a Python module name (mypkg.models), got {name!r}"
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class SceneSection(Section):
     NAME: ClassVar[str] = "scene"
@@ -41,6 +49,12 @@ class SceneSection(Section):
                        "(fibrejax.experiments.auto_job); or a job's name from the registry "
                        "(fibrejax/experiments/__init__.py); \"fluidization\" needs "
                        "`gas.enabled` = true")
+    plugins: tuple[str, ...] = setting(
+        (), empty=True, rule=_module_names,
+        doc="modules imported (once) before the names this file gives are checked: a user's "
+        "models and jobs registered there can then be named here (docs/architecture.md, "
+        "Plugins); an installed package can instead declare an entry point in the group "
+        "`fibrejax.plugins`")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -19,8 +19,11 @@ def auto_job(cfg: Config) -> str:
 
 def job_for(cfg: Config):
     """The job class a config runs: ``scene.job``, or for "auto" :func:`auto_job`'s.
-    A name no job is registered under is a ConfigError (one line, the registered names)."""
+    A name no job is registered under is a ConfigError (one line, the registered names, the
+    plugins' among them: fibrejax.plugins are loaded first)."""
+    from ..plugins import load_plugins
     from . import JOBS
+    load_plugins(cfg.scene.plugins)
     name = auto_job(cfg) if cfg.scene.job == "auto" else cfg.scene.job
     if name not in JOBS:
         raise ConfigError("scene.job", f"must be one of {', '.join(('auto',) + JOBS.names())}; "
@@ -50,10 +53,12 @@ def results_job(res: dict, path: str = "results"):
     attribute was) is read by its content, as it always was: an ensemble's if it has
     ``/members``, a calibration's (calibration.h5) if it has ``/parameters`` and
     ``/covariance``, a dry deposition's if it has a ``/deposition`` group and no
-    ``/summary``, else a fluidization's. A job that is not registered here is a ConfigError
-    naming it.
+    ``/summary``, else a fluidization's. A job that is not registered here (nor by an
+    entry-point plugin, fibrejax.plugins) is a ConfigError naming it.
     """
+    from ..plugins import load_plugins
     from . import JOBS
+    load_plugins()
     from .calibration import CalibrationJob
     from .deposition import DepositionJob
     from .ensemble import EnsembleJob

@@ -8,7 +8,9 @@ callable of :mod:`fibrejax.config.choices`) and the drag law's constants
 when a scene is checked or built (:func:`fibrejax.scene.build.check_scene`,
 ``build_scene``), so a model a user's module registered before that is allowed. The error
 is the config's one line, naming the key and the allowed names. ``scene.job`` is checked
-where the job is picked (:func:`fibrejax.experiments.job_for`).
+where the job is picked (:func:`fibrejax.experiments.job_for`). The plugins
+(:mod:`fibrejax.plugins`: entry points and ``scene.plugins``) are loaded first, so their
+names are allowed and listed.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from ..config.choices import drag_law_constants
 from ..config.fields import meta_of
 from ..config.schema import SECTIONS
 from ..errors import ConfigError
+from ..plugins import load_plugins
 
 CHECKED_ELSEWHERE = ("scene.job",)
 """Registry keys checked where their part is used (the job: where it is picked)."""
@@ -26,7 +29,8 @@ CHECKED_ELSEWHERE = ("scene.job",)
 
 def check_names(cfg: Config) -> None:
     """ConfigError (one line) for a registry name or a drag constant ``cfg`` gives that the
-    engine does not have (module docstring)."""
+    engine does not have (module docstring), after loading the plugins."""
+    load_plugins(cfg.scene.plugins)
     for section, cls in SECTIONS.items():
         for f in dataclasses.fields(cls):
             key = f"{section}.{f.name}"
