@@ -27,3 +27,12 @@ RHO_G = 1.204
 
 MU_G = 1.81e-5
 """``gas.mu_g`` (Pa s): air at 20 C (not stated in the seed paper)."""
+
+NORMAL_LAW = "hertz"
+"""``dem.normal``, ``DEMModel.normal``: Hertz (1882) with the damping of eq 2.7, the seed
+paper's normal contact law (registered in fibrejax/dem/normal/__init__.py)."""
+
+TANGENTIAL_MODEL = "thornton-yin"
+"""``dem.tangential``, ``DEMModel.tangential``: Mindlin-Deresiewicz with Thornton & Yin
+(1991) history, the seed paper's tangential contact law (registered in
+fibrejax/dem/tangential/__init__.py)."""
