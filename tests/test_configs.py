@@ -219,7 +219,9 @@ def test_configs_doc_defaults_match_schema():
         elif kind_of(keys[f"{section}.{name}"]).name == "table":
             assert shown == "{}" and default == (), (section, name)
         elif kind_of(keys[f"{section}.{name}"]).name == "names":
-            assert [v.strip().strip('"') for v in shown.strip("[]").split(",")] == list(default)
+            entries = shown.strip("[]")
+            got = [v.strip().strip('"') for v in entries.split(",")] if entries else []
+            assert got == list(default), (section, name)
         elif isinstance(default, tuple):
             entries = shown.strip("[]")
             got = [float(v) for v in entries.split(",")] if entries else []
