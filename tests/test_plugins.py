@@ -167,10 +167,12 @@ def test_entry_point_and_module_plugins_are_loaded_once_before_names_are_checked
 
 
 def test_an_unknown_name_lists_the_plugins_names(site):
+    from fibrejax.coupling.drag import DRAG_LAWS
     msg = one_line_error(check_names, plugin_cfg(drag__law="stokes"), key="drag.law")
-    assert msg.endswith("di_felice, gidaspow, ergun_wen_yu, test_plugin_law; got 'stokes'"), msg
+    assert DRAG_LAWS.names()[-1] == "test_plugin_law"
+    assert msg.endswith(f"{', '.join(DRAG_LAWS.names())}; got 'stokes'"), msg
     msg = one_line_error(check_names, plugin_cfg(fibres__shape="zigzag"), key="fibres.shape")
-    assert "straight, arc, test_plugin_L" in msg, msg
+    assert "straight, arc" in msg and msg.endswith(", test_plugin_L; got 'zigzag'"), msg
     from fibrejax.experiments import job_for
     msg = one_line_error(job_for, plugin_cfg(scene__job="probe"), key="scene.job")
     assert "test_plugin_job" in msg, msg
@@ -252,12 +254,12 @@ def end_to_end(x, n_fibres, n):
     return np.linalg.norm(x[:, -1] - x[:, 0], axis=-1)
 
 
-def test_a_plugins_law_shape_and_job_run_from_a_toml_file_through_the_command_line(tmp_path):
+def test_a_plugins_law_shape_and_job_run_from_a_toml_file_through_the_command_line(
+        site, tmp_path, capsys):
     # fibrejax run in a fresh process: the entry point (the shape) and [scene] plugins (the
     # law and the job) are loaded before the names are checked; the plugin's job builds the
     # scene with the plugin's shape and evaluates the plugin's law by the engine's drag_force
     # with the TOML's constant
-    site = write_plugin(tmp_path / "site")
     out = str(tmp_path / "out")
     r = run_cli(site, PLUGIN_SCENE.replace("[scene]", '[scene]\njob = "test_plugin_job"'), out)
     assert r.returncode == 0, r.stderr
@@ -269,12 +271,17 @@ def test_a_plugins_law_shape_and_job_run_from_a_toml_file_through_the_command_li
     # C_s = k of the TOML: F = k (u - v), exactly (the law multiplies once)
     np.testing.assert_allclose(probe["force"], 2.5e-4 * np.asarray(probe["slip"]), rtol=1e-15,
                                atol=0)
-    # an unknown name from the same file: the one line lists the plugin's names too
-    bad = PLUGIN_SCENE.replace('law = "test_plugin_law"', 'law = "stokes"')
-    r = run_cli(site, bad, str(tmp_path / "bad"))
-    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert r.stderr.startswith("fibrejax: config error: drag.law: must be one of di_felice, "
-                               "gidaspow, ergun_wen_yu, test_plugin_law; got 'stokes'"), r.stderr
+    # an unknown name from the same file (the command line in this process, the plugin on
+    # sys.path): the one line lists the plugin's names too, and nothing is written
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PLUGIN_SCENE.replace('law = "test_plugin_law"', 'law = "stokes"'))
+    from fibrejax.coupling.drag import DRAG_LAWS
+    assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"fibrejax: config error: drag.law: must be one of "
+                   f"{', '.join(DRAG_LAWS.names())}; got 'stokes'\n"), err
+    assert "test_plugin_law" in DRAG_LAWS.names()
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.slow
