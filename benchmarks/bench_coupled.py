@@ -8,10 +8,11 @@ modulus: AR = 4 fibres (d_eq = 3.969 mm: four 2.5 mm spheres), E_c = E_b = 4.4e5
 paper's friction, damping and gas (air, Di Felice drag), a box 100 mm tall with the
 quickstart's floor area per fibre (40 x 24 mm for 240 fibres; 24 mm deep, the paper's b,
 down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.experiments.
-deposition.deposit_bed, cached in --cache). The gas step is the sweep's own rule
-(fibrejax.scene.gasbuild.gas_dt_and_substeps: CFL 0.3 with u_max = max U / 0.35, and
-n_sub DEM sub-steps of the DEM step), as a sweep at the velocity --U runs it: chunks of
-fibrejax.runner.advance over a CoupledProgram.
+deposition.deposit_bed, cached in --cache). The coupled scene is the one a run builds
+(fibrejax.scene.coupled.build_coupled_scene: the config's drag law, kernel, porosity knobs
+and advection damping; the gas step of the one step rule, fibrejax.coupling.timestep: CFL
+0.3 with u_max = max U / 0.35 and the drag relaxation bound, n_sub whole DEM steps), as a
+sweep at the velocity --U runs it: chunks of fibrejax.runner.advance over a CoupledProgram.
 
 Reported per bed: the hold (--hold s of simulated time from the deposited bed at rest, in
 the sweep's chunks of output.series_interval = 5 ms: compilation, and every regrowth of
@@ -39,14 +40,11 @@ sys.path[:0] = [HERE, os.path.dirname(HERE)]   # this checkout's fibrejax, not a
 import xla_stats                                    # noqa: E402
 
 from fibrejax.config import from_dict               # noqa: E402
-from fibrejax.coupling.step import init_coupled     # noqa: E402
-from fibrejax.coupling.system import make_coupled_system  # noqa: E402
 from fibrejax.dem import system as dem              # noqa: E402
 from fibrejax.precision import set_precision        # noqa: E402
 from fibrejax.runner import CoupledProgram, advance, run_chunk  # noqa: E402
-from fibrejax.scene.build import build_scene, sphere_diameter  # noqa: E402
-from fibrejax.scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,  # noqa: E402
-                                     gas_params_from_config, grid_from_config)
+from fibrejax.scene.build import build_scene         # noqa: E402
+from fibrejax.scene.coupled import build_coupled_scene  # noqa: E402
 from fibrejax.experiments.deposition import deposit_bed  # noqa: E402
 from fibrejax.progress import NullMeter             # noqa: E402
 
@@ -73,7 +71,6 @@ def scene_config(n_fibres, U, precision, per_fibre=4):
         "dem": {"chunk_steps": 1000},
         "deposition": {"time": 0.30, "settle_velocity": 5e-3},
         "gas": {"enabled": True, "cfl": 0.3},
-        "drag": {"law": "di_felice"},
         "grid": {"cell_size": 2.0},
         "protocol": {"velocities": [U], "hold_time": 0.3, "average_time": 0.2},
         "fidelity": {"precision": precision},
@@ -134,13 +131,11 @@ def main(argv=None):
     for n_fibres in sizes:
         cfg = scene_config(n_fibres, args.U, args.precision, args.per_fibre)
         scene, dstate = deposited(cfg, args.cache)
-        grid = grid_from_config(cfg, sphere_diameter(cfg))
-        gp = gas_params_from_config(cfg, args.U)
-        dp = drag_params_from_config(cfg)
-        dt_gas, n_sub = gas_dt_and_substeps(cfg, grid, gp, scene.dt)
-        csys = make_coupled_system(scene.system, grid, drag=cfg.drag.law,
-                                   kernel=cfg.gas.kernel, n_sub=n_sub)
-        state = init_coupled(dstate, csys, scene.params, gp, dp)
+        coupled = build_coupled_scene(cfg, scene)     # what a run of cfg builds
+        grid, csys, dp = coupled.grid, coupled.system, coupled.drag_params
+        dt_gas, n_sub = coupled.dt_gas, coupled.n_sub
+        gp = coupled.gas_params_at(args.U)
+        state = coupled.start_state(dstate, args.U)
         program = CoupledProgram.create(csys, scene.params, gp, dp, dt_gas)
         N = scene.model.n_spheres
         print(f"  {n_fibres} fibres ({N} spheres), grid {grid.shape}, dt_gas {dt_gas:.3g} s = "

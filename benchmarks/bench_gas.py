@@ -24,7 +24,8 @@ import fibrejax
 from fibrejax.cfd import (GasBC, apply_velocity_bc, GasParams, Grid, correction_gradient, divergence,
                           face_average_of_cells, gas_step, gas_time_step, initial_gas_state,
                           solve_pressure)
-from fibrejax.cfd.projection import RK3_GAMMA, explicit_acceleration
+from fibrejax.cfd.projection import RK3_GAMMA, damping_weight, explicit_acceleration
+from fibrejax.defaults import ADVECTION_DAMPING
 
 
 def _timeit(fn, *args, repeat=5):
@@ -64,7 +65,8 @@ def bench(shape, steps):
     def run(g, n0):
         def body(g, n):
             e0, e1, eps_f, beta_f = coupling_fields(n)
-            g, info = gas_step(g, grid, params, e0, e1, eps_f, beta_f, None, None, dt)
+            g, info = gas_step(g, grid, params, e0, e1, eps_f, beta_f, None, None, dt,
+                               advection_damping=ADVECTION_DAMPING)    # a run's scheme
             return g, info["iterations"]
         return jax.lax.scan(body, g, n0 + jnp.arange(steps))
 
@@ -79,7 +81,8 @@ def bench(shape, steps):
 
     @jax.jit
     def predictor(vel):
-        n = explicit_acceleration(vel, grid, params, bc)
+        n = explicit_acceleration(vel, grid, params, bc, ADVECTION_DAMPING,
+                                  damping_weight(eps_f))
         u_hat, coeff = [], []
         for c in range(3):
             a = eps_f[c] * rho + h * beta_f[c]

@@ -63,7 +63,8 @@ def _closed_box_energy(kappa, steps=100, n=12, speed=3.0):
     eps_c, eps_f = jnp.ones(grid.shape), grid.full_faces(1.0)
     gas = GasState(u=vel[0], v=vel[1], w=vel[2], p=jnp.zeros(grid.shape))
     # a vanishing step projects the field onto the divergence-free one
-    gas, _ = gas_step(gas, grid, params, eps_c, eps_c, eps_f, None, None, None, 1e-12, bc=bc)
+    gas, _ = gas_step(gas, grid, params, eps_c, eps_c, eps_f, None, None, None, 1e-12, bc=bc,
+                      advection_damping=0.0)
     dt = float(gas_time_step(grid, params, 3 * speed, cfl=0.5))
     ke = lambda g: 0.5 * (jnp.sum(g.u ** 2) + jnp.sum(g.v ** 2) + jnp.sum(g.w ** 2))
 

@@ -29,7 +29,7 @@ from fibrejax.coupling.exchange import bed_geometry, gas_pressure_gradient, impl
 from fibrejax.coupling.step import coupled_step, coupled_step_with_aux, init_coupled
 from fibrejax.runner import CoupledProgram, SaveAt, advance, observers, run_chunk
 from fibrejax.coupling.system import make_coupled_system
-from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps, drag_relaxation_time
+from fibrejax.coupling.timestep import choose_gas_time_step, drag_relaxation_time, two_clocks
 from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop, steady_bed_pressure_drop
@@ -63,7 +63,7 @@ def _di_felice_dp_and_grad(x, r, U, c0, c1, r_porosity, dt, grid, n_steps):
 
 def _bed_dt(grid, U_max, eps):
     # interstitial speed up to ~3 U/eps in the loosest channels; drag is implicit in the gas
-    return choose_gas_time_step(grid, GasParams.create(), 3.0 * U_max / eps)
+    return choose_gas_time_step(grid, GasParams.create(), 3.0 * U_max / eps, cfl=0.5)
 
 
 def _di_felice_over_ergun(U, eps, d):
@@ -276,7 +276,7 @@ def _plain_fixed_bed(x, r, grid, gp, p, dt, n):
     def body(g, _):
         out = implicit_drag(g, geom, v0, r, gp, grid, "di_felice", p)
         g, _ = gas_step(g, grid, gp, geom.eps_c, geom.eps_c, geom.eps_f, out.beta_face,
-                        out.vs_face, None, dt)
+                        out.vs_face, None, dt, advection_damping=0.0)
         return g, None
 
     g, _ = jax.lax.scan(body, initial_gas_state(grid, gp, geom.eps_f), None, length=n)
@@ -345,9 +345,9 @@ def settling():
     system = dem.make_system(model, params)
     x0 = jnp.array([[[0.53 * L[0], L[1] - 2.5 * h, 0.52 * L[2]]]])
     gp = GasParams.create(mu_g=mu, U_in=0.0)
-    dt_gas = choose_gas_time_step(grid, gp, 1.5 * float(terminal_velocity(d, rho_s, RHO_G, mu, G)),
-                                  d / 2, rho_s, eps=1.0)
-    n_sub = choose_substeps(dt_gas, choose_time_step(params, False))
+    dt_gas, n_sub = two_clocks(choose_gas_time_step(
+        grid, gp, 1.5 * float(terminal_velocity(d, rho_s, RHO_G, mu, G)), d / 2, rho_s, eps=1.0,
+        cfl=0.5), choose_time_step(params, False))
     csys = make_coupled_system(system, grid, n_sub=n_sub)
     state = init_coupled(dem.init_state(system, x0), csys, params, gp)
     step = jax.jit(coupled_step_with_aux, static_argnames=("csys",))
@@ -470,8 +470,7 @@ def test_frozen_and_dry_scenes_compile_only_their_part():
     system, params, dstate, grid = _small_bed_scene()
     gp = GasParams.create(U_in=0.2)
     dfp = DiFeliceParams.create()
-    dt_gas = 1e-3
-    n_sub = choose_substeps(dt_gas, choose_time_step(params, False))
+    dt_gas, n_sub = two_clocks(1e-3, choose_time_step(params, False))
     # frozen: no DEM in the program; the DEM state is returned untouched (the very input
     # variables) and no DEM-only parameter is used at all
     csys = make_coupled_system(system, grid, n_sub=n_sub, frozen_bed=True)
@@ -549,10 +548,20 @@ def test_coupled_system_carries_its_gas_boundary_conditions():
 # the two clocks: sub-steps, gas step choice, refusals
 # ----------------------------------------------------------------------------------------------
 def test_two_clock_helpers_and_refusals():
-    assert choose_substeps(1e-3, 4.631e-5) == 22           # ceil(21.59)
-    assert choose_substeps(1e-3, 1e-4) == 10     # exact ratio: no extra step for round-off
-    assert choose_substeps(1e-5, 1e-4) == 1
-    assert 1e-3 / choose_substeps(1e-3, 3e-5) <= 3e-5
+    # whole DEM steps of dt_dem below the gas limit: floor(21.59) = 21
+    assert two_clocks(1e-3, 4.631e-5) == (pytest.approx(21 * 4.631e-5, rel=1e-15), 21)
+    # a ratio that is whole but for round-off (3e-4 / 1e-4 is 2.9999999999999996 in
+    # binary) loses no step: 3, not 2
+    assert two_clocks(3e-4, 1e-4) == (pytest.approx(3e-4, rel=1e-12), 3)
+    # a gas limit below the DEM step sets both: one DEM step of 1e-5 s
+    assert two_clocks(1e-5, 1e-4) == (1e-5, 1)
+    # both clocks at or below their limits, the DEM step exactly dt_dem, over many ratios
+    rng = np.random.default_rng(0)
+    for hi, dt in zip(10 ** rng.uniform(-5, -2, 200), 10 ** rng.uniform(-7, -3, 200)):
+        dt_gas, n = two_clocks(hi, dt)
+        assert dt_gas <= hi * (1 + 1e-9) and dt_gas / n <= dt * (1 + 1e-12)
+        if hi >= dt:
+            assert dt_gas == n * dt and dt_gas + dt > hi     # the largest whole number
     # drag relaxation time in the Stokes-like limit of Di Felice (zero slip, eps = 1):
     # C_s = (pi/8) c1^2 mu d, so tau_p = m / C_s = (4/3) rho_s d^2 / (c1^2 mu), by hand
     gp = GasParams.create()
@@ -571,7 +580,9 @@ def test_two_clock_helpers_and_refusals():
     params = DEMParams.create(radius=1e-3)
     system = dem.make_system(model, params)
     with pytest.raises(ValueError, match="dt_dem"):
-        choose_substeps(1e-3, 0.0)
+        two_clocks(1e-3, 0.0)
+    with pytest.raises(ValueError, match="dt_gas_max"):
+        two_clocks(float("nan"), 1e-4)
     with pytest.raises(ValueError, match="drag"):
         make_coupled_system(system, grid, drag="stokes")
     with pytest.raises(ValueError, match="kernel"):
@@ -613,8 +624,7 @@ def test_coupled_packed_bed_below_u_mf_stays_packed(shallow_bed):
     x0 = res.state.spheres.x
     r = float(scene.params.radius)
     H0 = float(analysis.bed_height(x0))
-    dt_gas = _bed_dt(grid, 0.5, 0.42)
-    n_sub = choose_substeps(dt_gas, scene.dt)
+    dt_gas, n_sub = two_clocks(_bed_dt(grid, 0.5, 0.42), scene.dt)
     csys = make_coupled_system(scene.system, grid, n_sub=n_sub)
     dfp = DiFeliceParams.create()
     state = init_coupled(res.state, csys, scene.params, gp)

@@ -45,7 +45,7 @@ def _taylor_green(n):
 
     def body(g, _):
         g, info = gas_step(g, grid, TG_PARAMS, eps_c, eps_c, eps_f, None, None, None, dt,
-                           bc=TG_BC, tol=TOL)
+                           bc=TG_BC, tol=TOL, advection_damping=0.0)
         return g, (0.5 * jnp.mean(g.u ** 2 + g.w ** 2), info["iterations"], jnp.max(jnp.abs(g.v)))
 
     gT, (ke, iters, vmax) = jax.jit(lambda g: jax.lax.scan(body, g, None, length=nsteps))(gas)
@@ -112,7 +112,7 @@ def _run_column(*args):
 def _run_column_jit(eps_c, eps_f, beta_f, gas0, dt):
     def body(g, _):
         g2, info = gas_step(g, COL_GRID, COL_PARAMS, eps_c, eps_c, eps_f, beta_f, None, None, dt,
-                            tol=TOL, preconditioner="constant")
+                            tol=TOL, preconditioner="constant", advection_damping=0.0)
         defect = divergence(tuple(e * q for e, q in zip(eps_f, g2.velocity)), COL_GRID)
         return g2, (pressure_drop(g2, COL_GRID), info, jnp.sqrt(jnp.sum(defect ** 2)))
     return jax.lax.scan(body, gas0, None, length=COL_STEPS)
@@ -130,7 +130,7 @@ def test_empty_column_uniform_flow_and_hydrostatic_drop():
     grid = COL_GRID
     eps_c, eps_f = jnp.ones(grid.shape), grid.full_faces(1.0)
     gas0 = initial_gas_state(grid, COL_PARAMS).replace(p=jnp.zeros(grid.shape))
-    dt = gas_time_step(grid, COL_PARAMS, COL_U)
+    dt = gas_time_step(grid, COL_PARAMS, COL_U, cfl=0.5)
     g, (dp, info, dnorm) = _run_column(eps_c, eps_f, grid.zeros_faces(), gas0, dt)
     rho, gy, Ly = float(COL_PARAMS.rho_g), 9.81, grid.lengths[1]
     print(f"empty column: dp {float(dp[-1]):.12f} Pa vs rho g Ly {rho * gy * Ly:.12f}; "
@@ -159,7 +159,7 @@ def test_porous_slab_darcy_balance():
     eps_f = face_average_of_cells(eps_c, grid)   # 0.4 inside, 0.7 on the two edge faces
     beta_f = face_average_of_cells(B * slab, grid)
     gas0 = initial_gas_state(grid, COL_PARAMS)   # plug flow v = U_in: not yet the slab's flow
-    dt = gas_time_step(grid, COL_PARAMS, COL_U / eps_s)
+    dt = gas_time_step(grid, COL_PARAMS, COL_U / eps_s, cfl=0.5)
     g, (dp, info, dnorm) = _run_column(eps_c, eps_f, beta_f, gas0, dt)
 
     # Steady 1-D balance of (M) divided by eps_f on face j (momentum per unit volume of
@@ -205,7 +205,7 @@ def test_bed_touching_the_inlet_counts_its_half_cell():
     beta_f = tuple(jnp.full_like(e, B) for e in eps_f)
     beta_f = (beta_f[0], beta_f[1].at[:, 0, :].set(2 * B), beta_f[2])
     gas0 = initial_gas_state(grid, COL_PARAMS, eps_f)
-    dt = gas_time_step(grid, COL_PARAMS, COL_U / eps_s)
+    dt = gas_time_step(grid, COL_PARAMS, COL_U / eps_s, cfl=0.5)
     g, (dp, info, dnorm) = _run_column(eps_c, eps_f, beta_f, gas0, dt)
     rho, gy, Ly = float(COL_PARAMS.rho_g), 9.81, grid.lengths[1]
     dy = grid.spacing[1]
@@ -230,14 +230,15 @@ def test_continuity_with_changing_porosity():
     def eps_at(t):                                    # a "bubble" of solids breathing at 20 Hz
         return 1.0 - 0.5 * bump * (0.5 - 0.5 * jnp.cos(omega * t))
 
-    dt = 0.5 * float(gas_time_step(grid, params, 2 * U))
+    dt = 0.5 * float(gas_time_step(grid, params, 2 * U, cfl=0.5))
     dxdz = grid.spacing[0] * grid.spacing[2]
 
     def body(g, n):
         e0, e1 = eps_at(n * dt), eps_at((n + 1) * dt)
         ef = face_average_of_cells(e1, grid)
         bf = face_average_of_cells(3000.0 * (1.0 - e1), grid)
-        g2, info = gas_step(g, grid, params, e0, e1, ef, bf, None, None, dt, tol=TOL)
+        g2, info = gas_step(g, grid, params, e0, e1, ef, bf, None, None, dt, tol=TOL,
+                            advection_damping=0.0)
         defect = divergence(tuple(a * b for a, b in zip(ef, g2.velocity)), grid) + (e1 - e0) / dt
         outflow = jnp.sum(ef[1][:, -1] * g2.v[:, -1]) * dxdz
         rate = jnp.sum(e1 - e0) * grid.cell_volume / dt  # d/dt of the gas volume
@@ -271,7 +272,7 @@ def test_pressure_drop_gradient_matches_finite_differences():
             * jnp.exp(-((Y - 0.03) / 0.01) ** 2))
     eps0 = 1.0 - 0.55 * slab
     beta0 = face_average_of_cells(2000.0 * slab, grid)
-    dt = float(gas_time_step(grid, params, 2 * 0.5 / 0.45))
+    dt = float(gas_time_step(grid, params, 2 * 0.5 / 0.45, cfl=0.5))
 
     def dp(s, a):
         eps = eps0 + a * pert                      # porosity field perturbation (amplitude a)
@@ -280,7 +281,8 @@ def test_pressure_drop_gradient_matches_finite_differences():
         gas = initial_gas_state(grid, params, ef)
 
         def body(g, _):
-            return gas_step(g, grid, params, eps, eps, ef, bf, None, None, dt, tol=1e-13)[0], None
+            return gas_step(g, grid, params, eps, eps, ef, bf, None, None, dt, tol=1e-13,
+                            advection_damping=0.0)[0], None
         g, _ = jax.lax.scan(body, gas, None, length=3)
         return pressure_drop(g, grid)
 
@@ -431,4 +433,5 @@ def test_invalid_inputs_raise():
                        preconditioner="multigrid")
     with pytest.raises(ValueError, match="eps_face"):
         gas_step(initial_gas_state(grid, params), grid, params, jnp.ones(grid.shape),
-                 jnp.ones(grid.shape), (jnp.ones((4, 4, 4)),) * 3, None, None, None, 1e-3)
+                 jnp.ones(grid.shape), (jnp.ones((4, 4, 4)),) * 3, None, None, None, 1e-3,
+                 advection_damping=0.0)

@@ -367,7 +367,7 @@ def test_fibre_across_the_flow_feels_more_drag_than_aligned():
     h = 2 * d
     grid = make_grid((8, 16, 8), (8 * h, 16 * h, 8 * h))
     params = cfd.GasParams.create(U_in=U, gravity=(0.0, 0.0, 0.0))
-    dt = float(cfd.gas_time_step(grid, params, 2 * U))
+    dt = float(cfd.gas_time_step(grid, params, 2 * U, cfl=0.5))
     n_steps = 300
     centre = np.array([4 * h, 6 * h, 4 * h])
     s = (np.arange(8) - 3.5) * d                  # touching spheres, 16 mm = 4 cells long
@@ -389,7 +389,7 @@ def test_fibre_across_the_flow_feels_more_drag_than_aligned():
         def body(gas, _):
             out = forces(gas)
             gas, _ = cfd.gas_step(gas, grid, params, eps_c, eps_c, eps_f, out.beta_face,
-                                  out.vs_face, None, dt)
+                                  out.vs_face, None, dt, advection_damping=0.0)
             return gas, out.drag[:, 1].sum()
 
         gas, hist = jax.lax.scan(body, cfd.initial_gas_state(grid, params, eps_f), None,

@@ -35,7 +35,7 @@ from fibrejax.coupling.exchange import bed_geometry, gas_exchange, gas_pressure_
 from fibrejax.coupling.mapping import face_control_volumes, solid_fraction_faces, sphere_volume
 from fibrejax.coupling.step import coupled_step_with_aux, init_coupled
 from fibrejax.coupling.system import make_coupled_system
-from fibrejax.coupling.timestep import choose_gas_time_step, choose_substeps
+from fibrejax.coupling.timestep import choose_gas_time_step, two_clocks
 from fibrejax.cfd.projection import viscous_term
 from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
@@ -466,7 +466,7 @@ def test_porosity_floor_reached_in_an_exchange():
     geom = bed_geometry(x, r, grid, eps_min=csys.eps_min)
     bc = csys.gas_bc(gp)
     gas0 = initial_gas_state(grid, gp, geom.eps_f, bc=bc)
-    dt_gas = choose_gas_time_step(grid, gp, 2.0, r, 500.0)
+    dt_gas = choose_gas_time_step(grid, gp, 2.0, r, 500.0, cfl=0.5)
     v = jnp.zeros_like(x)
     gas, ex = gas_exchange(gas0, geom.eps_c, geom, v, r, gp, dfp, dt_gas, csys)
     assert float(geom.eps_c.min()) == csys.eps_min
@@ -521,9 +521,9 @@ def gas_bed():
     system = dem.make_system(model, params)
     x = insert_fibres(24, 1, D_BED, BED_BOX, insert_height=0.5 * BED_BOX[1], seed=3)
     gp0 = GasParams.create(U_in=U_max)
-    dt_gas = choose_gas_time_step(grid, gp0, U_max / 0.4, D_BED / 2, 500.0)
-    csys = make_coupled_system(system, grid, n_sub=choose_substeps(dt_gas, choose_time_step(
-        params, False)))
+    dt_gas, n_sub = two_clocks(choose_gas_time_step(grid, gp0, U_max / 0.4, D_BED / 2, 500.0,
+                                                    cfl=0.5), choose_time_step(params, False))
+    csys = make_coupled_system(system, grid, n_sub=n_sub)
     dfp = DRAG_LAWS.get("di_felice").default_params()
     n_steps = int(math.ceil(0.06 / dt_gas))
     m = float(params.sphere_mass)

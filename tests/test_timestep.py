@@ -104,3 +104,74 @@ def test_impact_speed_caps_the_step_at_the_hertz_contact_time():
     pc = params_from_config(fast)
     assert dt1 == pytest.approx(hertz_contact_time(float(pc.radius), float(pc.rho),
                                                    float(pc.E_c), float(pc.nu_c), 3.0) / 20)
+
+
+# ----------------------------------------------------------------------------------------------
+# the coupled run's two clocks: one rule (fibrejax.coupling.timestep) for jobs, tests, benchmarks
+# ----------------------------------------------------------------------------------------------
+def _paper_and_quickstart():
+    import glob
+    import os
+    root = os.path.join(os.path.dirname(__file__), "..", "configs")
+    for path in sorted(glob.glob(os.path.join(root, "paper", "case*.toml"))):
+        for preset in ("paper", "balanced", "fast"):
+            yield path, [f"fidelity.preset={preset}"]
+    yield os.path.join(root, "quickstart.toml"), []
+
+
+def test_the_jobs_clocks_are_the_coupling_rule_and_unchanged_for_the_paper_configs():
+    """A job's (dt_gas, n_sub) is two_clocks(choose_gas_time_step(...), dt_dem) at the config's
+    CFL, sweep speed and drag law: the gas step within the CFL limit and 0.2 tau_p (tau_p by
+    hand from Di Felice's coefficient at the floor porosity), the DEM step exactly the scene's.
+    For every paper config at every preset and the quickstart it is bit for bit the rule that
+    their checkpoints were written under (started_gas_dt_and_substeps), so a resumed study run
+    keeps its step."""
+    from fibrejax import config
+    from fibrejax.cfd import gas_time_step
+    from fibrejax.coupling.mapping import EPS_MIN
+    from fibrejax.scene.build import params_from_config, sphere_diameter, time_step
+    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+                                         grid_from_config, started_gas_dt_and_substeps,
+                                         sweep_gas_speed)
+    for path, sets in _paper_and_quickstart():
+        cfg = config.load(path, sets)
+        p = params_from_config(cfg)
+        dt_dem, d = time_step(cfg, p), sphere_diameter(cfg)
+        grid, gp = grid_from_config(cfg, d), gas_params_from_config(cfg)
+        dt_gas, n_sub = gas_dt_and_substeps(cfg, grid, gp, dt_dem)
+        assert (dt_gas, n_sub) == started_gas_dt_and_substeps(cfg, grid, gp, dt_dem), path
+        u = sweep_gas_speed(cfg)
+        cfl_limit = float(gas_time_step(grid, gp, u, cfl=cfg.gas.cfl))
+        # Di Felice by hand (eqs 2.17-2.20): C_s = (pi/8) rho_g d^2 eps^(1 - chi) C_D |w|
+        mu, rho_g = cfg.gas.mu_g, cfg.gas.rho_g
+        re = rho_g * EPS_MIN * u * d / mu
+        chi = 3.7 - 0.65 * math.exp(-0.5 * (1.5 - math.log10(re)) ** 2)
+        c_s = math.pi / 8 * rho_g * d ** 2 * EPS_MIN ** (1 - chi) * (0.63 + 4.8 / math.sqrt(re)) ** 2 * u
+        limit = min(cfl_limit, 0.2 * float(p.sphere_mass) / (EPS_MIN * c_s))
+        assert dt_gas <= limit * (1 + 1e-12) and dt_gas + dt_dem > limit
+        assert dt_gas == n_sub * dt_dem
+
+
+def test_a_resumed_sweep_keeps_the_clocks_it_started_with(tmp_path):
+    """A checkpoint's stored (dt_gas, n_sub) win over what the rule gives now, and the run
+    says so; equal ones change nothing."""
+    from _beds import TINY_DRY
+    from fibrejax.config import loads
+    from fibrejax.experiments.base import JobContext, RunFolder
+    from fibrejax.experiments.fluidization import FluidizationJob, FluidizationSetup
+    cfg = loads(TINY_DRY.replace("enabled = false", "enabled = true"))
+    said = []
+    ctx = JobContext(folder=RunFolder(str(tmp_path)))
+    ctx.say = said.append
+    job = FluidizationJob(cfg, ctx)
+    job.setups = [FluidizationSetup(cfg)]
+    dt_gas, n_sub = job.setups[0].dt_gas, job.setups[0].n_sub
+    assert n_sub > 1
+    job._keep_clocks({"clocks": [[dt_gas, n_sub]]})
+    assert said == [] and job.setups[0].dt_gas == dt_gas
+    old = ((n_sub - 1) * job.setups[0].scene.dt, n_sub - 1)
+    job._keep_clocks({"clocks": [list(old)]})
+    s = job.setups[0]
+    assert (s.dt_gas, s.n_sub) == old and s.csys.n_sub == n_sub - 1
+    assert s.dt_dem == pytest.approx(job.setups[0].scene.dt, rel=1e-15)
+    assert len(said) == 1 and "resuming with the clocks the sweep started with" in said[0]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .. import defaults
 from .._pytree import pytree_dataclass
 from .boundary import (GasBC, apply_velocity_bc, correction_gradient, face_gradient,
                        inlet_pressure, pad_normal, pad_tangential)
@@ -50,6 +51,8 @@ MAX_CFL = 1.0
 # porosity to 1 at eps = 1 (damping_weight)
 DAMPING_EPS_START = 0.9
 MAX_VISCOUS_NUMBER = 0.6
+VISCOUS_NUMBER = 0.5
+"""The viscous number of :func:`gas_time_step` unless one is given (no config key)."""
 
 
 @pytree_dataclass
@@ -69,8 +72,10 @@ class GasParams:
     gravity: jnp.ndarray
 
     @staticmethod
-    def create(rho_g=1.204, mu_g=1.81e-5, U_in=0.0, gravity=(0.0, -9.81, 0.0)) -> "GasParams":
-        """Air at 20 C (seed paper §3: rho_g = 1.204 kg/m^3) by default."""
+    def create(rho_g=defaults.RHO_G, mu_g=defaults.MU_G, U_in=0.0,
+               gravity=(0.0, -9.81, 0.0)) -> "GasParams":
+        """Air at 20 C (seed paper §3: rho_g = 1.204 kg/m^3) by default (fibrejax.defaults,
+        the config's defaults too)."""
         for name, val in (("rho_g", rho_g), ("mu_g", mu_g)):
             if isinstance(val, (int, float)) and not val > 0:
                 raise ValueError(f"{name} must be > 0, got {val}")
@@ -310,9 +315,10 @@ def pressure_gradient(p, grid: Grid, params: GasParams | None = None, bc: GasBC 
 
 
 def explicit_acceleration(vel, grid: Grid, params: GasParams, bc: GasBC,
-                          advection_damping: float = 0.0, damping_weight=None):
+                          advection_damping: float, damping_weight=None):
     """N = -u.grad u + div(tau)/rho_g on the faces (m/s^2): the explicit part of (M)
-    (``advection_damping``: :func:`advection_term`'s kappa)."""
+    (``advection_damping``: :func:`advection_term`'s kappa; required, a run's is
+    ``gas.advection_damping``)."""
     adv = advection_term(vel, grid, bc, advection_damping, damping_weight)
     tx, ty_i, tz = _viscous_interior(vel, grid, params.mu_g, bc)
     ty = jnp.concatenate([jnp.zeros_like(ty_i[:, :1]), ty_i], axis=1)
@@ -328,8 +334,8 @@ def _zeros_if_none(x, grid):
 
 def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new, eps_face,
              beta_face, vs_face, f_face, dt, *, bc: GasBC | None = None, tol=None,
-             maxiter: int = 200, preconditioner: str = "levels", tridiagonal: str = "auto",
-             advection_damping: float = 0.0):
+             advection_damping: float, maxiter: int = 200, preconditioner: str = "levels",
+             tridiagonal: str = "auto"):
     """Advance the gas by dt (s): eqs 2.14-2.15 in the form (M), (C) of the module docstring.
 
     Args:
@@ -344,7 +350,9 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
       bc: boundary conditions (default: GasBC.from_params(params), the seed paper's).
       advection_damping: static kappa in [0, 1] of the grid-scale dissipation added to
         the central advection (:func:`advection_term`) where the gas is dilute
-        (:func:`damping_weight` of eps_face); 0 = central alone.
+        (:func:`damping_weight` of eps_face); 0 = central alone. Required (keyword):
+        a run's is ``gas.advection_damping`` (fibrejax.defaults.ADVECTION_DAMPING), which a
+        coupled system carries.
       tol, maxiter, preconditioner, tridiagonal: pressure solver options
         (fibrejax.cfd.poisson.solve_pressure);
         tol is the relative residual ||D(eps u) + deps/dt||_2 / ||rhs||_2 per stage.
@@ -415,7 +423,8 @@ def gas_step(gas: GasState, grid: Grid, params: GasParams, eps_c_old, eps_c_new,
 
 # --- diagnostics and step size ----------------------------------------------------------------
 
-def gas_time_step(grid: Grid, params: GasParams, u_max, cfl=0.5, viscous_number=0.5):
+def gas_time_step(grid: Grid, params: GasParams, u_max, cfl=defaults.GAS_CFL,
+                  viscous_number=VISCOUS_NUMBER):
     """Largest stable gas time step (s) for the explicit terms.
 
     dt = 1 / ( u_max / (cfl min(dx)) + nu_g sum_i(1/dx_i^2) / viscous_number ),
@@ -426,6 +435,7 @@ def gas_time_step(grid: Grid, params: GasParams, u_max, cfl=0.5, viscous_number=
     cfl <= 1 and viscous_number <= 0.6 together (RK3 reaches sqrt(3) on the
     imaginary and -2.51 on the real axis). Drag and pressure are implicit and
     do not limit dt. u_max: largest interstitial gas speed expected (m/s), >= 0.
+    The default cfl is ``gas.cfl``'s (fibrejax.defaults.GAS_CFL).
     """
     for name, val, hi in (("cfl", cfl, MAX_CFL), ("viscous_number", viscous_number,
                                                   MAX_VISCOUS_NUMBER)):

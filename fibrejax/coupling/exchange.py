@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .. import defaults
 from .._pytree import pytree_dataclass
 from ..cfd.boundary import GasBC
 from ..cfd.grid import Grid
@@ -71,7 +72,8 @@ class Exchange:
     gas_info: dict
 
 
-def bed_geometry(x_flat, radius, grid: Grid, kernel: str = "cic", eps_min: float = EPS_MIN,
+def bed_geometry(x_flat, radius, grid: Grid, kernel: str = defaults.MAPPING_KERNEL,
+                 eps_min: float = EPS_MIN,
                  porosity_radius=None, knobs: PorosityKnobs | None = None) -> BedGeometry:
     """Weights W and the cell/face porosities eps = max(1 - sum W V_s / V, eps_min).
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .. import defaults
 from .._pytree import pytree_dataclass, static
 from .drag import DRAG_LAWS
 from .kernels import KERNELS
@@ -74,7 +75,7 @@ class CouplingWeights:
 
     cells: NodeWeights
     faces: tuple  # (NodeWeights for u/x-faces, v/y-faces, w/z-faces)
-    kernel: str = static(default="cic")
+    kernel: str = static(default=defaults.MAPPING_KERNEL)
 
 
 def grid_spacing(grid):
@@ -153,7 +154,7 @@ def wrap_positions(x_flat, grid):
                       jnp.mod(x_flat[:, 2], lz)], axis=-1)
 
 
-def coupling_weights(x_flat, grid, kernel: str = "cic") -> CouplingWeights:
+def coupling_weights(x_flat, grid, kernel: str = defaults.MAPPING_KERNEL) -> CouplingWeights:
     """Weights W of every sphere to cell centres and to the u, v, w faces.
 
     Args:
@@ -256,7 +257,7 @@ def sphere_volume(radius):
     return 4.0 / 3.0 * jnp.pi * radius ** 3
 
 
-def solid_fraction_cells(x_flat, radius, grid, kernel="cic", weights=None):
+def solid_fraction_cells(x_flat, radius, grid, kernel=defaults.MAPPING_KERNEL, weights=None):
     """Unclipped solid fraction at cell centres, phi_c = sum_s W_sc V_s / V_cell."""
     check_cell_size(grid, radius)
     w = coupling_weights(x_flat, grid, kernel) if weights is None else weights
@@ -264,7 +265,7 @@ def solid_fraction_cells(x_flat, radius, grid, kernel="cic", weights=None):
     return spread_spheres_to_cells(vs, w, grid)
 
 
-def solid_fraction_faces(x_flat, radius, grid, kernel="cic", weights=None):
+def solid_fraction_faces(x_flat, radius, grid, kernel=defaults.MAPPING_KERNEL, weights=None):
     """Unclipped solid fraction on the face families, phi_f = sum_s W_sf V_s / V_f."""
     check_cell_size(grid, radius)
     w = coupling_weights(x_flat, grid, kernel) if weights is None else weights
@@ -318,8 +319,8 @@ def _porosity(phi, eps_min, knobs: PorosityKnobs | None):
     return knobs.porosity(phi, eps_min)
 
 
-def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
-                   knobs: PorosityKnobs | None = None):
+def porosity_cells(x_flat, radius, grid, kernel=defaults.MAPPING_KERNEL, eps_min=EPS_MIN,
+                   weights=None, knobs: PorosityKnobs | None = None):
     """Cell porosity eps_c = max(1 - sum_s W_sc V_s / V_cell, eps_min), shape (nx, ny, nz).
 
     Args:
@@ -333,8 +334,8 @@ def porosity_cells(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=
     return _porosity(solid_fraction_cells(x_flat, radius, grid, kernel, weights), eps_min, knobs)
 
 
-def porosity_faces(x_flat, radius, grid, kernel="cic", eps_min=EPS_MIN, weights=None,
-                   knobs: PorosityKnobs | None = None):
+def porosity_faces(x_flat, radius, grid, kernel=defaults.MAPPING_KERNEL, eps_min=EPS_MIN,
+                   weights=None, knobs: PorosityKnobs | None = None):
     """Face porosity tuple eps_f = max(1 - sum_s W_sf V_s / V_f, eps_min), MAC face shapes.
 
     Same kernel as the spreading of forces, which makes the model-A split of the
@@ -391,7 +392,7 @@ def implicit_drag_fields(eps_c_s, sphere_velocity, weights: CouplingWeights, gri
 
 def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells,
                       sphere_velocity, radius, rho_g, mu_g, weights: CouplingWeights, grid,
-                      law: str = "di_felice", law_params=None,
+                      law: str = defaults.DRAG_LAW, law_params=None,
                       knobs: PorosityKnobs | None = None) -> SphereGasCoupling:
     """Gas force on every sphere, eq 2.13, and the implicit drag fields for the gas.
 

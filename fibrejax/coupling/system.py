@@ -12,6 +12,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from .. import defaults
 from .._pytree import pytree_dataclass, static
 from ..cfd.boundary import INLET_TANGENTIAL, GasBC
 from ..cfd.grid import Grid
@@ -37,7 +38,7 @@ class CoupledSystem:
       drag: drag-law name, registered in :data:`fibrejax.coupling.drag.DRAG_LAWS`.
       kernel: mapping-kernel name, registered in :data:`fibrejax.coupling.kernels.KERNELS`.
       n_sub: DEM sub-steps per gas step (dt_dem = dt_gas / n_sub), see
-        :func:`fibrejax.coupling.timestep.choose_substeps`.
+        :func:`fibrejax.coupling.timestep.two_clocks`.
       frozen_bed: True for a fixed bed: no DEM, spheres held at rest, gas only.
       eps_min: porosity floor of the mapping (mapping.EPS_MIN).
       gas_tol: pressure-solver relative residual (None = 1e-10 float64 / 1e-5 float32).
@@ -50,14 +51,15 @@ class CoupledSystem:
         (:class:`fibrejax.coupling.mapping.PorosityKnobs`); (1, 1, 0) = none.
       advection_damping: kappa in [0, 1] of the gas's grid-scale advection dissipation
         (:func:`fibrejax.cfd.projection.advection_term`), acting where the gas is dilute
-        (:func:`fibrejax.cfd.projection.damping_weight`); 0 = central differences alone
-        (the engine's default; a job's is 1, ``gas.advection_damping``).
+        (:func:`fibrejax.cfd.projection.damping_weight`); 0 = central differences alone.
+    The defaults of drag, kernel and advection_damping are the config's
+    (:mod:`fibrejax.defaults`), so a system built without them runs the scheme a run does.
     """
 
     dem: dem.DEMSystem = static()
     grid: Grid | None = static()
-    drag: str = static(default="di_felice")
-    kernel: str = static(default="cic")
+    drag: str = static(default=defaults.DRAG_LAW)
+    kernel: str = static(default=defaults.MAPPING_KERNEL)
     n_sub: int = static(default=1)
     frozen_bed: bool = static(default=False)
     eps_min: float = static(default=EPS_MIN)
@@ -66,7 +68,7 @@ class CoupledSystem:
     inlet_tangential: str = static(default="no-slip")
     outlet: str = static(default="pressure")
     porosity: tuple = static(default=NO_KNOBS)
-    advection_damping: float = static(default=0.0)
+    advection_damping: float = static(default=defaults.ADVECTION_DAMPING)
 
     @property
     def dry(self) -> bool:
@@ -108,12 +110,13 @@ def _one_of(value, known, name):
         raise ValueError(f"{name} must be one of {tuple(known)}, got {value!r}")
 
 
-def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None, drag: str = "di_felice",
-                        kernel: str = "cic", n_sub: int = 1, frozen_bed: bool = False,
+def make_coupled_system(dem_system: dem.DEMSystem, grid: Grid | None,
+                        drag: str = defaults.DRAG_LAW, kernel: str = defaults.MAPPING_KERNEL,
+                        n_sub: int = 1, frozen_bed: bool = False,
                         eps_min: float = EPS_MIN, gas_tol: float | None = None,
                         maxiter: int = 200, inlet_tangential: str = "no-slip",
                         outlet: str = "pressure", porosity=NO_KNOBS,
-                        advection_damping: float = 0.0) -> CoupledSystem:
+                        advection_damping: float = defaults.ADVECTION_DAMPING) -> CoupledSystem:
     """Check and bundle the static pieces of a coupled scene.
 
     The gas grid must span the DEM domain exactly (same Lx, Ly, Lz), because

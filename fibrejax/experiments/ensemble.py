@@ -199,15 +199,20 @@ class EnsembleJob(FluidizationJob, DepositionJob):
         the members' beds are one bed, deposited once (the fibres are inserted once too)."""
         return self.key in DEPOSITION_FREE or self.key.startswith("drag.constants.")
 
-    def own_substeps(self) -> list[int]:
-        """Each member's own DEM steps per gas step at the common DEM step."""
+    def own_clocks(self) -> list[tuple[float, int]]:
+        """Each member's own (dt_gas, n_sub) at the common DEM step (the one rule,
+        fibrejax.scene.gasbuild.gas_dt_and_substeps)."""
         dt, d = self.scenes()[0].dt, sphere_diameter(self.cfgs[0])
-        return [gas_dt_and_substeps(c, grid_from_config(c, d), gas_params_from_config(c), dt)[1]
+        return [gas_dt_and_substeps(c, grid_from_config(c, d), gas_params_from_config(c), dt)
                 for c in self.cfgs]
+
+    def clocks(self) -> tuple[float, int]:
+        """The members' common (dt_gas, n_sub): the member's with the smallest gas step."""
+        return min(self.own_clocks())
 
     def members(self):
         scenes = self.scenes()
-        clocks = (scenes[0].dt, min(self.own_substeps()))
+        clocks = self.clocks()
         setups = [FluidizationSetup(c, sc, clocks) for c, sc in zip(self.cfgs, scenes)]
         return setups, self.runner, self.labels
 
@@ -221,9 +226,9 @@ class EnsembleJob(FluidizationJob, DepositionJob):
                 f"{self.values[k]:g}; the members' own: "
                 + ", ".join(f"{t:.3g}" for t in self.own_dt) + " s)")
         if self.cfg.gas.enabled:
-            own = self.own_substeps()
-            n = min(own)
-            line += (f"; dt_gas = {n} x dt_dem = {n * scenes[0].dt:.4g} s (member "
+            own = [t for t, _ in self.own_clocks()]
+            dt_gas, n = self.clocks()
+            line += (f"; dt_gas = {dt_gas:.4g} s of {n} DEM steps (member "
                      f"{int(np.argmin(own))}); the deposition's stages likewise take the "
                      "smallest of the members' steps")
         return line

@@ -24,6 +24,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from .. import defaults
 from .._pytree import pytree_dataclass
 from ..cfd.grid import Grid
 from ..cfd.projection import GasParams, GasState, gas_step, initial_gas_state, pressure_drop
@@ -31,6 +32,12 @@ from ..coupling.exchange import BedGeometry, bed_geometry, implicit_drag
 from ..coupling.mapping import EPS_MIN
 from ..implicit import fixed_point
 from ..scan import checkpointed_scan
+
+
+FROZEN_BED_DAMPING = 0.0
+"""The advection damping of the frozen bed's gas steps: central differences alone, the
+scheme the calibration's fits were measured with (docs/calibration.md); a coupled run's
+frozen bed (``gas.frozen_bed``) takes ``gas.advection_damping`` like any coupled run."""
 
 
 def frozen_bed_step(gas: GasState, geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
@@ -45,12 +52,14 @@ def frozen_bed_step(gas: GasState, geom: BedGeometry, radius, grid: Grid, gas_pa
     v0 = jnp.zeros((geom.weights.cells.index.shape[0], 3), gas.p.dtype)
     out = implicit_drag(gas, geom, v0, radius, gas_params, grid, drag, drag_params)
     new, _ = gas_step(gas, grid, gas_params, geom.eps_c, geom.eps_c, geom.eps_f, out.beta_face,
-                      out.vs_face, None, dt_gas, tol=tol, maxiter=maxiter)
+                      out.vs_face, None, dt_gas, tol=tol, maxiter=maxiter,
+                      advection_damping=FROZEN_BED_DAMPING)
     return new
 
 
 def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams, drag_params,
-                            drag: str = "di_felice", kernel: str = "cic", dt_gas=None,
+                            drag: str = defaults.DRAG_LAW, kernel: str = defaults.MAPPING_KERNEL,
+                            dt_gas=None,
                             n_steps: int = 100, *, tail: int = 1, porosity_radius=None,
                             eps_min: float = EPS_MIN, tol=None, maxiter: int = 200,
                             gas0: GasState | None = None, history: bool = False, knobs=None):
@@ -153,7 +162,7 @@ def scaled_problem(geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
 
 
 def steady_bed_pressure_drop(geom: BedGeometry, radius, grid: Grid, gas_params: GasParams,
-                             drag_params, drag: str = "di_felice", dt_gas=None, *,
+                             drag_params, drag: str = defaults.DRAG_LAW, dt_gas=None, *,
                              rtol: float = 1e-7, max_steps: int = 2000, tol=None,
                              maxiter: int = 200, adjoint_rtol: float | None = None,
                              gas0: GasState | None = None) -> SteadyBed:

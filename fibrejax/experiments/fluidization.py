@@ -24,7 +24,6 @@ import dataclasses
 import math
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
 from .. import analysis
@@ -32,14 +31,11 @@ from ..analysis.fluidization import (find_umf, momentum_budget_columns, outlet_w
                                      packed_bed_ergun, sweep_columns)
 from ..analysis.sampling import THETA_BINS, Sample, sample_bed, summarize_window
 from ..cfd import pressure_drop as gas_pressure_drop
-from ..coupling.step import init_coupled
-from ..coupling.system import make_coupled_system
 from ..dem import system as dem
 from ..io.results import ResultsRecorder
 from ..runner import CoupledProgram, Interrupted, SaveAt, Single, observers
-from ..scene.build import build_scene
-from ..scene.gasbuild import (drag_params_from_config, gas_dt_and_substeps,
-                              gas_params_from_config, grid_from_config, porosity_from_config)
+from ..scene.coupled import build_coupled_scene
+from ..scene.gasbuild import started_gas_dt_and_substeps
 from ..scene.sizes import sphere_diameter
 from .base import Job, as_arrays, member_failures, restore_failures
 from .deposition import Beds, DepositionPhase, DepositionProgress, static_attrs
@@ -55,32 +51,22 @@ BUDGET_SAVE = SaveAt.of(1, budget=observers.momentum_budget)
 
 
 class FluidizationSetup:
-    """Everything a sweep needs, built once from the config: the scene, the gas grid and
-    parameters, the two clocks (dt_gas = n_sub dt_dem), the coupled system.
+    """Everything a sweep needs, built once from the config: the coupled scene
+    (:func:`fibrejax.scene.coupled.build_coupled_scene`: the scene, the gas grid and
+    parameters, the two clocks, the coupled system), the chunks and the runaway bound.
 
-    ``scene`` (default: built from ``cfg``) and ``clocks`` = (dt_dem, n_sub) (default: the
-    config's own) are given by an ensemble, whose members share one pair of clocks.
+    ``scene`` and ``clocks`` = (dt_gas, n_sub) as in :func:`build_coupled_scene`; they are
+    given by an ensemble, whose members share one pair of clocks, and by a resumed run, which keeps
+    the clocks it started with (:meth:`FluidizationJob._resume`).
     """
 
     def __init__(self, cfg, scene=None, clocks=None):
         self.cfg = cfg
-        self.scene = build_scene(cfg) if scene is None else scene
-        d = sphere_diameter(cfg)
-        self.grid = grid_from_config(cfg, d)
-        self.gas_params = gas_params_from_config(cfg)
-        self.drag_params = drag_params_from_config(cfg)
-        if clocks is None:
-            self.dt_dem = self.scene.dt
-            self.dt_gas, self.n_sub = gas_dt_and_substeps(cfg, self.grid, self.gas_params,
-                                                          self.dt_dem)
-        else:
-            self.dt_dem, self.n_sub = clocks
-            self.dt_gas = self.n_sub * self.dt_dem
-        self.csys = make_coupled_system(self.scene.system, self.grid, drag=cfg.drag.law,
-                                        kernel=cfg.gas.kernel, n_sub=self.n_sub,
-                                        frozen_bed=cfg.gas.frozen_bed,
-                                        porosity=porosity_from_config(cfg),
-                                        advection_damping=cfg.gas.advection_damping)
+        self.coupled = build_coupled_scene(cfg, scene, clocks)
+        c = self.coupled
+        self.scene, self.grid, self.csys = c.scene, c.grid, c.system
+        self.gas_params, self.drag_params = c.gas_params, c.drag_params
+        self.dt_gas, self.n_sub, self.dt_dem = c.dt_gas, c.n_sub, c.dt_dem
         self.steps_per_chunk = max(1, int(round(cfg.output.series_interval / self.dt_gas)))
         chunk_time = self.steps_per_chunk * self.dt_gas
         self.chunks_per_hold = max(2, int(math.ceil(cfg.protocol.hold_time / chunk_time)))
@@ -93,7 +79,7 @@ class FluidizationSetup:
         self.runaway = RUNAWAY_FACTOR * self.m_s * self.g * self.Ly * self.scene.model.n_spheres
 
     def gas_params_at(self, U):
-        return self.gas_params.replace(U_in=jnp.asarray(U, self.gas_params.U_in.dtype))
+        return self.coupled.gas_params_at(U)
 
     def program(self, U) -> CoupledProgram:
         return CoupledProgram.create(self.csys, self.scene.params, self.gas_params_at(U),
@@ -101,8 +87,7 @@ class FluidizationSetup:
                                      max_kinetic_energy=self.runaway)
 
     def start_state(self, dem_state, U):
-        return init_coupled(dem_state, self.csys, self.scene.params, self.gas_params_at(U),
-                            self.drag_params)
+        return self.coupled.start_state(dem_state, U)
 
     def sample(self, state, U, records=None) -> Sample:
         """The chunk's :class:`Sample` from its end ``state`` and its ``records`` of
@@ -173,6 +158,15 @@ class SweepProgress:
                              samples=[_samples_from_meta(a) for a in meta["samples"]], rows=rows)
 
 
+def started_clocks(setups: list) -> tuple[float, int]:
+    """(dt_gas, n_sub) of a sweep checkpointed before checkpoints stored them: each
+    member's clocks under the rule of that time
+    (:func:`fibrejax.scene.gasbuild.started_gas_dt_and_substeps`) at the common DEM step,
+    the smallest (an ensemble's members shared the smallest n_sub)."""
+    return min(started_gas_dt_and_substeps(s.cfg, s.grid, s.gas_params, s.scene.dt)
+               for s in setups)
+
+
 def failed_row(like: dict, U: float) -> dict:
     """A summary row of NaN (arrays of NaN) with the columns of ``like``: a member that
     failed before the end of the hold."""
@@ -219,6 +213,7 @@ class FluidizationJob(Job):
     def _save_sweep(self, deposited: list, states: list, prog: SweepProgress) -> None:
         self.checkpointer.save({"deposited": deposited, "state": states},
                                dict(stage="sweep", sweep=prog.meta(), bed=self.bed_info,
+                                    clocks=[[s.dt_gas, s.n_sub] for s in self.setups],
                                     failed=member_failures(self.runner),
                                     recorders=[r.to_state_dict() for r in self.recorders],
                                     capacity=dict(
@@ -240,10 +235,26 @@ class FluidizationJob(Job):
                               for s, c in zip(setups, cap["state"])]}
 
         tree, meta = self.checkpointer.load(template)
+        if meta["stage"] == "sweep":
+            self._keep_clocks(meta)
         self.recorders = [ResultsRecorder.from_state_dict(r) for r in meta["recorders"]]
         self.phase.recorders = self.recorders[:len(self.phase.recorders)]
         restore_failures(self.runner, meta["failed"])
         return tree, meta
+
+    def _keep_clocks(self, meta: dict) -> None:
+        """A sweep resumes with the gas step and sub-steps it started with: those its
+        checkpoint stores (one pair per member), or for a checkpoint written before they
+        were stored, those of the rule it was written under (:func:`started_clocks`). If
+        today's rule gives other clocks, the stored ones are kept and the run says so."""
+        stored = meta.get("clocks") or [started_clocks(self.setups)] * len(self.setups)
+        now = [(s.dt_gas, s.n_sub) for s in self.setups]
+        kept = [(float(t), int(n)) for t, n in stored]
+        if kept != now:
+            self.setups = [FluidizationSetup(s.cfg, s.scene, c) for s, c in zip(self.setups, kept)]
+            self.ctx.say(f"resuming with the clocks the sweep started with: dt_gas = "
+                         f"{kept[0][0]:.4g} s, n_sub = {kept[0][1]} (the step rule now gives "
+                         f"{now[0][0]:.4g} s, {now[0][1]}; a new run takes those)")
 
     # -- the run -------------------------------------------------------------------------------
     def run(self) -> dict:

@@ -7,8 +7,9 @@ from ..cfd import GasParams, Grid, gas_time_step
 from ..cfd.projection import MAX_CFL, MAX_VISCOUS_NUMBER
 from ..config import Config
 from ..coupling.drag import DRAG_LAWS
+from ..coupling.timestep import choose_gas_time_step, two_clocks
 from ..errors import ConfigError
-from .sizes import grid_shape
+from .sizes import grid_shape, sphere_diameter
 
 # The largest interstitial gas speed of a sweep is taken as max(U) / PACKED_POROSITY (a
 # packed bed's porosity is above ~0.35), and at least SETTLING_GAS_SPEED for the gas
@@ -126,10 +127,14 @@ def check_holds(cfg: Config, dt_gas: float) -> list[str]:
 
 
 def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: float):
-    """(dt_gas, n_sub): dt_gas = n_sub dt_dem below the gas CFL/viscous limit (s, 1).
+    """(dt_gas, n_sub) of a run of ``cfg``: the one rule of :mod:`fibrejax.coupling.timestep`
+    (s, 1), with the DEM step ``dt_dem`` (s) of the scene.
 
-    ``gas.dt`` if given (checked by :func:`check_gas_dt`), else the limit at ``gas.cfl``
-    and the sweep's largest gas speed (:func:`sweep_gas_speed`).
+    The largest gas step is ``gas.dt`` if given (checked by :func:`check_gas_dt`), else
+    :func:`fibrejax.coupling.timestep.choose_gas_time_step` at ``gas.cfl``, the sweep's
+    largest gas speed (:func:`sweep_gas_speed`) and the spheres' drag relaxation time
+    (``drag.law`` and its constants); :func:`fibrejax.coupling.timestep.two_clocks` makes it
+    n_sub whole DEM steps of ``dt_dem``.
     """
     check_gas_dt(cfg, grid, gas_params)
     if 0 < cfg.gas.dt < dt_dem * (1 - 1e-9):
@@ -139,6 +144,23 @@ def gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams, dt_dem: 
     if cfg.gas.dt > 0:
         dt_max = cfg.gas.dt
     else:
-        dt_max = float(gas_time_step(grid, gas_params, sweep_gas_speed(cfg), cfl=cfg.gas.cfl))
+        dt_max = choose_gas_time_step(grid, gas_params, sweep_gas_speed(cfg),
+                                      sphere_diameter(cfg) / 2.0, cfg.material.rho,
+                                      drag=cfg.drag.law, drag_params=drag_params_from_config(cfg),
+                                      cfl=cfg.gas.cfl)
+    return two_clocks(dt_max, dt_dem)
+
+
+def started_gas_dt_and_substeps(cfg: Config, grid: Grid, gas_params: GasParams,
+                                dt_dem: float) -> tuple[float, int]:
+    """(dt_gas, n_sub) of a sweep whose checkpoint does not store its clocks (one written
+    before checkpoints stored them): the rule of that time, n_sub = max(1, floor(dt_max /
+    dt_dem)), dt_gas = n_sub dt_dem, with dt_max ``gas.dt`` or the gas CFL/viscous limit
+    alone (no drag relaxation bound; dt_gas = dt_dem where the limit is below it). For
+    resuming such a sweep at the step it started with; it equals
+    :func:`gas_dt_and_substeps` for every config of configs/paper at every preset and for
+    configs/quickstart.toml (tests/test_timestep.py)."""
+    dt_max = cfg.gas.dt or float(gas_time_step(grid, gas_params, sweep_gas_speed(cfg),
+                                               cfl=cfg.gas.cfl))
     n_sub = max(1, int(math.floor(dt_max / dt_dem)))
     return n_sub * dt_dem, n_sub
