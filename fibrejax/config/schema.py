@@ -15,7 +15,7 @@ from typing import ClassVar
 from .. import defaults
 from ..errors import ConfigError
 from . import choices
-from .fields import INF, Section, Table, setting
+from .fields import INF, Section, Table, meta_of, setting
 
 
 def _positive(default, unit, doc, **kw):
@@ -311,6 +311,11 @@ class OutputSection(Section):
 
 POROSITY_KNOBS = ("solid_volume_scale", "porosity_scale", "porosity_offset")
 """The [gas] porosity knobs a calibration may fit besides the drag law's constants."""
+
+POROSITY_KNOB_RANGES = {f.name: (meta_of(f).lo, meta_of(f).hi)
+                        for f in dataclasses.fields(GasSection) if f.name in POROSITY_KNOBS}
+"""(low, high) of each porosity knob, read from its [gas] setting: the one table of their
+ranges (the calibration's bounds too; the drag constants' are their laws' Params)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -34,16 +34,14 @@ from ..analysis.pressure import inlet_momentum_excess
 from ..cfd.grid import Grid
 from ..cfd.projection import GasParams
 from ..config.choices import drag_law_constants
-from ..config.schema import POROSITY_KNOBS
+from ..config.schema import POROSITY_KNOB_RANGES, POROSITY_KNOBS
 from ..coupling.drag import DRAG_LAWS
 from ..coupling.exchange import bed_geometry
 from ..coupling.mapping import PorosityKnobs
 from ..errors import ConfigError
 from .fixed_bed import steady_bed_pressure_drop
 
-KNOB_RANGES = {"solid_volume_scale": (0.0, math.inf), "porosity_scale": (0.0, math.inf),
-               "porosity_offset": (-1.0, 1.0)}
-"""Allowed open ranges of the porosity knobs (as the [gas] keys)."""
+KNOB_RANGES = POROSITY_KNOB_RANGES   # the porosity knobs' open ranges: their [gas] settings
 
 
 # --------------------------------------------------------------------------------------------
