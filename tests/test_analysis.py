@@ -369,32 +369,32 @@ def synthetic_sweep(U, eps=0.45, H=0.03, P=96.0):
 
 
 def test_umf_from_a_synthetic_curve():
+    # the one plateau rule (analysis.fluidization.plateau_points) inside U_mf, against the
+    # quadratic formula for an Ergun branch meeting a flat plateau
     U = np.arange(0.1, 3.01, 0.1)
     dp, U_true, a, b = synthetic_sweep(U)
-    # no branch point falls inside the 5 % band below P, so plateau and fit are exact
     branch = U < U_true
-    assert np.all(dp[branch] < 0.95 * 96.0)
-    U_mf, info = fa.minimum_fluidization_velocity(U, dp, return_details=True)
+    exact = np.zeros(U.size)                     # exact data: dp_std = 0
+    U_mf, info = fa.minimum_fluidization_velocity(U, dp, exact, return_details=True)
     assert U_mf == pytest.approx(U_true, rel=1e-9)          # exact data: round-off only
     assert info["plateau"] == pytest.approx(96.0, rel=1e-12)
+    np.testing.assert_array_equal(info["plateau_mask"], ~branch)
+    np.testing.assert_array_equal(info["plateau_mask"], fa.plateau_points(U, dp, exact))
     np.testing.assert_allclose(info["coefficients"][1:], [a, b], rtol=1e-8)
     np.testing.assert_allclose(np.asarray(fa.dimensionless_pressure_drop(dp, info["plateau"]))[
         ~branch], 1.0, rtol=1e-12)
-    # shuffled order, an overshoot peak at the transition and 1 % noise
+    # shuffled order and 1 % noise on the means, holds that fluctuate by 4 % of P (the
+    # band): over 300 noise seeds the relative error of U_mf has sigma 0.65 % (max 1.7 %),
+    # set by the 5 noisy branch points extrapolated to U_mf; 2 % is ~3 sigma
     rng = np.random.default_rng(6)
     dpn = dp * (1 + 0.01 * rng.normal(size=U.size))
-    k = int(np.argmax(~branch))
-    dpn[k] = 1.15 * 96.0
     perm = rng.permutation(U.size)
-    U_mf_n = fa.minimum_fluidization_velocity(U[perm], dpn[perm])
-    # Tolerance: over 300 noise seeds the relative error of U_mf has sigma 0.65 % (max 1.7 %),
-    # set by the 5 noisy branch points extrapolated to U_mf; 2 % is ~3 sigma. Taking the
-    # overshoot point into the fit instead would give -5.3 % (sigma 0.13 %) and fail.
+    U_mf_n = fa.minimum_fluidization_velocity(U[perm], dpn[perm], np.full(U.size, 0.04 * 96.0))
     assert U_mf_n == pytest.approx(U_true, rel=2e-2)
     # 'linear': one-parameter least squares through the origin, a = sum U dp / sum U^2 over
     # the packed points (closed form), then U_mf = P / a
     a_lin = np.sum(U[branch] * dp[branch]) / np.sum(U[branch] ** 2)
-    assert fa.minimum_fluidization_velocity(U, dp, fit="linear") == pytest.approx(
+    assert fa.minimum_fluidization_velocity(U, dp, exact, fit="linear") == pytest.approx(
         96.0 / a_lin, rel=1e-12)
 
 
@@ -420,31 +420,34 @@ def test_umf_from_the_weight_intersection_of_a_slugging_sweep():
 
 
 def test_umf_band_bias_and_errors():
-    # A branch point inside the rel_tol band is counted as plateau: the documented bound
-    # U_true - rel_tol P m / (m + n_p) / slope <= U_mf <= U_true must hold.
+    # A branch point that reaches the peak's fluctuation band counts as plateau: then the
+    # plateau is the mean of it and the true plateau points, and U_mf the root of the exact
+    # Ergun branch at that level (quadratic formula), to round-off
     U = np.arange(0.1, 3.01, 0.1)
     _, U_true, a, b = synthetic_sweep(U)
     U2 = np.sort(np.append(U, 0.985 * U_true))
     dp2, _, _, _ = synthetic_sweep(U2)
-    m = int(np.sum((U2 < U_true) & (dp2 > 0.95 * 96.0)))
-    assert m == 1
+    sd2 = np.full(U2.size, 0.05 * 96.0)
+    near = (U2 < U_true) & (dp2 >= 96.0 - sd2)
+    assert int(near.sum()) == 1
     n_p = int(np.sum(U2 >= U_true))
-    slope = a + 2 * b * U_true
-    bound = 0.05 * 96.0 * m / (m + n_p) / slope
-    U_mf = fa.minimum_fluidization_velocity(U2, dp2)
-    assert U_true - bound <= U_mf < U_true
+    P = (dp2[near].sum() + n_p * 96.0) / (1 + n_p)
+    U_mf, info = fa.minimum_fluidization_velocity(U2, dp2, sd2, return_details=True)
+    assert info["plateau"] == pytest.approx(P, rel=1e-12)
+    assert U_mf == pytest.approx((-a + math.sqrt(a * a + 4 * b * P)) / (2 * b), rel=1e-9)
+    assert U_true - 0.05 * 96.0 / (1 + n_p) / (a + 2 * b * U_true) <= U_mf < U_true  # the bound
     # too few packed points for the Ergun fit: a clear message; 'linear' needs only one
     Uc = np.array([0.5, 2.0, 2.5, 3.0])
     dpc = synthetic_sweep(Uc)[0]
     with pytest.raises(ValueError, match="needs at least 2 packed-bed points"):
-        fa.minimum_fluidization_velocity(Uc, dpc)
-    assert fa.minimum_fluidization_velocity(Uc, dpc, fit="linear") > 0
+        fa.minimum_fluidization_velocity(Uc, dpc, np.zeros(4))
+    assert fa.minimum_fluidization_velocity(Uc, dpc, np.zeros(4), fit="linear") > 0
     Ud = np.array([0.3, 0.6, 2.5, 3.0])
     with pytest.raises(ValueError, match="needs at least 3 packed-bed points"):
-        fa.minimum_fluidization_velocity(Ud, synthetic_sweep(Ud)[0], intercept=True)
-    # no plateau: a sweep that never levels off
-    with pytest.raises(ValueError, match="plateau"):
-        fa.minimum_fluidization_velocity(U[:5], synthetic_sweep(U[:5])[0], rel_tol=0.01)
+        fa.minimum_fluidization_velocity(Ud, synthetic_sweep(Ud)[0], np.zeros(4), intercept=True)
+    # no plateau: a sweep that never levels off has a one-point plateau (its last point)
+    with pytest.raises(ValueError, match="at least 2 plateau points, got 1"):
+        fa.minimum_fluidization_velocity(U[:5], synthetic_sweep(U[:5])[0], np.full(5, 0.5))
 
 
 # ------------------------------------------------------------------------ jit
@@ -483,14 +486,18 @@ def test_unwrap_fibres_across_the_periodic_boundary():
                                rtol=0, atol=1e-15)
 
 
-def test_umf_ignores_a_slug_dip_after_fluidization():
-    # A small bed can slug after U_mf: the mean drop at one velocity falls far below the
-    # plateau. That point must not join the packed-branch fit. Synthetic Ergun branch
-    # dp = a U + b U^2 meeting W = 50 Pa at U_mf (solved by hand), a dip at 1.5 U_mf.
+def test_umf_ignores_a_slug_dip_before_the_plateau():
+    # A small bed can lift as a plug before it fluidizes: the mean drop at one velocity
+    # falls far below the branch. That point must not join the packed-branch fit (the
+    # leading rising run only), nor start the plateau. Synthetic Ergun branch
+    # dp = a U + b U^2 meeting W = 50 Pa at U_mf (solved by hand), a dip at 0.9 U_mf.
     a, b, W = 20.0, 10.0, 50.0
     U_mf = (-a + np.sqrt(a * a + 4 * b * W)) / (2 * b)
-    U = np.array([0.25, 0.5, 0.75, 1.25, 1.5, 1.8]) * U_mf
+    U = np.array([0.25, 0.5, 0.75, 0.9, 1.25, 1.5, 1.8]) * U_mf
     dp = np.where(U < U_mf, a * U + b * U ** 2, W)
-    dp[4] = 0.55 * W                                     # the slug
-    got = fa.minimum_fluidization_velocity(U, dp, reference=W, rel_tol=0.1, min_plateau_points=1)
+    dp[3] = 0.55 * W                                     # the plug
+    sd = np.full(U.size, 0.02 * W)
+    got, info = fa.minimum_fluidization_velocity(U, dp, sd, return_details=True)
+    np.testing.assert_array_equal(info["packed_mask"], [1, 1, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(info["plateau_mask"], [0, 0, 0, 0, 1, 1, 1])
     np.testing.assert_allclose(got, U_mf, rtol=1e-9)

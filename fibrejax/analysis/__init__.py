@@ -18,8 +18,9 @@ from .forces import (fibre_resultant, fibre_weight, normalized_gas_fibre_force, 
 from .energy import (translational_kinetic_energy, rotational_kinetic_energy,  # noqa: F401
                      kinetic_energy, gravitational_potential_energy)
 from .pressure import (ergun_pressure_gradient, chain_sphericity, bed_weight_per_area,  # noqa: F401
-                       gas_hydrostatic_head, dimensionless_pressure_drop, plateau_mask,
-                       inlet_momentum_excess, plenum_pressure_drop,
-                       plateau_pressure_drop, minimum_fluidization_velocity)
+                       gas_hydrostatic_head, dimensionless_pressure_drop,
+                       inlet_momentum_excess, plenum_pressure_drop)
+from .fluidization import (plateau_points, minimum_fluidization_velocity,  # noqa: F401
+                           find_umf)
 from .timeseries import (probability_density, window_mean, dominant_frequency,  # noqa: F401
                          dominant_period)

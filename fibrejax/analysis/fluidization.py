@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from .pressure import chain_sphericity, ergun_pressure_gradient, minimum_fluidization_velocity
+from ._checks import check_positive, check_range
+from .pressure import chain_sphericity, ergun_pressure_gradient
 
 # Fewest points a plateau must have: one point cannot tell a plateau from a curve that
 # still rises at the end of the sweep.
@@ -65,16 +66,119 @@ def plateau_points(U, dp, dp_std):
     return mask
 
 
+_FITS = {"ergun": 2, "linear": 1}
+"""The packed-branch fits of :func:`minimum_fluidization_velocity`: name -> parameters."""
+
+
+def minimum_fluidization_velocity(U, dp, dp_std, fit="ergun", packed_fraction=0.9,
+                                  min_plateau_points=MIN_PLATEAU_POINTS, intercept=False,
+                                  return_details=False):
+    """Minimum fluidization velocity U_mf: where the packed branch meets the plateau (m/s).
+
+    Method (fig 7a's construction):
+      1. the plateau points are :func:`plateau_points` (the one plateau rule; from the
+         data alone, no bed weight), the plateau level P their mean dp;
+      2. packed-branch points: U below the lowest plateau velocity and
+         dp < packed_fraction * P (clearly below the plateau, which keeps the
+         rounded transition out of the fit), and only the leading run over which dp
+         rises with U: a drop below an earlier point means the bed has already lifted
+         (a slug in a small bed), not a packed bed;
+      3. least-squares fit of the branch, through the origin unless
+         ``intercept``: 'ergun' dp = a U + b U^2 (Ergun's shape at fixed
+         porosity), 'linear' dp = a U (the viscous limit);
+      4. U_mf = the smallest positive root of fit(U) = P.
+
+    Failure modes (ValueError, saying what is needed): fewer than
+    ``min_plateau_points`` plateau points (a sweep that still rises at its end);
+    fewer packed points than fit parameters (add lower velocities or choose
+    'linear'); a fit that never reaches P. A bed that expands before U_mf (very
+    flexible fibres, fig 20) bends its branch below Ergun's shape; the fit then
+    follows the points on average and U_mf shifts accordingly. When the measured dp
+    includes the gas column's hydrostatic head, subtract it from dp first (or pass
+    intercept=True, which costs one more point).
+
+    Accuracy: for points exactly on an Ergun-shaped branch and a flat plateau the
+    result is exact. A branch point just below U_mf that reaches the peak's band
+    (dp >= peak - std_peak) counts as plateau: with m such points among n_p true plateau
+    points P falls by (P - their mean dp) m / (m + n_p) <= std_peak m / (m + n_p), and
+    U_mf by that amount over the branch slope dp/dU at U_mf.
+
+    Args:
+      U, dp, dp_std: the sweep [N]: velocities (m/s), window means (Pa) and their
+        standard deviations over the window (Pa, >= 0; 0 for exact data), any order.
+      fit: 'ergun' or 'linear'.
+      packed_fraction: in (0, 1]; packed points have dp < packed_fraction * P.
+      min_plateau_points: fewest plateau points (int >= 1).
+      intercept: add a constant term c to the fit.
+      return_details: also return a dict with 'plateau', 'coefficients'
+        (c, a[, b]), 'packed_mask', 'plateau_mask'.
+    Returns:
+      U_mf (m/s), or (U_mf, details).
+    """
+    if fit not in _FITS:
+        raise ValueError(f"fit must be one of {tuple(_FITS)}, got {fit!r}")
+    check_range("packed_fraction", packed_fraction, 0.0, 1.0, closed=True)
+    check_positive("packed_fraction", packed_fraction)
+    U, dp = (np.asarray(a, float) for a in (U, dp))
+    pmask = plateau_points(U, dp, dp_std)
+    if pmask.sum() < min_plateau_points:
+        raise ValueError(f"needs at least {min_plateau_points} plateau points, got "
+                         f"{int(pmask.sum())} (the pressure drop still rises at the end of "
+                         "the sweep, or falls right after its peak); extend the sweep")
+    P = float(np.mean(dp[pmask]))
+    packed = (U < U[pmask].min()) & (dp < packed_fraction * P)
+    order = np.argsort(U, kind="stable")
+    rising = np.concatenate([[True], np.diff(dp[order]) > 0])
+    lead = np.zeros(U.size, bool)
+    lead[order] = np.cumprod(rising).astype(bool)     # the leading rising run only
+    packed &= lead
+    n_par = _FITS[fit] + int(bool(intercept))
+    if packed.sum() < n_par:
+        raise ValueError(
+            f"minimum_fluidization_velocity with fit={fit!r}{' and intercept' if intercept else ''} "
+            f"needs at least {n_par} packed-bed points (U below the plateau and dp < "
+            f"packed_fraction * plateau = {packed_fraction * P:.4g} Pa); found {int(packed.sum())}. "
+            f"Add velocities below U_mf" + (", or use fit='linear'" if fit == "ergun" else ""))
+    Up, dpp = U[packed], dp[packed]
+    cols = [Up] if fit == "linear" else [Up, Up ** 2]
+    if intercept:
+        cols = [np.ones_like(Up)] + cols
+    A = np.stack(cols, axis=1)
+    coef, _, rank, _ = np.linalg.lstsq(A, dpp, rcond=None)
+    if rank < n_par:
+        raise ValueError(
+            f"the packed-bed points do not determine a {n_par}-parameter fit "
+            f"(need {n_par} distinct velocities); add velocities below U_mf")
+    c = float(coef[0]) if intercept else 0.0
+    rest = coef[1:] if intercept else coef
+    a = float(rest[0])
+    b = float(rest[1]) if fit == "ergun" else 0.0
+    # roots of b U^2 + a U + (c - P) = 0
+    roots = np.roots([b, a, c - P]) if b != 0.0 else (
+        np.array([(P - c) / a]) if a != 0.0 else np.array([]))
+    roots = np.real(roots[np.abs(np.imag(roots)) <= 1e-12 * np.maximum(1.0, np.abs(roots))])
+    roots = roots[roots > 0]
+    if roots.size == 0:
+        raise ValueError(
+            f"the packed-branch fit (c, a, b) = ({c:.4g}, {a:.4g}, {b:.4g}) never reaches the "
+            f"plateau {P:.4g} Pa at U > 0; the packed points do not rise towards the plateau")
+    U_mf = float(roots.min())
+    if return_details:
+        details = {"plateau": P, "coefficients": (c, a) if fit == "linear" else (c, a, b),
+                   "packed_mask": packed, "plateau_mask": pmask}
+        return U_mf, details
+    return U_mf
+
+
 def find_umf(U, dp, dp_std):
     """U_mf (m/s), plateau level (Pa), the plateau mask and a description of the method.
 
-    The plateau points are :func:`plateau_points` (from the data alone; the bed weight is
-    not used, so the plateau's difference from it is a result). U_mf is where an
+    :func:`minimum_fluidization_velocity` over the finite rows (a failed member's are
+    not): the plateau points are :func:`plateau_points` (from the data alone; the bed
+    weight is not used, so the plateau's difference from it is a result), U_mf where an
     Ergun-shaped least-squares fit (a U + b U^2) of the rising packed branch below the
-    plateau meets the plateau's mean (:func:`minimum_fluidization_velocity` given these
-    plateau points). Non-finite rows (a failed member's) are left out. With fewer than
-    MIN_PLATEAU_POINTS plateau points, or too few packed points, U_mf is NaN; the plateau
-    is NaN when there is no plateau.
+    plateau meets the plateau's mean. With fewer than MIN_PLATEAU_POINTS plateau points,
+    or too few packed points, U_mf is NaN; the plateau is NaN when there is no plateau.
     """
     U, dp, sd = (np.asarray(a, float) for a in (U, dp, dp_std))
     ok = np.isfinite(U) & np.isfinite(dp) & np.isfinite(sd)
@@ -90,8 +194,7 @@ def find_umf(U, dp, dp_std):
             "falls right after its peak); extend the sweep")
     plateau = float(np.mean(dp[mask]))
     try:
-        U_mf = float(minimum_fluidization_velocity(U[ok], dp[ok], plateau_points=sub,
-                                                   min_plateau_points=MIN_PLATEAU_POINTS))
+        U_mf = float(minimum_fluidization_velocity(U[ok], dp[ok], sd[ok]))
     except ValueError as e:
         return math.nan, plateau, mask, f"not found: {e}"
     return U_mf, plateau, mask, (
