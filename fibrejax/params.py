@@ -7,8 +7,11 @@ All quantities are SI.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import jax.numpy as jnp
 
+from . import defaults
 from ._pytree import pytree_dataclass, static
 
 
@@ -28,6 +31,10 @@ class DEMParams:
       zeta: bond Poisson's ratio zeta (eq 2.2), G_b = E_b / (2 (1 + zeta)).
       beta_b: bond damping coefficient (eqs 2.9-2.12).
       gravity: gravitational acceleration vector (m/s^2), shape (3,).
+      normal_constants: the normal contact law's own constants, its ``Params`` pytree
+        (e.g. :class:`fibrejax.dem.normal.LinearParams`); None (default) = the law's
+        defaults. Hertz (the default law) has none: its constants are E_c, nu_c, beta_c.
+      tangential_constants: the same for the tangential contact model.
     """
 
     radius: jnp.ndarray
@@ -41,17 +48,21 @@ class DEMParams:
     zeta: jnp.ndarray
     beta_b: jnp.ndarray
     gravity: jnp.ndarray
+    normal_constants: Any = None
+    tangential_constants: Any = None
 
     @staticmethod
     def create(radius, rho=500.0, E_c=4.4e9, nu_c=0.3, mu=0.485, mu_wall=None,
                beta_c=1.63e-2, E_b=4.4e9, zeta=0.3, beta_b=3.35e-2,
-               gravity=(0.0, -9.81, 0.0)) -> "DEMParams":
+               gravity=(0.0, -9.81, 0.0), normal_constants=None,
+               tangential_constants=None) -> "DEMParams":
         """Build parameters with the seed paper's materials as defaults."""
         f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
         return DEMParams(
             radius=f(radius), rho=f(rho), E_c=f(E_c), nu_c=f(nu_c), mu=f(mu),
             mu_wall=f(mu if mu_wall is None else mu_wall), beta_c=f(beta_c),
-            E_b=f(E_b), zeta=f(zeta), beta_b=f(beta_b), gravity=f(gravity))
+            E_b=f(E_b), zeta=f(zeta), beta_b=f(beta_b), gravity=f(gravity),
+            normal_constants=normal_constants, tangential_constants=tangential_constants)
 
     # --- derived quantities (cheap, recomputed where used) -------------------
     @property
@@ -110,10 +121,15 @@ class DEMModel:
       n_fibres: number of fibres N_f.
       n_per_fibre: spheres per fibre n (1 = plain spheres, no bonds).
       domain: the :class:`Domain`.
-      tangential: name of the tangential contact model, registered in
-        :data:`fibrejax.dem.tangential.TANGENTIAL_MODELS`: "thornton-yin"
-        (Mindlin-Deresiewicz with Thornton & Yin 1991 loading history) or
-        "mindlin-coulomb" (no-slip Mindlin stiffness, Coulomb cap).
+      normal: the normal contact law, a name registered in
+        :data:`fibrejax.dem.normal.NORMAL_LAWS` or the law's class; default
+        :data:`fibrejax.defaults.NORMAL_LAW` (Hertz with eq 2.7, the paper's law).
+      tangential: the tangential contact model, a name registered in
+        :data:`fibrejax.dem.tangential.TANGENTIAL_MODELS` or the model's class; default
+        :data:`fibrejax.defaults.TANGENTIAL_MODEL` (Mindlin-Deresiewicz with Thornton &
+        Yin 1991 loading history). :func:`fibrejax.dem.system.make_system` replaces both
+        names by their classes: the registries are read once, when the system is built,
+        and the traced step holds the classes (static).
       normal_clamp: False (default) applies eq 2.7 as written, whose net normal force
         turns slightly attractive late in a damped rebound, and which gives exactly
         the restitution of beta = -ln e / sqrt(pi^2 + ln^2 e); True clamps the net
@@ -130,7 +146,8 @@ class DEMModel:
     n_fibres: int = static()
     n_per_fibre: int = static()
     domain: Domain = static()
-    tangential: str = static(default="thornton-yin")
+    normal: Any = static(default=defaults.NORMAL_LAW)
+    tangential: Any = static(default=defaults.TANGENTIAL_MODEL)
     normal_clamp: bool = static(default=False)
     skin: float = static(default=0.0)
     walls: bool = static(default=True)

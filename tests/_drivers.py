@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from fibrejax.dem.contact import contact_force, effective_moduli
+from fibrejax.dem.contact import ContactLaw, contact_force, effective_moduli
 from fibrejax.dem.integrate import Spheres, leapfrog_update
 from fibrejax.dem.tangential import empty_history
 from fibrejax.dem.walls import empty_wall_history, wall_forces
@@ -36,8 +36,9 @@ def _pair_forces(s, hist, params, dt, model, m_f, normal_clamp):
     lever = (r - 0.5 * delta) * n
     v_rel = (v[0] + jnp.cross(w[0], lever)) - (v[1] + jnp.cross(w[1], -lever))
     e_star, g_star = effective_moduli(params)
-    f, hist = contact_force(n, delta, v_rel, hist, 0.5 * r, 0.5 * m_f, e_star, g_star,
-                            params.mu, params.beta_c, dt, model, normal_clamp)
+    law = ContactLaw.create(e_star, g_star, params.mu, params.beta_c, tangential=model,
+                            normal_clamp=normal_clamp)
+    f, hist = contact_force(law, n, delta, v_rel, hist, 0.5 * r, 0.5 * m_f, dt)
     tq = jnp.cross(lever, f)
     force = jnp.stack([f, -f])[:, None]
     torque = jnp.stack([tq, tq])[:, None]
@@ -124,8 +125,8 @@ def batch_params(n_batch, per_run=None, **scalars):
         leaf = getattr(base, name)
         if name in per_run:
             out[name] = jnp.asarray(per_run[name], leaf.dtype).reshape((n_batch,) + leaf.shape)
-        else:
-            out[name] = jnp.broadcast_to(leaf, (n_batch,) + leaf.shape)
+        else:       # (a law's constants: a pytree, None for its defaults)
+            out[name] = jax.tree.map(lambda a: jnp.broadcast_to(a, (n_batch,) + a.shape), leaf)
     return DEMParams(**out)
 
 
@@ -163,11 +164,11 @@ def drive_contact(delta, ddisp, R_eff, m_eff, E_eff, G_eff, mu, beta_c, dt, *, m
     and the history after each step.
     """
     n = jnp.array([0.0, 0.0, 1.0], delta.dtype)
+    law = ContactLaw.create(E_eff, G_eff, mu, beta_c, tangential=model)
 
     def step(hist, inp):
         d, dd = inp
-        f, hist = contact_force(n, d, dd / dt, hist, R_eff, m_eff, E_eff, G_eff, mu,
-                                beta_c, dt, model)
+        f, hist = contact_force(law, n, d, dd / dt, hist, R_eff, m_eff, dt)
         return hist, (f, hist)
 
     _, (f, hists) = jax.lax.scan(step, empty_history(model, (), delta.dtype), (delta, ddisp))

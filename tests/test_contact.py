@@ -16,7 +16,7 @@ import pytest
 
 from _drivers import (batch_params, crossing_times, damped_hertz_restitution, drive_contact,
                       hertz_impact_theory, normal_impact_states, peak, simulate)
-from fibrejax.dem.contact import contact_force, effective_moduli
+from fibrejax.dem.contact import ContactLaw, contact_force, effective_moduli
 from fibrejax.dem.tangential import TANGENTIAL_MODELS, empty_history
 from fibrejax.registry import UnknownName
 from fibrejax.params import DEMParams
@@ -45,6 +45,11 @@ RTOL_ODE = 2e-4
 # below the gap the clamp opens at every beta of the sweep but the smallest (4.9e-5 at
 # beta = 0.005, which the clamped test resolves against its own ODE).
 ATOL_CORR = 1e-4
+
+
+def _law(model, beta_c=0.0, e_star=E_STAR, g_star=G_STAR):
+    """Hertz with the tangential ``model`` between two of the paper's spheres (friction MU)."""
+    return ContactLaw.create(e_star, g_star, MU, beta_c, tangential=model)
 
 
 def _pair_runs(runs, clamp):
@@ -371,9 +376,7 @@ def test_model_registry_and_declared_histories():
         assert all(np.all(np.asarray(leaf) == 0) for leaf in jax.tree.leaves(h))
     with pytest.raises(UnknownName, match="unknown tangential contact model 'hooke'; "
                                           "registered: thornton-yin, mindlin-coulomb"):
-        contact_force(jnp.array([0.0, 0.0, 1.0]), 1e-6, jnp.zeros(3),
-                      empty_history("thornton-yin", ()), R_EFF, 1e-6, E_STAR, G_STAR, MU, 0.0,
-                      DT, model="hooke")
+        ContactLaw.create(E_STAR, G_STAR, MU, 0.0, tangential="hooke")
 
 
 # ----------------------------------------------------------------------------
@@ -387,8 +390,8 @@ def test_rotating_contact_keeps_tangential_force(model):
     n0 = jnp.array([0.0, 0.0, 1.0])
     hist = empty_history(model, ())
     for _ in range(20):      # build a tangential force with x and y parts, below the cap
-        f, hist = contact_force(n0, DELTA_N, jnp.array([1e-4, 5e-5, 0.0]), hist, R_EFF, 1e-6,
-                                E_STAR, G_STAR, MU, 0.0, 1e-6, model)
+        f, hist = contact_force(_law(model), n0, DELTA_N, jnp.array([1e-4, 5e-5, 0.0]), hist,
+                                R_EFF, 1e-6, 1e-6)
     ft0 = np.asarray(hist.ft)
     assert 0.0 < np.linalg.norm(ft0) < MU_N
 
@@ -397,8 +400,7 @@ def test_rotating_contact_keeps_tangential_force(model):
     normals = jnp.asarray(np.stack([np.sin(phis), np.zeros_like(phis), np.cos(phis)], -1))
 
     def step(h, n):
-        f, h = contact_force(n, DELTA_N, jnp.zeros(3), h, R_EFF, 1e-6, E_STAR, G_STAR, MU,
-                             0.0, 1e-6, model)
+        f, h = contact_force(_law(model), n, DELTA_N, jnp.zeros(3), h, R_EFF, 1e-6, 1e-6)
         return h, (f, h.ft)
 
     _, (forces, fts) = jax.lax.scan(step, hist, normals)
@@ -425,8 +427,8 @@ def _force_of(E_c, beta_c, delta, hist, model):
     e_star, g_star = effective_moduli(params)
     n = jnp.array([0.0, 0.0, 1.0])
     v_rel = jnp.array([0.03, -0.02, 0.2])       # approaching, sliding obliquely
-    f, _ = contact_force(n, delta, v_rel, hist, R_EFF, 2e-6, e_star, g_star, MU, beta_c,
-                         1e-6, model)
+    f, _ = contact_force(_law(model, beta_c, e_star, g_star), n, delta, v_rel, hist, R_EFF,
+                         2e-6, 1e-6)
     return f
 
 
@@ -436,9 +438,9 @@ def test_force_gradient_matches_finite_differences(model):
     equal central finite differences."""
     hist = empty_history(model, ())
     for k in range(5):      # tangential loading while the overlap grows: dN != 0 below
-        _, hist = contact_force(jnp.array([0.0, 0.0, 1.0]), DELTA_N * (0.95 + 0.01 * k),
-                                jnp.array([0.05, 0.0, 0.0]), hist, R_EFF, 2e-6, E_STAR,
-                                G_STAR, MU, 0.0, 1e-6, model)
+        _, hist = contact_force(_law(model), jnp.array([0.0, 0.0, 1.0]),
+                                DELTA_N * (0.95 + 0.01 * k), jnp.array([0.05, 0.0, 0.0]), hist,
+                                R_EFF, 2e-6, 1e-6)
     assert 0.0 < np.linalg.norm(hist.ft) < 0.5 * MU_N
     e0, b0 = 4.4e9, 1.63e-2
     jac = jax.jacfwd(_force_of, argnums=(0, 1))(e0, b0, DELTA_N, hist, model)

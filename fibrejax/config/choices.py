@@ -21,10 +21,41 @@ def mapping_kernels() -> tuple[str, ...]:
     return KERNELS.names()
 
 
+def normal_laws() -> tuple[str, ...]:
+    """Names of the normal contact laws (``dem.normal``)."""
+    from ..dem.normal import NORMAL_LAWS
+    return NORMAL_LAWS.names()
+
+
 def tangential_models() -> tuple[str, ...]:
     """Names of the tangential contact models (``dem.tangential``)."""
     from ..dem.tangential import TANGENTIAL_MODELS
     return TANGENTIAL_MODELS.names()
+
+
+def normal_law_constants(law: str) -> dict[str, dict]:
+    """The constants of normal contact law ``law`` (``dem.normal_constants``), as
+    :func:`drag_law_constants`: read from the law's ``Params`` fields."""
+    from ..dem.normal import NORMAL_LAWS
+    from ..lawparams import constants
+    return constants(NORMAL_LAWS.get(law).Params)
+
+
+def tangential_model_constants(model: str) -> dict[str, dict]:
+    """The constants of tangential contact model ``model`` (``dem.tangential_constants``)."""
+    from ..dem.tangential import TANGENTIAL_MODELS
+    from ..lawparams import constants
+    return constants(TANGENTIAL_MODELS.get(model).Params)
+
+
+CONTACT_CONSTANTS = {
+    "dem.normal_constants": ("dem.normal", "normal contact law", normal_laws,
+                             normal_law_constants),
+    "dem.tangential_constants": ("dem.tangential", "tangential contact model",
+                                 tangential_models, tangential_model_constants),
+}
+"""The contact laws' tables of constants: table key -> (the key naming the law, what the
+law is, its names, its constants)."""
 
 
 def drag_law_constants(law: str) -> dict[str, dict]:

@@ -15,7 +15,7 @@ import sys
 
 from . import choices
 from .fields import Meta, interval, kind_of, meta_of
-from .schema import SECTIONS, DragSection
+from .schema import SECTIONS, DemSection, DragSection
 
 BEGIN = "<!-- BEGIN GENERATED: key tables (python -m fibrejax.config.docs) -->"
 END = "<!-- END GENERATED: key tables -->"
@@ -78,24 +78,48 @@ def _row(section: str, field: dataclasses.Field) -> str:
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
 
-def drag_constants_table() -> str:
-    """One row per constant of every drag law (``drag.constants``): default, unit, range, doc."""
-    rows = ["| law (`drag.law`) | constant | default | unit | allowed | meaning |",
+def constants_table(law_key: str, names, constants_of) -> str:
+    """One row per constant of every law ``names()`` lists (the law named by ``law_key``):
+    default, unit, range, doc (``constants_of(law)``: its Params metadata)."""
+    rows = [f"| law (`{law_key}`) | constant | default | unit | allowed | meaning |",
             "|---|---|---|---|---|---|"]
-    for law in choices.drag_laws():
-        for name, c in choices.drag_law_constants(law).items():
+    for law in names():
+        for name, c in constants_of(law).items():
             lo, hi = c["range"]
             rows.append(f'| `"{law}"` | `{name}` | {fmt_number(c["default"])} | {c["unit"]} | '
                         f'[{fmt_number(lo)}, {fmt_number(hi)}] | {c["doc"]} |')
     return "\n".join(rows)
 
 
+def drag_constants_table() -> str:
+    """One row per constant of every drag law (``drag.constants``): default, unit, range, doc."""
+    return constants_table("drag.law", choices.drag_laws, choices.drag_law_constants)
+
+
+def contact_constants_tables() -> str:
+    """The constants of every contact law (``dem.normal_constants``,
+    ``dem.tangential_constants``), and the laws that have none of their own."""
+    parts = []
+    for key, (law_key, what, names, constants_of) in choices.CONTACT_CONSTANTS.items():
+        none = [f'`"{law}"`' for law in names() if not constants_of(law)]
+        text = (f"Constants of each {what}, the names `{key}` accepts (those of the law's "
+                "parameter pytree)")
+        if none:
+            text += f"; {', '.join(none)} " + ("has none of its own" if len(none) == 1
+                                                else "have none of their own")
+        table = constants_table(law_key, names, constants_of)
+        parts.append(text + ":\n\n" + table if table.count("\n") > 1 else text + ".")
+    return "\n\n".join(parts)
+
+
 def key_tables() -> str:
-    """Markdown of every section's key table (and the drag-law constants)."""
+    """Markdown of every section's key table (and the laws' constants)."""
     parts = []
     for name, cls in SECTIONS.items():
         rows = "\n".join(_row(name, f) for f in dataclasses.fields(cls))
         parts.append(f"### [{name}]\n\n{HEADER}\n{rows}")
+        if cls is DemSection:
+            parts.append(contact_constants_tables())
         if cls is DragSection:
             parts.append("Constants of each drag law, the names `drag.constants` accepts "
                          "(those of the law's parameter pytree):\n\n" + drag_constants_table())

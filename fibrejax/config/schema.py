@@ -122,20 +122,34 @@ class DomainSection(Section):
 @dataclasses.dataclass(frozen=True)
 class DemSection(Section):
     NAME: ClassVar[str] = "dem"
+    normal: str = setting(
+        defaults.NORMAL_LAW, choices=choices.normal_laws,
+        doc="normal contact law: Hertz with the damping of eq 2.7 (the paper; its constants "
+        "are `material.E_c`, `nu_c`, `beta_c`), or a linear spring-dashpot with its own "
+        "stiffness and restitution (`dem.normal_constants`; a cheap model for exploration)")
+    normal_constants: Table = setting(
+        (), doc="constants of the normal law, an inline table such as `{ k_n = 2e5, e = 0.8 }`; "
+        "the names are those of the law's parameters (table below); constants not given take "
+        "the law's defaults")
     tangential: str = setting(
-        "thornton-yin", choices=choices.tangential_models,
+        defaults.TANGENTIAL_MODEL, choices=choices.tangential_models,
         doc="tangential contact model: Mindlin-Deresiewicz with Thornton & Yin (1991) loading "
         "history (the paper), or a no-slip Mindlin spring `8 G* a` with a Coulomb cap "
         "(simpler, no turning-point history)")
+    tangential_constants: Table = setting(
+        (), doc="constants of the tangential model, as `dem.normal_constants` (the registered "
+        "models have none of their own: they use `material.mu`, `mu_wall`, `E_c`, `nu_c`, "
+        "`beta_c`)")
     dt_fraction: float = setting(0.4, lo=0.0, lo_open=True, hi=0.5,
                                  doc="DEM step as a fraction of dt_crit = min(eq 3.1 bond "
-                                 "limit, Hertz/Rayleigh limit)")
+                                 "limit, the normal contact law's limit: Rayleigh for Hertz)")
     dt: float = setting(0.0, unit="s", lo=0.0, doc="explicit DEM step instead; refused above "
                         "0.5 dt_crit; 0 = use `dem.dt_fraction`")
     impact_speed: float = setting(0.0, unit="m/s", lo=0.0,
                                   doc="the fastest impact speed expected; > 0 also caps the "
-                                  "step at the Hertz contact time of a head-on impact at that "
-                                  "speed over `dem.contact_steps` (soft contacts hit fast "
+                                  "step at the normal law's contact time of a head-on "
+                                  "impact at that speed over `dem.contact_steps` (soft "
+                                  "contacts hit fast "
                                   "outlast only a few stable steps: docs/accuracy.md); 0 = off")
     contact_steps: int = setting(20, lo=2, doc="steps per contact at `dem.impact_speed` (the "
                                  "restitution error falls as 1 / steps^2: 20 gives ~1e-3)")

@@ -54,6 +54,7 @@ import numpy as np
 from .._pytree import pytree_dataclass
 from ..precision import real_dtype
 from . import vectors as vec
+from .oscillator import damping_ratio_from_restitution, restitution_from_damping_ratio
 
 
 @pytree_dataclass
@@ -162,8 +163,7 @@ def bond_damping_from_restitution(e_b):
     vals = _concrete(e_b)
     if vals is not None and not np.all((vals > 0.0) & (vals <= 1.0)):
         raise ValueError(f"e_b must lie in (0, 1], got {e_b!r}")
-    ln_e = jnp.log(e_b)
-    return -ln_e / jnp.sqrt(jnp.pi ** 2 + ln_e ** 2)
+    return damping_ratio_from_restitution(e_b)
 
 
 def bond_restitution_from_damping(beta_b):
@@ -174,7 +174,7 @@ def bond_restitution_from_damping(beta_b):
     vals = _concrete(beta_b)
     if vals is not None and not np.all((vals >= 0.0) & (vals < 1.0)):
         raise ValueError(f"beta_b must lie in [0, 1) for an oscillating bond, got {beta_b!r}")
-    return jnp.exp(-jnp.pi * beta_b / jnp.sqrt(1.0 - beta_b ** 2))
+    return restitution_from_damping_ratio(beta_b)
 
 
 # --------------------------------------------------------------------------- geometry

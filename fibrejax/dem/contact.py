@@ -1,7 +1,13 @@
-"""Sphere-sphere (and sphere-wall) contact forces: Hertz normal force, the damping
-of eqs 2.7-2.8 of the seed paper (section 2.1), a tangential spring from the
-registered tangential model (:mod:`fibrejax.dem.tangential`; Mindlin-Deresiewicz
-with Thornton & Yin 1991 history by default) and the Coulomb cap of the total.
+"""Sphere-sphere (and sphere-wall) contact forces: the normal force of the registered
+normal law (:mod:`fibrejax.dem.normal`; Hertz with the damping of eq 2.7 of the seed
+paper, section 2.1, by default), a tangential spring from the registered tangential
+model (:mod:`fibrejax.dem.tangential`; Mindlin-Deresiewicz with Thornton & Yin 1991
+history by default) with the damping of eq 2.8, and the Coulomb cap of the total.
+
+The law of a contact is one argument, a :class:`ContactLaw`: the two models (static,
+resolved from their registries once, when the model is built) with the constants each
+owns, and the shared materials E*, G*, mu, beta_c (traced). :func:`contact_law` makes
+it from a :class:`fibrejax.params.DEMModel` and :class:`fibrejax.params.DEMParams`.
 
 Conventions (all SI):
 
@@ -33,14 +39,16 @@ tuples of arrays and a history record in component form (see
 """
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 
+from .._pytree import pytree_dataclass, static
 from . import vectors as vec
-from .tangential import TANGENTIAL_MODELS, coulomb_cap, from_components, to_components
-from .vectors import dot, safe_sqrt
-
-_DAMPING_FACTOR = 2.0 * (5.0 / 6.0) ** 0.5  # the 2 sqrt(5/6) of eqs 2.7-2.8
+from .normal import damping_coefficient, hertz_normal, normal_law  # noqa: F401
+from .tangential import coulomb_cap, from_components, tangential_model, to_components
+from .vectors import dot
 
 
 def effective_moduli(params):
@@ -59,80 +67,121 @@ def effective_moduli(params):
     return e_star, g_star
 
 
-def hertz_normal(delta, R_eff, E_eff):
-    """Hertz (1882) elastic normal force, normal stiffness and contact radius.
+def _own_constants(model, constants, what):
+    """``constants`` (a model's Params, or None for its defaults), checked against ``model``."""
+    if constants is None:
+        return model.default_params()
+    if not isinstance(constants, model.Params):
+        raise TypeError(f"the {what} constants are {type(constants).__name__}, but the {what} "
+                        f"model is {model.name!r}, whose constants are {model.Params.__name__}: "
+                        f"give {model.Params.__name__}.create(...) or None (its defaults)")
+    return constants
 
-    ``F_n = 4/3 E* sqrt(R*) delta^(3/2)``, ``a = sqrt(R* delta)``,
-    ``K_n = dF_n/d delta = 2 E* a``. Valid for ``delta > 0`` (m); the caller
-    masks ``delta <= 0``.
 
-    Returns:
-      (F_n (N), K_n (N/m), a (m)).
+@pytree_dataclass
+class ContactLaw:
+    """The law of a contact: normal law, tangential model, their constants, the materials.
+
+    Attributes:
+      E_eff, G_eff: E* and G* (Pa), :func:`effective_moduli`.
+      mu: sliding friction coefficient (``DEMParams.mu``, or ``mu_wall`` for a wall).
+      beta_c: contact damping coefficient of eqs 2.7-2.8.
+      normal_constants: the normal law's own constants (its ``Params`` pytree).
+      tangential_constants: the tangential model's own constants (its ``Params``).
+      normal: the :class:`fibrejax.dem.normal.NormalLaw` (static).
+      tangential: the :class:`fibrejax.dem.tangential.TangentialModel` (static).
+      normal_clamp: clamp the net normal force at >= 0 (static), see :func:`contact_force`.
     """
-    a = safe_sqrt(R_eff * delta)
-    return 4.0 / 3.0 * E_eff * a * delta, 2.0 * E_eff * a, a
+
+    E_eff: jnp.ndarray
+    G_eff: jnp.ndarray
+    mu: jnp.ndarray
+    beta_c: jnp.ndarray
+    normal_constants: Any
+    tangential_constants: Any
+    normal: type = static()
+    tangential: type = static()
+    normal_clamp: bool = static(default=False)
+
+    @staticmethod
+    def create(E_eff, G_eff, mu, beta_c, normal=None, tangential=None, normal_constants=None,
+               tangential_constants=None, normal_clamp=False) -> "ContactLaw":
+        """A law from its materials and models (registered names or classes; None: the
+        registries' defaults) and their constants (None: the models' defaults)."""
+        normal, tangential = normal_law(normal), tangential_model(tangential)
+        return ContactLaw(
+            E_eff=E_eff, G_eff=G_eff, mu=mu, beta_c=beta_c,
+            normal_constants=_own_constants(normal, normal_constants, "normal"),
+            tangential_constants=_own_constants(tangential, tangential_constants, "tangential"),
+            normal=normal, tangential=tangential, normal_clamp=normal_clamp)
 
 
-def damping_coefficient(m_eff, stiffness, beta_c):
-    """Viscous coefficient ``2 sqrt(5/6) beta_c sqrt(m_f* K)`` (kg/s), eqs 2.7-2.8.
-
-    ``m_f*`` is the effective mass of the two *fibres* (kg) and ``K`` the current
-    normal (eq 2.7) or tangential (eq 2.8) stiffness dF/d delta (N/m). With the
-    Hertz ``K_n = 2 E* a`` a head-on impact damped by eq 2.7 rebounds with exactly
-    the restitution coefficient ``e`` of the seed paper's correlation
-    ``beta_c = -ln e / sqrt(pi^2 + ln^2 e)`` (section 3), for every ``beta_c`` and
-    impact speed: with the time variable ``ds = delta^(1/4) dt`` and
-    ``z = delta^(5/4)`` the impact equation becomes a linear oscillator of damping
-    ratio ``beta_c``. That holds for the force as written, which turns slightly
-    attractive just before separation; clamping the net normal force at >= 0
-    (``normal_clamp`` of :func:`contact_force`) raises e, e.g. 0.9506 instead of
-    0.9501 at ``beta_c = 1.63e-2`` and 0.550 instead of 0.500 at ``beta_c = 0.2155``.
-    """
-    return _DAMPING_FACTOR * beta_c * safe_sqrt(m_eff * stiffness)
+def law_constants(normal=None, tangential=None, normal_constants=(),
+                  tangential_constants=()) -> dict:
+    """The ``normal_constants`` and ``tangential_constants`` of
+    :meth:`fibrejax.params.DEMParams.create`: the ``Params`` of the normal law and of the
+    tangential model (names or classes) with the given (name, value) pairs (a config's
+    ``dem.normal_constants``, ``dem.tangential_constants``), the others at their defaults."""
+    return dict(normal_constants=normal_law(normal).Params.create(**dict(normal_constants)),
+                tangential_constants=tangential_model(tangential).Params.create(
+                    **dict(tangential_constants)))
 
 
-def contact_force(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c, dt,
-                  model="thornton-yin", normal_clamp=False):
+def with_laws(model):
+    """``model`` (a DEMModel) with its normal law and tangential model as the registered
+    classes (names looked up once; classes kept as they are)."""
+    return model.replace(normal=normal_law(model.normal),
+                         tangential=tangential_model(model.tangential))
+
+
+def contact_law(model, params, wall: bool = False) -> ContactLaw:
+    """The :class:`ContactLaw` of ``model`` (a DEMModel: its normal law, tangential model and
+    clamp) with the materials and law constants of ``params`` (a DEMParams): friction
+    ``params.mu`` between spheres, ``params.mu_wall`` against a wall (``wall=True``)."""
+    E_star, G_star = effective_moduli(params)
+    return ContactLaw.create(E_star, G_star, params.mu_wall if wall else params.mu,
+                             params.beta_c, model.normal, model.tangential,
+                             params.normal_constants, params.tangential_constants,
+                             model.normal_clamp)
+
+
+def contact_force(law: ContactLaw, n, delta, v_rel, hist, R_eff, m_eff, dt):
     """Total contact force on sphere i and the updated tangential history.
 
-    Normal: Hertz ``F_n = 4/3 E* sqrt(R*) delta^(3/2)`` plus eq 2.7 damping
-    ``F_dn = -2 sqrt(5/6) beta_c sqrt(m_f* K_n) v_n``, ``K_n = 2 E* a``. By default
-    (``normal_clamp=False``) this is eq 2.7 as written: late in a damped rebound
-    the dashpot outweighs the Hertz force and the net normal force is slightly
+    Normal: the elastic force of ``law.normal`` plus its dashpot ``-c_n v_n``; for
+    Hertz (the default) ``F_n = 4/3 E* sqrt(R*) delta^(3/2)`` and eq 2.7,
+    ``c_n = 2 sqrt(5/6) beta_c sqrt(m_f* K_n)``, ``K_n = 2 E* a``. By default
+    (``law.normal_clamp`` False) this is eq 2.7 as written: late in a damped rebound
+    the dashpot outweighs the elastic force and the net normal force is slightly
     attractive until the overlap returns to 0, which is what makes the paper's
-    restitution correlation exact (:func:`damping_coefficient`). With
-    ``normal_clamp=True`` (static) the net normal force is clamped at >= 0.
-    Near separation the unclamped net force goes like delta^(1/4) v_n, whose
+    restitution correlation exact (:func:`fibrejax.dem.normal.hertz.damping_coefficient`).
+    With ``normal_clamp`` the net normal force is clamped at >= 0.
+    Near separation the unclamped Hertz net force goes like delta^(1/4) v_n, whose
     derivative in delta is unbounded: at a fixed dt the restitution of a discrete
     impact is then a fine sawtooth in the moduli (amplitude ~1e-5 at dt = t_c/1000)
     and its gradient with respect to them is dominated by that sawtooth; the clamp
     removes it.
 
-    Tangential: the spring force of ``model`` (static name registered in
-    :data:`fibrejax.dem.tangential.TANGENTIAL_MODELS`: ``"thornton-yin"``,
-    Mindlin-Deresiewicz with Thornton & Yin 1991 history, or ``"mindlin-coulomb"``,
-    incremental no-slip stiffness ``8 G* a``), capped at ``mu F_n`` by the model.
-    Eq 2.8 damping ``F_dt = -2 sqrt(5/6) beta_c sqrt(m_f* K_t) v_t`` uses the step's
-    tangent stiffness K_t (zero while sliding). The total tangential force (spring
-    plus damping) is limited to ``mu F_n`` in magnitude (elastic normal force, the
-    same limit as the spring's), so damping never exceeds the Coulomb limit.
+    Tangential: the spring force of ``law.tangential`` (Mindlin-Deresiewicz with
+    Thornton & Yin 1991 history, or the incremental no-slip stiffness ``8 G* a``),
+    capped at ``mu F_n`` by the model. Eq 2.8 damping
+    ``F_dt = -2 sqrt(5/6) beta_c sqrt(m_f* K_t) v_t`` uses the step's tangent stiffness
+    K_t (zero while sliding). The total tangential force (spring plus damping) is
+    limited to ``mu F_n`` in magnitude (elastic normal force, the same limit as the
+    spring's), so damping never exceeds the Coulomb limit.
 
     Args:
+      law: the :class:`ContactLaw` (:func:`contact_law`, or ContactLaw.create).
       n: unit normal from i toward the partner, [..., 3].
       delta: overlap (m), [...]; ``<= 0`` gives zero force and an empty history.
       v_rel: contact-point velocity of i minus partner's, [..., 3] (m/s).
-      hist: the slot's History of ``model`` (``TANGENTIAL_MODELS.get(model).History``),
-        leading shape [...].
+      hist: the slot's History of ``law.tangential``, leading shape [...].
       R_eff: effective radius R* (m): r/2 for equal spheres, r for a wall.
       m_eff: effective mass of the two fibres m_f* (kg); the fibre mass for a wall.
-      E_eff, G_eff: E* and G* (Pa), see :func:`effective_moduli`.
-      mu: sliding friction coefficient; beta_c: contact damping coefficient.
       dt: DEM time step (s).
-      model: tangential model name (static).
-      normal_clamp: clamp the net normal force at >= 0 (static, default False).
 
     Returns:
-      (force on i [..., 3] (N), new History of ``model``).
+      (force on i [..., 3] (N), new History of ``law.tangential``).
     """
     n = jnp.asarray(n)
     v_rel = jnp.asarray(v_rel, n.dtype)
@@ -140,38 +189,37 @@ def contact_force(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c,
     shape = jnp.broadcast_shapes(n.shape[:-1], v_rel.shape[:-1], delta.shape)
     n, v_rel = (jnp.broadcast_to(a, shape + (3,)) for a in (n, v_rel))
     f, new = contact_force_components(
-        vec.split(n), jnp.broadcast_to(delta, shape), vec.split(v_rel), to_components(hist),
-        R_eff, m_eff, E_eff, G_eff, mu, beta_c, dt, model, normal_clamp)
+        law, vec.split(n), jnp.broadcast_to(delta, shape), vec.split(v_rel),
+        to_components(hist), R_eff, m_eff, dt)
     return vec.join(f), from_components(new)
 
 
-def contact_force_components(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, mu, beta_c,
-                             dt, model="thornton-yin", normal_clamp=False):
+def contact_force_components(law: ContactLaw, n, delta, v_rel, hist, R_eff, m_eff, dt):
     """:func:`contact_force` on 3-vectors as (x, y, z) tuples of [...] arrays.
 
     ``n`` and ``v_rel`` are component tuples, ``hist`` a History in component form
     (:func:`fibrejax.dem.tangential.to_components`); returns (force on i as a
     component tuple, new History in component form). Same law, same units.
     """
-    tangential = TANGENTIAL_MODELS.get(model)
     contact = delta > 0
     delta_s = jnp.where(contact, delta, 0.0)
 
-    F_n, K_n, a = hertz_normal(delta_s, R_eff, E_eff)
+    F_n, K_n, a = law.normal.elastic(law, delta_s, R_eff)
     v_n = dot(v_rel, n)                      # > 0 when approaching
     v_t = vec.sub(v_rel, vec.scale(v_n, n))
     F_n, K_n, a, v_n, v_t = vec.materialize((F_n, K_n, a, v_n, v_t))
-    spring, k_t, new_hist = tangential.update(hist, n, vec.scale(dt, v_t), a, F_n, mu, G_eff)
+    spring, k_t, new_hist = law.tangential.update(law, hist, n, vec.scale(dt, v_t), a, F_n)
     spring, k_t, new_hist = vec.materialize((spring, k_t, new_hist))
 
-    # normal: Hertz + eq 2.7 (attractive at the end of a damped rebound unless clamped)
-    c_n = damping_coefficient(m_eff, K_n, beta_c)
+    # normal: elastic + dashpot (eq 2.7 for Hertz; attractive at the end of a damped
+    # rebound unless clamped)
+    c_n = law.normal.damping(law, m_eff, K_n)
     p = F_n + c_n * v_n
-    if normal_clamp:
+    if law.normal_clamp:
         p = jnp.maximum(p, 0.0)
     # tangential: spring + eq 2.8, total within the Coulomb limit
-    c_t = damping_coefficient(m_eff, k_t, beta_c)
-    f_t, _ = coulomb_cap(vec.sub(spring, vec.scale(c_t, v_t)), mu * F_n)
+    c_t = damping_coefficient(m_eff, k_t, law.beta_c)
+    f_t, _ = coulomb_cap(vec.sub(spring, vec.scale(c_t, v_t)), law.mu * F_n)
     force = vec.where(contact, vec.add(vec.scale(-p, n), f_t), 0.0)
 
     def keep_in_contact(leaf):
@@ -180,5 +228,5 @@ def contact_force_components(n, delta, v_rel, hist, R_eff, m_eff, E_eff, G_eff, 
     return force, jax.tree_util.tree_map(keep_in_contact, new_hist)
 
 
-__all__ = ["effective_moduli", "hertz_normal", "damping_coefficient", "contact_force",
-           "contact_force_components"]
+__all__ = ["effective_moduli", "hertz_normal", "damping_coefficient", "ContactLaw",
+           "law_constants", "with_laws", "contact_law", "contact_force", "contact_force_components"]

@@ -7,7 +7,8 @@ the two spheres' positions, velocities and spins (components: 1-D gathers), form
 the pair's geometry (normal i -> j with the x/z minimum image, overlap
 delta = 2 r - |d|, lever arm r - delta/2 to the contact point, contact-point
 relative velocity), evaluates :func:`fibrejax.dem.contact.contact_force_components`
-with R* = r/2 and the fibres' effective mass m_f* = m_f/2 (eqs 2.7-2.8), and adds
+with the model's :class:`~fibrejax.dem.contact.ContactLaw` (made once per pass), R* = r/2
+and the fibres' effective mass m_f* = m_f/2 (eqs 2.7-2.8), and adds
 the force F to i, -F to j and the torque arm x F to both (the arms of i and j are
 opposite and so are their forces) with one scatter of [F, M] rows per side.
 
@@ -25,7 +26,7 @@ import jax.numpy as jnp
 
 from . import active as act
 from . import vectors as vec
-from .contact import contact_force_components, effective_moduli
+from .contact import contact_force_components, contact_law
 from .neighbours import PairList
 from .tangential import MODE_NONE, from_components, to_components
 
@@ -38,13 +39,14 @@ def _periodic(d, lengths):
     return (d[0] - Lx * jnp.round(d[0] / Lx), d[1], d[2] - Lz * jnp.round(d[2] / Lz))
 
 
-def pair_law(i, j, ok, hist, comps, params, model, dt):
+def pair_law(i, j, ok, hist, comps, params, model, law, dt):
     """Forces on i, torques and new histories of the pairs (i, j) (component tuples).
 
-    ``comps`` = (x, v, w) or (x, v, w, x_lo) of every sphere as component tuples of [N]
-    arrays (x_lo: the low parts of compensated positions, fibrejax.dem.integrate); ``ok``
-    marks usable entries (others get zero force and an empty history); ``hist`` is the
-    entries' History in component form. Returns (force on i, torque on i and on j,
+    ``law``: the spheres' :class:`fibrejax.dem.contact.ContactLaw`; ``comps`` = (x, v, w)
+    or (x, v, w, x_lo) of every sphere as component tuples of [N] arrays (x_lo: the low
+    parts of compensated positions, fibrejax.dem.integrate); ``ok`` marks usable entries
+    (others get zero force and an empty history); ``hist`` is the entries' History in
+    component form. Returns (force on i, torque on i and on j,
     new History), each of the entries' shape.
     """
     x, v, w = comps[:3]
@@ -67,12 +69,9 @@ def pair_law(i, j, ok, hist, comps, params, model, dt):
     arm = vec.scale(r - 0.5 * jnp.maximum(delta, 0.0), n)      # centre of i -> contact point
     v_rel = vec.sub(vec.add(vi, vec.cross(wi, arm)), vec.add(vj, vec.cross(wj, vec.neg(arm))))
     n, delta, arm, v_rel, ok = vec.materialize((n, delta, arm, v_rel, ok))
-    E_star, G_star = effective_moduli(params)
     m_f = model.n_per_fibre * params.sphere_mass
-    f, new = contact_force_components(
-        n, delta, v_rel, hist, R_eff=0.5 * r, m_eff=0.5 * m_f, E_eff=E_star, G_eff=G_star,
-        mu=params.mu, beta_c=params.beta_c, dt=dt, model=model.tangential,
-        normal_clamp=model.normal_clamp)
+    f, new = contact_force_components(law, n, delta, v_rel, hist, R_eff=0.5 * r,
+                                      m_eff=0.5 * m_f, dt=dt)
     f = vec.where(ok, f, 0.0)
     f, new = vec.materialize((f, new))
     return f, vec.cross(arm, f), new
@@ -129,17 +128,18 @@ def pair_contact_forces(x_flat, v_flat, w_flat, pairs: PairList, hist, params, m
     owner, partner = pairs.owner.reshape(-1), pairs.idx.reshape(-1)
     flat = _flat(hist)
     sign = jnp.asarray(_SIGN_J, x_flat.dtype)
+    law = contact_law(model, params)
     if act.resolve(evaluate) == "all":
         ok = partner < N
         f, t, new = pair_law(jnp.minimum(owner, N - 1), jnp.minimum(partner, N - 1), ok,
-                             to_components(flat), comps, params, model, dt)
+                             to_components(flat), comps, params, model, law, dt)
         rows = _rows(f, t)
         acc = act.scatter_rows(acc, jnp.where(ok, owner, N), rows)
         acc = act.scatter_rows(acc, jnp.where(ok, partner, N), rows * sign)
         new_flat = from_components(new)
     else:
-        acc, new_flat = _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt,
-                                     sign)
+        acc, new_flat = _active_pass(acc, pairs, owner, partner, flat, comps, params, model,
+                                     law, dt, sign)
     new_hist = jax.tree_util.tree_map(lambda a, b: a.reshape(b.shape), new_flat, hist)
     return acc, new_hist
 
@@ -175,7 +175,7 @@ def _active_entries(owner, partner, mode, x, radius, lengths, pairs, size, n_chu
     return act.selected_index(test, pairs.count, size, n_chunks, M)
 
 
-def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sign):
+def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, law, dt, sign):
     """The law on the active entries only, in chunks (module docstring)."""
     M = owner.shape[0]
     N = acc.shape[0]
@@ -195,7 +195,7 @@ def _active_pass(acc, pairs, owner, partner, flat, comps, params, model, dt, sig
         h = _take(h_flat, sc)
         h, i, j, ok = vec.materialize((h, i, j, ok))
         f, t, new = pair_law(jnp.minimum(i, N - 1), jnp.minimum(j, N - 1), ok, h, comps,
-                             params, model, dt)
+                             params, model, law, dt)
         rows = _rows(f, t)
         acc = act.scatter_rows(acc, jnp.where(ok, i, N), rows)
         acc = act.scatter_rows(acc, jnp.where(ok, j, N), rows * sign)

@@ -38,6 +38,7 @@ from . import multidevice
 from . import neighbours as nb
 from . import rigid as rigid_mod
 from . import walls as walls_mod
+from .contact import with_laws
 from .pairs import pair_contact_forces
 from .tangential import empty_history
 from .integrate import (Spheres, kinetic_energy, leapfrog_update, potential_energy,
@@ -106,11 +107,14 @@ def make_system(model: DEMModel, params: DEMParams, skin: float | None = None,
                 devices: int = 1) -> DEMSystem:
     """Static system for ``model`` with the spheres of ``params`` (on the host).
 
-    The neighbour spec is sized by the sphere radius ``float(params.radius)`` (m),
-    which must be concrete. ``skin`` (m) defaults to model.skin, or 0.2 sphere
+    The system's model holds its contact laws as the registered classes
+    (:func:`fibrejax.dem.contact.with_laws`: an unknown name is refused here, once). The
+    neighbour spec is sized by the sphere radius ``float(params.radius)`` (m), which must be
+    concrete. ``skin`` (m) defaults to model.skin, or 0.2 sphere
     diameters if that is 0. ``evaluate``, ``devices``: see :class:`DEMSystem`.
     """
     act.resolve(evaluate)          # validates the name
+    model = with_laws(model)
     if isinstance(devices, bool) or not isinstance(devices, int) or devices < 1:
         raise ValueError(f"devices must be an integer >= 1, got {devices!r}")
     if model.n_fibres % devices:

@@ -1,8 +1,10 @@
-"""The DEM time step: the bond wave limit (eq 3.1) and the Hertz/Rayleigh limit.
+"""The DEM time step: the bond wave limit (eq 3.1) and the contact law's limit.
 
-dt_crit = min(dt_bond, dt_Rayleigh). The default step is 0.4 dt_crit; a step
+dt_crit = min(dt_bond, dt_contact); dt_contact is the normal contact law's
+(:meth:`fibrejax.dem.normal.NormalLaw.critical_time_step`): the Rayleigh limit for
+Hertz, the law of the constants ``params.normal_constants`` hold (None: Hertz). The default step is 0.4 dt_crit; a step
 above 0.5 dt_crit is refused (the paper uses "a small fraction (<0.5)").
-Optionally (an impact speed given) the step also resolves the Hertz contact time of
+Optionally (an impact speed given) the step also resolves the law's contact time of
 a head-on impact at that speed with a given number of steps, which the stability
 limits do not: soft contacts hit fast last only a few of their steps
 (:func:`hertz_contact_time`). These run on the host with concrete numbers.
@@ -45,9 +47,12 @@ def hertz_contact_time(radius: float, rho: float, E_c: float, nu_c: float,
 
 
 def critical_time_step(params, has_bonds: bool) -> float:
-    """dt_crit = min(eq 3.1 if the fibres have bonds, Rayleigh limit) (s)."""
+    """dt_crit = min(eq 3.1 if the fibres have bonds, the contact law's limit) (s): the
+    Rayleigh limit for Hertz."""
+    from .normal import law_of
     r, rho = float(params.radius), float(params.rho)
-    dt = rayleigh_time_step(r, rho, float(params.E_c), float(params.nu_c))
+    constants = params.normal_constants
+    dt = law_of(constants).critical_time_step(constants, params)
     if has_bonds:
         dt = min(dt, bond_critical_time_step(2.0 * r, rho, float(params.E_b)))
     return dt
@@ -57,9 +62,9 @@ def choose_time_step(params, has_bonds: bool, fraction: float | None = None,
                      dt: float | None = None, impact_speed: float = 0.0,
                      contact_steps: int = 20) -> float:
     """The DEM step: ``fraction`` x dt_crit (default 0.4), or an explicit ``dt``; with an
-    ``impact_speed`` (m/s) > 0, at most t_c / ``contact_steps`` as well (t_c the Hertz
-    contact time at that speed, :func:`hertz_contact_time`), so that the fastest expected
-    impacts last that many steps.
+    ``impact_speed`` (m/s) > 0, at most t_c / ``contact_steps`` as well (t_c the contact
+    law's contact time at that speed, for Hertz :func:`hertz_contact_time`), so that the
+    fastest expected impacts last that many steps.
 
     Raises ConfigError if the step exceeds 0.5 dt_crit, naming the limit.
     """
@@ -71,7 +76,7 @@ def choose_time_step(params, has_bonds: bool, fraction: float | None = None,
             raise ConfigError(
                 "dem.dt", f"{dt:.4g} s is above the stability limit: it must be <= "
                 f"{MAX_FRACTION} x dt_crit = {MAX_FRACTION * crit:.4g} s "
-                f"(dt_crit = {crit:.4g} s from eq 3.1 / Rayleigh)")
+                f"(dt_crit = {crit:.4g} s from eq 3.1 / the contact law)")
         return float(dt)
     if fraction is None:
         fraction = DEFAULT_FRACTION
@@ -83,7 +88,8 @@ def choose_time_step(params, has_bonds: bool, fraction: float | None = None,
         raise ConfigError("dem.impact_speed", f"must be >= 0 m/s, got {impact_speed}")
     step = fraction * crit
     if impact_speed > 0:
-        t_c = hertz_contact_time(float(params.radius), float(params.rho), float(params.E_c),
-                                 float(params.nu_c), impact_speed)
+        from .normal import law_of
+        constants = params.normal_constants
+        t_c = law_of(constants).contact_time(constants, params, impact_speed)
         step = min(step, t_c / contact_steps)
     return step

@@ -1,14 +1,15 @@
 """Sphere-wall contacts with the flat walls y = 0 (bottom) and y = Ly (top).
 
 A wall is treated as a sphere of infinite radius and infinite mass made of the
-fibres' material: the same Hertz / tangential-model law of
-:func:`fibrejax.dem.contact.contact_force` with ``R* = r`` (the sphere radius),
-``E*``, ``G*`` from :func:`~fibrejax.dem.contact.effective_moduli` (identical
-materials), ``m_f*`` = the mass of the sphere's fibre, the wall friction
-coefficient ``params.mu_wall`` and the contact damping ``params.beta_c``
-(eqs 2.7-2.8). Walls are at rest. The contact point lies at ``r - delta/2``
-from the sphere centre along the normal (both bodies deform alike), which is the
-lever arm of the wall's tangential force. SI units.
+fibres' material: the same normal law / tangential model of
+:func:`fibrejax.dem.contact.contact_force` (the model's
+:class:`~fibrejax.dem.contact.ContactLaw`, ``contact_law(model, params, wall=True)``)
+with ``R* = r`` (the sphere radius), ``E*``, ``G*`` from
+:func:`~fibrejax.dem.contact.effective_moduli` (identical materials), ``m_f*`` = the
+mass of the sphere's fibre, the wall friction coefficient ``params.mu_wall`` and the
+contact damping ``params.beta_c`` (eqs 2.7-2.8). Walls are at rest. The contact point
+lies at ``r - delta/2`` from the sphere centre along the normal (both bodies deform
+alike), which is the lever arm of the wall's tangential force. SI units.
 """
 from __future__ import annotations
 
@@ -17,15 +18,15 @@ import jax.numpy as jnp
 
 from . import active as act
 from . import vectors as vec
-from .contact import contact_force_components, effective_moduli
+from .contact import ContactLaw, contact_force_components, contact_law, effective_moduli
 from .tangential import empty_history, from_components, to_components
 
 BOTTOM, TOP = 0, 1  # slot index of each wall in the history's second axis
 
 
-def empty_wall_history(n_spheres, model="thornton-yin", dtype=None):
-    """All-empty wall contact history of the tangential ``model``, leading shape
-    [n_spheres, 2] (bottom, top)."""
+def empty_wall_history(n_spheres, model=None, dtype=None):
+    """All-empty wall contact history of the tangential ``model`` (a name or class; None:
+    the registry's default), leading shape [n_spheres, 2] (bottom, top)."""
     if int(n_spheres) < 0:
         raise ValueError(f"n_spheres must be >= 0, got {n_spheres}")
     return empty_history(model, (int(n_spheres), 2), dtype)
@@ -44,8 +45,13 @@ def wall_overlaps(y, radius, Ly, y_lo=None):
 
 
 def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bool,
-                dt, model="thornton-yin", normal_clamp=False):
-    """Contact forces and moments of each wall on every sphere.
+                dt, model=None, normal_clamp=False, normal=None):
+    """Contact forces and moments of each wall on every sphere, on [N, 3] arrays.
+
+    A convenience for two-body drivers and tests: the law of the normal law ``normal``
+    and the tangential ``model`` (names or classes; None: the registries' defaults) with
+    ``params``' materials and law constants; the DEM step calls
+    :func:`wall_forces_components` with its model's :class:`ContactLaw`.
 
     Args:
       x, v, w: positions (m), velocities (m/s), angular velocities (rad/s), flat [N, 3].
@@ -59,8 +65,11 @@ def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bo
       top_wall: static; when False only the bottom wall acts (the top slot stays
         empty and costs nothing).
       dt: DEM time step (s).
-      model: tangential model name (static), fibrejax.dem.tangential.TANGENTIAL_MODELS.
+      model: tangential model, a name registered in
+        fibrejax.dem.tangential.TANGENTIAL_MODELS or its class (static; None: the default).
       normal_clamp: clamp the net normal force at >= 0 (static), see contact_force.
+      normal: normal law, a name registered in fibrejax.dem.normal.NORMAL_LAWS or its
+        class (static; None: the default, Hertz).
 
     Returns:
       (force [N, 2, 3] (N) and torque [N, 2, 3] (N m) of the bottom and the top wall
@@ -75,17 +84,21 @@ def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bo
                          f"got {wall_hist.mode.shape}")
     r = jnp.broadcast_to(jnp.asarray(radius, x.dtype), (n_sph,))
     m_f = jnp.broadcast_to(jnp.asarray(fibre_mass, x.dtype), (n_sph,))
+    e_star, g_star = effective_moduli(params)
+    law = ContactLaw.create(e_star, g_star, params.mu_wall, params.beta_c, normal, model,
+                            params.normal_constants, params.tangential_constants, normal_clamp)
     f, t, new_hist = wall_forces_components(
-        vec.split(x), vec.split(v), vec.split(w), r, m_f, to_components(wall_hist), params, Ly,
-        top_wall, dt, model, normal_clamp)
+        law, vec.split(x), vec.split(v), vec.split(w), r, m_f, to_components(wall_hist), Ly,
+        top_wall, dt)
     join = lambda cols: jnp.stack([vec.join(c) for c in cols], axis=1)     # [N, 2, 3]
     both = jax.tree.map(lambda *c: jnp.stack(c, axis=1), *new_hist)
     return join(f), join(t), from_components(both)
 
 
-def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bool,
-                           dt, model="thornton-yin", normal_clamp=False, y_lo=None):
-    """:func:`wall_forces` on (x, y, z) component tuples of [...] arrays.
+def wall_forces_components(law: ContactLaw, x, v, w, radius, fibre_mass, wall_hist, Ly,
+                           top_wall: bool, dt, y_lo=None):
+    """:func:`wall_forces` on (x, y, z) component tuples of [...] arrays, with the walls'
+    :class:`~fibrejax.dem.contact.ContactLaw` ``law`` (friction mu_wall).
 
     ``radius`` and ``fibre_mass`` broadcast against the components; ``wall_hist`` is a
     History with leading shape [..., 2] in component form. Returns per wall (bottom,
@@ -94,7 +107,6 @@ def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, t
     wall's are zero and empty without a top wall. ``y_lo``: the low part of compensated
     heights (:func:`wall_overlaps`).
     """
-    e_star, g_star = effective_moduli(params)
     W = 2 if top_wall else 1
     y = x[1]
     zero = jnp.zeros_like(y)
@@ -107,9 +119,8 @@ def wall_forces_components(x, v, w, radius, fibre_mass, wall_hist, params, Ly, t
     lever = vec.scale(lift(radius) - 0.5 * delta, n)                # centre -> contact point
     v_rel = vec.add(tuple(map(lift, v)), vec.cross(tuple(map(lift, w)), lever))   # wall at rest
     hist = jax.tree.map(lambda h: jnp.moveaxis(h[..., :W], -1, 0), wall_hist)
-    f, new = contact_force_components(n, delta, v_rel, hist, lift(radius), lift(fibre_mass),
-                                      e_star, g_star, params.mu_wall, params.beta_c, dt, model,
-                                      normal_clamp)
+    f, new = contact_force_components(law, n, delta, v_rel, hist, lift(radius),
+                                      lift(fibre_mass), dt)
     t = vec.cross(lever, f)
     wall = lambda tree, k: jax.tree.map(lambda a: a[k], tree)
     forces = [wall(f, k) for k in range(W)]
@@ -145,15 +156,15 @@ def wall_contact_forces(x_flat, v_flat, w_flat, wall_hist, params, model, dt,
         return acc, wall_hist, jnp.zeros((2, 3), x_flat.dtype)
     comps = tuple(vec.split(a) for a in (x_flat, v_flat, w_flat))
     y_lo = None if x_lo is None else x_lo[:, 1]
+    wall_law = contact_law(model, params, wall=True)
 
     def law(at, live, h):
         """rows [B, 6] (force, torque on the spheres at ``at``), new History, wall loads."""
         take = lambda c: tuple(jnp.where(live, a[at], p) for a, p in zip(c, parked))
         xs, vs, ws = vec.materialize((take(comps[0]), take(comps[1]), take(comps[2])))
         lo = None if y_lo is None else vec.materialize(jnp.where(live, y_lo[at], 0.0))
-        f, t, new = wall_forces_components(xs, vs, ws, r, m_f, to_components(h), params, Ly,
-                                           top, dt, model.tangential, model.normal_clamp,
-                                           y_lo=lo)
+        f, t, new = wall_forces_components(wall_law, xs, vs, ws, r, m_f, to_components(h), Ly,
+                                           top, dt, y_lo=lo)
         f, t, new = vec.materialize((f, t, new))
         rows = jnp.stack(vec.add(f[0], f[1]) + vec.add(t[0], t[1]), axis=1)
         both = from_components(jax.tree.map(lambda *c: jnp.stack(c, axis=-1), *new))

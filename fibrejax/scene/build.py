@@ -8,6 +8,7 @@ import numpy as np
 
 from ..config import Config
 from ..dem import system as dem
+from ..dem.contact import law_constants
 from ..dem.timestep import choose_time_step
 from ..errors import ConfigError
 from ..params import DEMModel, DEMParams, Domain
@@ -56,18 +57,23 @@ def fibre_model(cfg: Config) -> str:
 
 def params_from_config(cfg: Config) -> DEMParams:
     """DEMParams of the scene: every [material] key under its engine name (SI units), the
-    moduli as the simulation uses them (:func:`simulated_moduli`)."""
+    moduli as the simulation uses them (:func:`simulated_moduli`), the contact laws'
+    constants (``dem.normal_constants``, ``dem.tangential_constants``)."""
     material = dataclasses.asdict(cfg.material)
     material["E_c"], material["E_b"] = simulated_moduli(cfg)
+    d = cfg.dem
     return DEMParams.create(radius=sphere_diameter(cfg) / 2.0,
-                            gravity=(0.0, -cfg.domain.gravity, 0.0), **material)
+                            gravity=(0.0, -cfg.domain.gravity, 0.0), **material,
+                            **law_constants(d.normal, d.tangential, d.normal_constants,
+                                            d.tangential_constants))
 
 
 def model_from_config(cfg: Config) -> DEMModel:
     f, d = cfg.fibres, cfg.dem
     return DEMModel(n_fibres=f.n_fibres, n_per_fibre=f.spheres_per_fibre,
                     domain=Domain(lengths=tuple(cfg.domain.size), top_wall=True),
-                    tangential=d.tangential, skin=d.skin * sphere_diameter(cfg), walls=True,
+                    normal=d.normal, tangential=d.tangential,
+                    skin=d.skin * sphere_diameter(cfg), walls=True,
                     fibre_model=fibre_model(cfg))
 
 

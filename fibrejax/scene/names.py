@@ -3,8 +3,9 @@
 A config checks the form and the ranges of its keys only (fibrejax.config imports no
 engine); the keys that name a registered part (``drag.law``, ``dem.tangential``,
 ``gas.kernel``, ``fibres.shape``, ``fibres.model``: a setting whose ``choices`` is a
-callable of :mod:`fibrejax.config.choices`) and the drag law's constants
-(``drag.constants``: names and ranges from the law's ``Params`` pytree) are checked here,
+callable of :mod:`fibrejax.config.choices`) and the laws' constants (``drag.constants``,
+``dem.normal_constants``, ``dem.tangential_constants``: names and ranges from the law's
+``Params`` pytree) are checked here,
 when a scene is checked or built (:func:`fibrejax.scene.build.check_scene`,
 ``build_scene``), so a model a user's module registered before that is allowed. The error
 is the config's one line, naming the key and the allowed names. ``scene.job`` is checked
@@ -17,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..config import Config
-from ..config.choices import drag_law_constants
+from ..config.choices import CONTACT_CONSTANTS, drag_law_constants
 from ..config.fields import meta_of
 from ..config.schema import SECTIONS
 from ..errors import ConfigError
@@ -43,19 +44,37 @@ def check_names(cfg: Config) -> None:
                 if v not in allowed:
                     raise ConfigError(key, f"must be one of {', '.join(allowed)}; got {v!r}")
     check_drag_constants(cfg)
+    check_contact_constants(cfg)
 
 
 def check_drag_constants(cfg: Config) -> None:
     """``drag.constants``: every name a constant of ``drag.law``, every value in its range."""
-    drag = cfg.drag
-    if not drag.constants:
+    check_constants("drag.constants", cfg.drag.constants, "drag law", cfg.drag.law,
+                    drag_law_constants)
+
+
+def check_contact_constants(cfg: Config) -> None:
+    """``dem.normal_constants``, ``dem.tangential_constants``: every name a constant of the
+    law ``dem.normal`` / ``dem.tangential`` names, every value in its range."""
+    for key, (law_key, what, _, constants_of) in CONTACT_CONSTANTS.items():
+        section, name = key.split(".")
+        law_section, law_name = law_key.split(".")
+        check_constants(key, getattr(getattr(cfg, section), name), what,
+                        getattr(getattr(cfg, law_section), law_name), constants_of)
+
+
+def check_constants(key: str, given, what: str, law: str, constants_of) -> None:
+    """ConfigError (one line) for a constant of the table ``key`` (``given``: (name, value)
+    pairs) that law ``law`` (a ``what``) lacks, or a value outside the law's range
+    (``constants_of(law)``: its Params metadata)."""
+    if not given:
         return
-    allowed = drag_law_constants(drag.law)
-    for name, value in drag.constants:
+    allowed = constants_of(law)
+    for name, value in given:
         if name not in allowed:
-            raise ConfigError(f"drag.constants.{name}", f"not a constant of drag law "
-                              f"{drag.law!r}; allowed: {', '.join(allowed)}")
+            raise ConfigError(f"{key}.{name}", f"not a constant of {what} {law!r}; allowed: "
+                              f"{', '.join(allowed) or 'none (it has no constants of its own)'}")
         lo, hi = allowed[name]["range"]
         if not lo <= value <= hi:
-            raise ConfigError(f"drag.constants.{name}", f"must be in [{lo:g}, {hi:g}] "
+            raise ConfigError(f"{key}.{name}", f"must be in [{lo:g}, {hi:g}] "
                               f"({allowed[name]['unit']}), got {value!r}")

@@ -1,7 +1,11 @@
 """What every tangential contact model shares: its history record and its update.
 
 A model is a :class:`TangentialModel` subclass registered in
-``fibrejax.dem.tangential.TANGENTIAL_MODELS``. It DECLARES THE HISTORY IT
+``fibrejax.dem.tangential.TANGENTIAL_MODELS``. It OWNS ITS CONSTANTS: ``Params`` is a
+pytree dataclass deriving from :class:`fibrejax.lawparams.LawParams`, fields made by
+:func:`fibrejax.lawparams.constant` (unit, doc, range), which the config validates,
+documents and sweeps (``dem.tangential_constants``); the registered models use only the
+shared materials (mu, G*: DEMParams) and have empty ones. It DECLARES THE HISTORY IT
 CARRIES: ``History`` is a pytree dataclass of per-contact-slot arrays with
 leading shape [...] (one record per neighbour slot or wall slot), built from
 :func:`vector`, :func:`scalar` and :func:`code` fields, and it must have the
@@ -111,7 +115,13 @@ class TangentialModel:
     """A tangential contact model: the ``History`` it carries and its ``update``."""
 
     name: str = ""
+    Params: type = None
     History: type = None
+
+    @classmethod
+    def default_params(cls):
+        """The model's own constants at their defaults."""
+        return cls.Params.create()
 
     @classmethod
     def empty(cls, shape, dtype=None):
@@ -119,17 +129,19 @@ class TangentialModel:
         return empty_record(cls.History, shape, dtype)
 
     @staticmethod
-    def update(hist, n, ddelta, a, F_n, mu, G_eff):
+    def update(law, hist, n, ddelta, a, F_n):
         """One step of the tangential spring of a touching contact (component form).
 
         Args:
+          law: the contact's :class:`fibrejax.dem.contact.ContactLaw`: the friction
+            coefficient ``law.mu``, ``law.G_eff`` (G*, Pa), the model's own constants
+            ``law.tangential_constants``.
           hist: the slot's History of the last step (empty for a new contact), vector
             fields as (x, y, z) tuples (:func:`to_components`).
           n: current unit normal from i toward the partner, (x, y, z) of [...].
           ddelta: tangential displacement increment v_t dt of i's contact point
             relative to the partner's, (x, y, z) of [...] (m).
-          a: contact radius sqrt(R* delta) (m); F_n: elastic (Hertz) normal force (N).
-          mu: friction coefficient; G_eff: G* (Pa).
+          a: contact radius (m) and F_n: elastic normal force (N), from the normal law.
 
         Returns:
           (spring force on i (x, y, z) (N), within mu F_n; tangent stiffness K_t (N/m)

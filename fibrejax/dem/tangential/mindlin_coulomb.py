@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..._pytree import pytree_dataclass
+from ...lawparams import LawParams
 from .. import vectors as vec
 from .base import TangentialModel, carry_to_tangent_plane, code, coulomb_cap, vector
 
@@ -44,14 +45,21 @@ def mindlin_coulomb_update(t_vec, ddelta, a, muN, G_eff):
     return t_new, jnp.where(sliding, 0.0, k0)
 
 
+@pytree_dataclass
+class MindlinCoulombParams(LawParams):
+    """No constants of its own: mu and G* are the materials of DEMParams."""
+
+
 class MindlinCoulomb(TangentialModel):
     """No-slip Mindlin stiffness 8 G* a with a Coulomb cap (:func:`mindlin_coulomb_update`)."""
 
     name = "mindlin-coulomb"
+    Params = MindlinCoulombParams
     History = MindlinCoulombHistory
 
     @staticmethod
-    def update(hist, n, ddelta, a, F_n, mu, G_eff):
+    def update(law, hist, n, ddelta, a, F_n):
+        mu, G_eff = law.mu, law.G_eff
         # the spring force aligned with the displacement is -ft (ft acts on i)
         t_vec = vec.neg(carry_to_tangent_plane(hist.ft, n))
         t_new, k_t = mindlin_coulomb_update(t_vec, ddelta, a, mu * F_n, G_eff)
@@ -60,4 +68,4 @@ class MindlinCoulomb(TangentialModel):
         return vec.neg(t_new), k_t, new
 
 
-__all__ = ["MODE_CONTACT", "MindlinCoulombHistory", "mindlin_coulomb_update", "MindlinCoulomb"]
+__all__ = ["MindlinCoulombParams", "MODE_CONTACT", "MindlinCoulombHistory", "mindlin_coulomb_update", "MindlinCoulomb"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..._pytree import pytree_dataclass
+from ...lawparams import LawParams
 from .. import vectors as vec
 from ..vectors import dot, safe_cbrt01, safe_norm, unit
 from .base import MODE_NONE, TangentialModel, carry_to_tangent_plane, code, coulomb_cap, scalar, vector
@@ -167,14 +168,21 @@ def thornton_yin_update(t_vec, ddelta, a, N, dN, mu, G_eff, hist_dir, t_star,
     return t_new, e, t_star, t_2star, t_env, mode.astype(jnp.int32), k_t
 
 
+@pytree_dataclass
+class ThorntonYinParams(LawParams):
+    """No constants of its own: mu and G* are the materials of DEMParams."""
+
+
 class ThorntonYin(TangentialModel):
     """Mindlin-Deresiewicz with Thornton & Yin (1991) history (:func:`thornton_yin_update`)."""
 
     name = "thornton-yin"
+    Params = ThorntonYinParams
     History = ThorntonYinHistory
 
     @staticmethod
-    def update(hist, n, ddelta, a, F_n, mu, G_eff):
+    def update(law, hist, n, ddelta, a, F_n):
+        mu, G_eff = law.mu, law.G_eff
         # the spring force aligned with the displacement is -ft (ft acts on i)
         t_vec = vec.neg(carry_to_tangent_plane(hist.ft, n))
         dir_c = unit(carry_to_tangent_plane(hist.direction, n))
@@ -188,5 +196,5 @@ class ThorntonYin(TangentialModel):
         return vec.neg(t_new), k_t, new
 
 
-__all__ = ["MODE_LOADING", "MODE_UNLOADING", "MODE_RELOADING", "ThorntonYinHistory",
+__all__ = ["ThorntonYinParams", "MODE_LOADING", "MODE_UNLOADING", "MODE_RELOADING", "ThorntonYinHistory",
            "thornton_yin_update", "ThorntonYin"]
