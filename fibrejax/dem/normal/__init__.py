@@ -3,12 +3,16 @@
 ``NORMAL_LAWS.get(name)`` gives a :class:`NormalLaw`: its ``Params`` (the constants it
 owns, ``dem.normal_constants``), ``elastic`` and ``damping``. Registered laws:
 
-* ``"hertz"`` (the default, :data:`fibrejax.defaults.NORMAL_LAW`): Hertz (1882) with the damping of eq 2.7, the seed
-  paper's law (hertz.py); its constants are the materials E_c, nu_c, beta_c;
+* ``"hertz"`` (the default, :data:`fibrejax.defaults.NORMAL_LAW`): Hertz (1882) with the
+  damping of eq 2.7, the seed paper's law (hertz.py); its constants are the materials
+  E_c, nu_c, beta_c;
 * ``"linear"``: a linear spring-dashpot with its own stiffness ``k_n`` and restitution
   ``e`` (linear.py).
 
-A new law is one file with a NormalLaw subclass and one registration here.
+A new law is one file with a NormalLaw subclass (its ``name``, ``Params``, ``elastic``,
+``damping`` and time scales) and one registration (here, or ``NORMAL_LAWS.register`` in a
+plugin, fibrejax.plugins), and it is then a value of ``dem.normal`` with its constants in
+``dem.normal_constants``.
 """
 from ... import defaults
 from ...registry import Registry
@@ -17,8 +21,8 @@ from .hertz import Hertz, HertzParams, damping_coefficient, hertz_normal  # noqa
 from .linear import Linear, LinearParams, linear_damping_coefficient  # noqa: F401
 
 NORMAL_LAWS: Registry = Registry("normal contact law")
-NORMAL_LAWS.register(defaults.NORMAL_LAW, Hertz)
-NORMAL_LAWS.register("linear", Linear)
+NORMAL_LAWS.register(Hertz.name, Hertz)
+NORMAL_LAWS.register(Linear.name, Linear)
 
 
 def normal_law(law=None) -> type:

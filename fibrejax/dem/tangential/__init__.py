@@ -5,7 +5,8 @@ owns (``.Params``, ``dem.tangential_constants``), the History record it carries 
 contact slot (``.History``, ``.empty(shape, dtype)``) and its ``.update``. Registered
 models:
 
-* ``"thornton-yin"`` (the default, :data:`fibrejax.defaults.TANGENTIAL_MODEL`): Mindlin-Deresiewicz with Thornton & Yin (1991)
+* ``"thornton-yin"`` (the default, :data:`fibrejax.defaults.TANGENTIAL_MODEL`):
+  Mindlin-Deresiewicz with Thornton & Yin (1991)
   loading/unloading/reloading history, the seed paper's law (thornton_yin.py);
 * ``"mindlin-coulomb"``: no-slip Mindlin stiffness 8 G* a with a Coulomb cap
   (mindlin_coulomb.py); it carries only the spring force and the contact flag.
@@ -23,8 +24,8 @@ from .thornton_yin import (MODE_LOADING, MODE_RELOADING, MODE_UNLOADING,  # noqa
                            thornton_yin_update)
 
 TANGENTIAL_MODELS: Registry = Registry("tangential contact model")
-TANGENTIAL_MODELS.register(defaults.TANGENTIAL_MODEL, ThorntonYin)
-TANGENTIAL_MODELS.register("mindlin-coulomb", MindlinCoulomb)
+TANGENTIAL_MODELS.register(ThorntonYin.name, ThorntonYin)
+TANGENTIAL_MODELS.register(MindlinCoulomb.name, MindlinCoulomb)
 
 
 def tangential_model(model=None) -> type:
