@@ -363,19 +363,6 @@ def plot_calibration(cal: dict, path: str) -> str:
     return _save(fig, path)
 
 
-def plot_all(h5_path: str, out_dir: str) -> list[str]:
-    """Write the plots of a results.h5 into out_dir; return their paths.
-
-    What is drawn is the plot of the job that wrote the file (``Job.plot`` of
-    :func:`fibrejax.experiments.results_job`): a deposition's or a fluidization's,
-    :func:`plot_run`; an ensemble's, the overlays of :func:`plot_ensemble`.
-    """
-    from .experiments import results_job
-    res = load_results(h5_path)
-    os.makedirs(out_dir, exist_ok=True)
-    return results_job(res, h5_path).plot(res, out_dir)
-
-
 def plot_run(res: dict, out_dir: str) -> list[str]:
     """The plots of a run's results (a deposition's or a fluidization's) in out_dir; paths.
 
@@ -560,7 +547,7 @@ TABLE_COLUMNS = (
     ("closure (%)", "budget_closure", 100.0),
     ("+storage (%)", "budget_closure_storage", 100.0),
 )
-"""Columns of :func:`summary_table`; every number is printed with 4 significant digits."""
+"""Columns of :func:`format_summary_table`; every number is printed with 4 significant digits."""
 
 
 def _num(v: float) -> str:
@@ -579,7 +566,21 @@ def _deposition_lines(res: dict) -> list[str]:
 
 
 def format_summary_table(res: dict) -> str:
-    """The text of :func:`summary_table` from an already loaded results dict."""
+    """What ``fibrejax analyze`` prints of a run's results (a deposition's or a
+    fluidization's, finished or partial; ``res``: :func:`load_results`).
+
+    The deposition line (bed height, porosity, settled or not), then for a sweep the
+    header lines: U_mf (and how it was found), the plateau pressure drop, the bed
+    weight per area and the plateau's difference from it, H_mf and the initial porosity.
+    One row per U: U (m/s), dP at the inlet face and from the plenum (Pa), dP*, H (mm,
+    eq 4.1), H/H_mf, fraction of fibres with theta in [0, 45] deg, mixing rate (%/s,
+    eq 4.2), S_mean (eqs 5.2), the walls' share of the bed weight and the momentum
+    budget's closure without and with the bed's momentum storage (%); window means,
+    4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
+    A partial sweep (a stopped run) shows its finished velocities and says so. Which
+    text a file gets is its job's (``Job.summarize``;
+    :func:`fibrejax.experiments.summarize_results` dispatches).
+    """
     lines = []
     name = scene_name(res)
     if name:
@@ -636,7 +637,7 @@ def format_summary_table(res: dict) -> str:
 
 
 def format_ensemble_table(res: dict) -> str:
-    """The text of :func:`summary_table` for an ensemble's results: what the members
+    """The text of :func:`format_summary_table` for an ensemble's results: what the members
     share, one line per member (value, U_mf, plateau, H_mf, failed or not), then each
     member's own table."""
     ens = res.get("ensemble") or {}
@@ -670,27 +671,7 @@ def format_ensemble_table(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summary_table(h5_path: str) -> str:
-    """What ``fibrejax analyze`` prints of a results.h5 of any job, finished or partial.
-
-    The deposition line (bed height, porosity, settled or not), then for a sweep the
-    header lines: U_mf (and how it was found), the plateau pressure drop, the bed
-    weight per area and the plateau's difference from it, H_mf and the initial porosity.
-    One row per U: U (m/s), dP at the inlet face and from the plenum (Pa), dP*, H (mm,
-    eq 4.1), H/H_mf, fraction of fibres with theta in [0, 45] deg, mixing rate (%/s,
-    eq 4.2), S_mean (eqs 5.2), the walls' share of the bed weight and the momentum
-    budget's closure without and with the bed's momentum storage (%); window means,
-    4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
-    A partial sweep (a stopped run) shows its finished velocities and says so. The text
-    is the summary of the job that wrote the file (``Job.summarize`` of
-    :func:`fibrejax.experiments.results_job`); an ensemble's: :func:`format_ensemble_table`.
-    """
-    from .experiments import results_job
-    res = load_results(h5_path)
-    return results_job(res, h5_path).summarize(res)
-
-
 __all__ = ["load_results", "scene_name", "plot_pressure_drop", "plot_bed_expansion",
-           "plot_orientation", "plot_mixing", "plot_deposition", "plot_all", "plot_run", "format_summary_table",
-           "summary_table", "SUMMARY_KEYS", "TABLE_COLUMNS", "plot_ensemble", "plot_umf",
+           "plot_orientation", "plot_mixing", "plot_deposition", "plot_run", "format_summary_table",
+           "SUMMARY_KEYS", "TABLE_COLUMNS", "plot_ensemble", "plot_umf",
            "plot_ensemble_deposition", "member_labels", "format_ensemble_table"]

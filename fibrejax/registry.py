@@ -37,6 +37,22 @@ class UnknownName(KeyError):
         return self.args[0]
 
 
+_BY_KIND: dict[str, "Registry"] = {}
+"""Every registry made so far, by its kind (the latest of a kind: a reloaded module's)."""
+
+
+def registry_of(kind: str) -> "Registry":
+    """The registry of ``kind`` ("fibre shape", "job"); LookupError when the module that
+    makes it has not been imported (the config names registries by kind and imports none:
+    their names are looked up where they are checked, fibrejax.scene.names and the job
+    picker, which import them)."""
+    try:
+        return _BY_KIND[kind]
+    except KeyError:
+        raise LookupError(f"no {kind} registry is imported here: import the module that "
+                          f"makes it before asking for its names") from None
+
+
 class Registry(Generic[T]):
     """A mapping name -> entry, filled by :meth:`register`, read by :meth:`get`.
 
@@ -47,6 +63,7 @@ class Registry(Generic[T]):
     def __init__(self, kind: str):
         self.kind = kind
         self._entries: dict[str, T] = {}
+        _BY_KIND[kind] = self
 
     def register(self, name: str, entry: T | None = None) -> Callable[[T], T] | T:
         """Register ``entry`` under ``name``; without ``entry``, a decorator.

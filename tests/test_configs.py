@@ -15,7 +15,7 @@ import re
 import pytest
 
 from fibrejax import config
-from fibrejax.config import docs as config_docs
+from fibrejax import docgen as config_docs
 from fibrejax.config.fields import kind_of
 from fibrejax.scene.build import check_scene, sphere_diameter
 
@@ -181,11 +181,11 @@ def _doc(name):
 
 
 def test_configs_doc_key_tables_are_generated_from_the_schema():
-    # the tables between the markers are what python -m fibrejax.config.docs writes
+    # the tables between the markers are what python -m fibrejax.docgen writes
     text = _doc("configs.md")
     assert config_docs.BEGIN in text and config_docs.END in text
     assert config_docs.rewrite(text) == text, \
-        "docs/configs.md is out of date: run python -m fibrejax.config.docs"
+        "docs/configs.md is out of date: run python -m fibrejax.docgen"
 
 
 def _schema_keys():

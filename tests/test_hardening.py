@@ -159,14 +159,14 @@ def test_a_sweep_without_a_plateau_is_not_printed_as_agreeing_with_the_weight(tm
     import h5py
     from test_plots import write_results
 
-    from fibrejax import plots
+    from fibrejax.experiments import summarize_results
     path = tmp_path / "results.h5"
     write_results(path, U_mf_found=False, name="no_plateau")
     with h5py.File(path, "a") as f:        # as the fluidization job writes a sweep with none
         W = float(f.attrs["bed_weight_per_area"])
         f.attrs["dP_plateau"] = W
         f.attrs["plateau_deviation"] = np.nan
-    text = plots.summary_table(str(path))
+    text = summarize_results(str(path))
     assert "plateau dP: none found" in text and "plateau dP =" not in text
     assert "plateau / (W/A) - 1" not in text
 

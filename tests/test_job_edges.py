@@ -63,8 +63,8 @@ def test_a_job_registered_elsewhere_has_its_own_analyze_and_plot(tmp_path, capsy
     assert capsys.readouterr().out.split() == [str(tmp_path / "figs" / "toy.txt")]
     assert (tmp_path / "figs" / "toy.txt").read_text() == "drawn"
     # the library's entry points dispatch the same way
-    from fibrejax import plots
-    assert plots.summary_table(path).startswith("toy summary")
+    from fibrejax.experiments import summarize_results
+    assert summarize_results(path).startswith("toy summary")
 
 
 def test_a_job_not_registered_here_is_one_line(tmp_path, capsys):

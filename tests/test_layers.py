@@ -16,33 +16,6 @@ ENGINE = ("dem", "cfd", "coupling")
 ABOVE_ENGINE = ("experiments", "runner", "io", "studies", "cli", "plots")
 """The engine knows nothing of jobs, files or the screen: it imports none of these."""
 
-KNOWN_CYCLE_EDGES = {
-    # (importing module, imported module): the imports, all inside functions, that close
-    # the cycles found at the time of writing; tests/test_layers.py's strict xfail below
-    # fails once they are gone, and then this set is emptied
-    ("fibrejax.config.choices", "fibrejax.experiments"),
-    ("fibrejax.config.choices", "fibrejax.scene.shapes"),
-    ("fibrejax.scene.build", "fibrejax.experiments.deposition"),
-    ("fibrejax.experiments.base", "fibrejax.plots"),
-    ("fibrejax.experiments.calibration", "fibrejax.plots"),
-    ("fibrejax.experiments.deposition", "fibrejax.plots"),
-    ("fibrejax.experiments.ensemble", "fibrejax.plots"),
-    ("fibrejax.experiments.fluidization", "fibrejax.plots"),
-}
-CYCLE_FIXES = (
-    "config -> scene, experiments: fibrejax/config/choices.py looks the allowed names up in "
-    "the registries of fibrejax.scene.shapes and fibrejax.experiments (whose modules import "
-    "fibrejax.config); proposed: a setting names its registry by kind (Meta.registry = "
-    "'fibre shape'), the registries are looked up where names are checked "
-    "(fibrejax/scene/names.py, experiments.job_for), and the docs generator "
-    "(fibrejax/config/docs.py) and schema.ensemble_key_problem's drag constants move to "
-    "that layer. scene -> experiments: scene/build.py imports "
-    "experiments.deposition.stiffening_moduli; proposed: move that function into scene/ "
-    "(or the DEM). experiments <-> plots: the jobs' plot and summarize import fibrejax.plots "
-    "and plots imports fibrejax.experiments (results_job); proposed: plots take the job "
-    "class as an argument.")
-
-
 def _module_name(path: str) -> str:
     rel = os.path.relpath(path, ROOT)[:-3].replace(os.sep, ".")
     return rel[: -len(".__init__")] if rel.endswith(".__init__") else rel
@@ -148,19 +121,12 @@ def test_no_cycle_between_packages_at_import_time():
     assert cycles(g) == [], cycles(g)
 
 
-def test_no_new_cycle_between_packages():
-    # every import, those inside functions too, less the known edges (KNOWN_CYCLE_EDGES):
-    # a new upward import fails here at once
-    edges = [(a, b) for a, b, _ in imports()]
-    known = {(a, b) for a, b in edges if (a, b) in KNOWN_CYCLE_EDGES}
-    assert known == KNOWN_CYCLE_EDGES, KNOWN_CYCLE_EDGES - known      # a stale entry
-    g = graph(e for e in edges if e not in KNOWN_CYCLE_EDGES)
-    assert cycles(g) == [], cycles(g)
-
-
-@pytest.mark.xfail(strict=True, reason="import cycles between packages through imports "
-                   "inside functions (issue 22, done-when): " + CYCLE_FIXES)
 def test_no_cycle_between_packages():
+    # every import, those inside functions too: the config names the registries above it
+    # by kind (fibrejax.config.choices.RegisteredNames), the docs generator is
+    # fibrejax.docgen, the deposition's stiffening schedule is the scene's
+    # (fibrejax.scene.stiffening), and the jobs draw and summarize through plots, which
+    # imports no job (the dispatch by the file's job is fibrejax.experiments.plot_results)
     g = graph((a, b) for a, b, _ in imports())
     assert cycles(g) == [], cycles(g)
 

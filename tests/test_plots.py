@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from fibrejax import plots
+from fibrejax.experiments import plot_results, summarize_results
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -132,7 +133,7 @@ def test_plot_all_writes_readable_pngs(synthetic, tmp_path):
     import matplotlib.image as mpimg
 
     path, _ = synthetic
-    out = plots.plot_all(str(path), str(tmp_path / "figs"))
+    out = plot_results(str(path), str(tmp_path / "figs"))
     names = sorted(p.rsplit("/", 1)[-1] for p in out)
     assert names == ["bed_expansion.png", "mixing.png", "orientation.png", "pressure_drop.png"]
     for p in out:
@@ -164,7 +165,7 @@ def _close(printed, exact):
 
 def test_summary_table_contains_the_numbers(synthetic):
     path, t = synthetic
-    text = plots.summary_table(str(path))
+    text = summarize_results(str(path))
     header, rows = _parse_table(text)
     assert rows.shape == (len(t["U"]), len(plots.TABLE_COLUMNS))
     expected = np.stack([t["U"], t["dp"], t["plen"], t["dps"], t["H"] * 1e3, t["H"] / t["H0"],
@@ -190,9 +191,9 @@ def test_summary_table_contains_the_numbers(synthetic):
 def test_without_umf_plots_fall_back_and_table_says_so(tmp_path):
     path = tmp_path / "results.h5"
     write_results(path, U_mf_found=False, name="no_umf")
-    out = plots.plot_all(str(path), str(tmp_path / "figs"))
+    out = plot_results(str(path), str(tmp_path / "figs"))
     assert len(out) == 4 and all(_png_size(p)[0] > 0 for p in out)
-    text = plots.summary_table(str(path))
+    text = summarize_results(str(path))
     assert "U_mf = nan m/s (not found)" in text
     assert "H_mf = nan mm" in text
 
@@ -200,10 +201,10 @@ def test_without_umf_plots_fall_back_and_table_says_so(tmp_path):
 def test_spheres_have_no_orientation_plot(tmp_path):
     path = tmp_path / "results.h5"
     write_results(path, name="spheres", spheres=True)
-    out = plots.plot_all(str(path), str(tmp_path / "figs"))
+    out = plot_results(str(path), str(tmp_path / "figs"))
     assert sorted(p.rsplit("/", 1)[-1] for p in out) == ["bed_expansion.png", "mixing.png",
                                                          "pressure_drop.png"]
-    _, rows = _parse_table(plots.summary_table(str(path)))
+    _, rows = _parse_table(summarize_results(str(path)))
     assert np.all(np.isnan(rows[:, 6]))  # vertical fraction column
 
 
@@ -217,21 +218,21 @@ def test_scene_name_read_from_stored_config(synthetic):
 
 def test_bad_files_give_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="results file not found"):
-        plots.summary_table(str(tmp_path / "missing.h5"))
+        summarize_results(str(tmp_path / "missing.h5"))
     empty = tmp_path / "empty.h5"
     with h5py.File(empty, "w") as f:
         f.attrs["config"] = ""
     with pytest.raises(ValueError, match="no /summary group"):
-        plots.plot_all(str(empty), str(tmp_path / "f"))
+        plot_results(str(empty), str(tmp_path / "f"))
     partial = tmp_path / "partial.h5"
     with h5py.File(partial, "w") as f:
         s = f.create_group("summary")
         s["U"] = np.array([1.0, 2.0])
         s["pressure_drop"] = np.array([1.0, 2.0])
     with pytest.raises(ValueError, match="lacks dataset.*dP_star"):
-        plots.plot_all(str(partial), str(tmp_path / "f"))
+        plot_results(str(partial), str(tmp_path / "f"))
     # a stopped run's partial summary is printed as far as it goes, and says so
-    text = plots.summary_table(str(partial))
+    text = summarize_results(str(partial))
     assert "partial run: 2 of" in text and "nan" in text
     path = tmp_path / "results.h5"
     write_results(path)
@@ -250,4 +251,4 @@ def test_plots_accept_the_io_reader_dict(synthetic, tmp_path):
     p = plots.plot_pressure_drop(res, str(tmp_path / "dp.png"))
     assert _png_size(p)[0] > 0
     assert plots.plot_orientation(res, str(tmp_path / "o.png"))
-    assert plots.format_summary_table(res) == plots.summary_table(str(path))
+    assert plots.format_summary_table(res) == summarize_results(str(path))

@@ -1,12 +1,31 @@
-"""Allowed values of the keys that name a part of the engine: one function per key.
+"""Allowed values of the keys that name a part of the engine: one callable per key.
 
-Each function is evaluated when a value is checked (not at import, nor when a config is
-built): where the scene is built (:func:`fibrejax.scene.names.check_names`), the job
-picked (``scene.job``) and the docs generated. So the engine's registries
+Each is evaluated when a value is checked (not at import, nor when a config is built):
+where the scene is built (:func:`fibrejax.scene.names.check_names`), the job picked
+(``scene.job``) and the docs generated. So the engine's registries
 (:mod:`fibrejax.registry`) are imported only then, and an entry registered by a user's
-module is allowed as soon as it is registered.
+module is allowed as soon as it is registered. The parts above the config's users (the
+jobs, the fibre shapes of the scene layer) are named by their registry's kind
+(:class:`RegisteredNames`): the config imports nothing of them.
 """
 from __future__ import annotations
+
+
+class RegisteredNames:
+    """The allowed values of a key that names an entry of the registry of ``kind``
+    (:func:`fibrejax.registry.registry_of`), after ``extra``: looked up when called, by the
+    layer that has imported that registry (fibrejax.scene.names, the job picker, the docs
+    generator fibrejax.docgen)."""
+
+    def __init__(self, kind: str, extra: tuple[str, ...] = ()):
+        self.kind, self.extra = kind, tuple(extra)
+
+    def __call__(self) -> tuple[str, ...]:
+        from ..registry import registry_of
+        return self.extra + registry_of(self.kind).names()
+
+    def __repr__(self) -> str:
+        return f"RegisteredNames({self.kind!r})"
 
 
 def drag_laws() -> tuple[str, ...]:
@@ -73,13 +92,8 @@ def fibre_models() -> tuple[str, ...]:
     return FIBRE_MODELS
 
 
-def jobs() -> tuple[str, ...]:
-    """"auto" and the names of the registered jobs (``scene.job``)."""
-    from ..experiments import JOBS
-    return ("auto",) + JOBS.names()
+jobs = RegisteredNames("job", extra=("auto",))
+""""auto" and the names of the registered jobs (``scene.job``)."""
 
-
-def fibre_shapes() -> tuple[str, ...]:
-    """Names of the fibre shapes (``fibres.shape``)."""
-    from ..scene.shapes import FIBRE_SHAPES
-    return FIBRE_SHAPES.names()
+fibre_shapes = RegisteredNames("fibre shape")
+"""Names of the fibre shapes (``fibres.shape``)."""

@@ -1,23 +1,22 @@
-"""The key tables of ``docs/configs.md``, generated from the schema's field metadata.
-
-    python -m fibrejax.config.docs           # rewrite the tables in docs/configs.md
-    python -m fibrejax.config.docs --check   # exit status 1 if they are out of date
+"""The key tables of ``docs/configs.md``, rendered from the schema's field metadata.
 
 Only the text between the two marker comments (:data:`BEGIN`, :data:`END`) is
-generated; the prose around it is written by hand.
+generated; the prose around it is written by hand. The file is written by
+``python -m fibrejax.docgen`` (``--check``: exit status 1 if it is out of date), which
+imports the registries whose names the "allowed" column lists (the jobs, the fibre
+shapes: named by kind here, :class:`fibrejax.config.choices.RegisteredNames`) before it
+renders the tables with :func:`rewrite`.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
-import sys
 
 from . import choices
 from .fields import Meta, interval, kind_of, meta_of
 from .schema import SECTIONS, DemSection, DragSection
 
-BEGIN = "<!-- BEGIN GENERATED: key tables (python -m fibrejax.config.docs) -->"
+BEGIN = "<!-- BEGIN GENERATED: key tables (python -m fibrejax.docgen) -->"
 END = "<!-- END GENERATED: key tables -->"
 DOC = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                    "docs", "configs.md")
@@ -133,27 +132,3 @@ def rewrite(text: str) -> str:
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     return f"{head}{BEGIN}\n\n{key_tables()}\n\n{END}{tail}"
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--check", action="store_true", help="only check; exit 1 if out of date")
-    p.add_argument("--path", default=DOC, help="the Markdown file (default docs/configs.md)")
-    args = p.parse_args(argv)
-    with open(args.path, encoding="utf-8") as f:
-        text = f.read()
-    new = rewrite(text)
-    if args.check:
-        if new != text:
-            print(f"{args.path} is out of date: run python -m fibrejax.config.docs")
-            return 1
-        return 0
-    if new != text:
-        with open(args.path, "w", encoding="utf-8") as f:
-            f.write(new)
-        print(f"rewrote the key tables of {args.path}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -22,8 +22,9 @@ JOBS.register(DepositionJob.name, DepositionJob)
 JOBS.register(FluidizationJob.name, FluidizationJob)
 JOBS.register(CalibrationJob.name, CalibrationJob)
 
-from .run import (auto_job, job_class, job_for, job_for_command, results_file,  # noqa: E402
-                  results_job, run_job)
+from .run import (auto_job, job_class, job_for, job_for_command, plot_results,  # noqa: E402
+                  results_file, results_job, run_job, summarize_results)
 
 __all__ = ["JOBS", "Briefing", "Job", "JobContext", "RunFolder", "auto_job", "job_class",
-           "job_for", "job_for_command", "results_file", "results_job", "run_job"]
+           "job_for", "job_for_command", "plot_results", "results_file", "results_job", "run_job",
+           "summarize_results"]

@@ -40,9 +40,9 @@ from ..dem import system as dem
 from ..io.results import ResultsRecorder
 from ..runner import DEMProgram, Interrupted, SaveAt, Single, observers
 from ..scene.build import build_scene, time_step
+from ..scene.stiffening import stiffening_moduli
 from .base import Job, member_failures, restore_failures
 
-STIFFEN_FACTOR = math.sqrt(10.0)   # modulus ratio between stiffening stages
 RECORDS_PER_CHUNK = 10             # energy/height records per chunk of the fall
 
 
@@ -71,16 +71,6 @@ def free_fall_time(x, radius: float, g: float) -> float:
     t = sqrt(2 (y_max - r) / g); 0 without gravity."""
     drop = max(float(np.max(np.asarray(x)[..., 1])) - radius, 0.0)
     return math.sqrt(2.0 * drop / g) if g > 0 else 0.0
-
-
-def stiffening_moduli(soft: float, target: float) -> list[float]:
-    """Moduli of the stiffening stages from ``soft`` to ``target`` (Pa), factor sqrt(10) apart,
-    ending exactly at ``target``; empty when soft >= target."""
-    out, E = [], soft
-    while E * STIFFEN_FACTOR < target * (1 - 1e-9):
-        E *= STIFFEN_FACTOR
-        out.append(E)
-    return out + [target] if soft < target else []
 
 
 def softened(params, modulus: float):
@@ -487,9 +477,10 @@ class DepositionJob(Job):
                           / max(bed.wall_seconds, 1e-9))
                      for sc, bed in zip(beds.scenes, deposited)]
         if not self.ctx.quiet:
-            from ..plots import plot_all, summary_table
-            pngs = plot_all(self.ctx.folder.results, self.ctx.folder.path)
-            print(summary_table(self.ctx.folder.results))
+            from ..plots import load_results
+            res = load_results(self.ctx.folder.results)
+            pngs = self.plot(res, self.ctx.folder.path)
+            print(self.summarize(res))
             print(f"wall time {time.perf_counter() - t0:.1f} s; wrote {self.ctx.folder.results}"
                   f" and {', '.join(os.path.basename(p) for p in pngs)}")
         return self.summary(summaries)

@@ -298,9 +298,10 @@ class FluidizationJob(Job):
         self.write_results(self.recorders)
         self._save_sweep(deposited, states, prog)
         if not self.ctx.quiet:
-            from ..plots import plot_all, summary_table
-            pngs = plot_all(self.ctx.folder.results, self.ctx.folder.path)
-            print(summary_table(self.ctx.folder.results))
+            from ..plots import load_results
+            res = load_results(self.ctx.folder.results)
+            pngs = self.plot(res, self.ctx.folder.path)
+            print(self.summarize(res))
             print(f"wall time {time.perf_counter() - t_wall:.1f} s; wrote "
                   f"{self.ctx.folder.results}, results.xdmf and {len(pngs)} plots in "
                   f"{self.ctx.folder.path}")

@@ -1,6 +1,8 @@
 """Running a job from a config: pick it, guard its folder, defer Ctrl-C/SIGTERM, run it."""
 from __future__ import annotations
 
+import os
+
 from ..config import Config
 from ..errors import ConfigError
 from ..progress import NullMeter
@@ -80,6 +82,23 @@ def results_job(res: dict, path: str = "results"):
             res.get("deposition") or {}):
         return DepositionJob
     return FluidizationJob
+
+
+def summarize_results(h5_path: str) -> str:
+    """What ``fibrejax analyze`` prints of a results.h5 of any job: the ``summarize`` of
+    the job that wrote it (:func:`results_job`)."""
+    from ..plots import load_results
+    res = load_results(h5_path)
+    return results_job(res, h5_path).summarize(res)
+
+
+def plot_results(h5_path: str, out_dir: str) -> list[str]:
+    """Write the plots of a results.h5 of any job into ``out_dir`` (the ``plot`` of the job
+    that wrote it, :func:`results_job`); return their paths."""
+    from ..plots import load_results
+    res = load_results(h5_path)
+    os.makedirs(out_dir, exist_ok=True)
+    return results_job(res, h5_path).plot(res, out_dir)
 
 
 def results_file(folder: str) -> str:

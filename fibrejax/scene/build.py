@@ -126,7 +126,7 @@ def check_step_counts(cfg: Config, params: DEMParams, dt: float) -> None:
                               f"{dt:.3g} s ({why}): {steps:.3g} steps, {limit}; shorten it or "
                               "allow a larger step")
     if cfg.deposition.modulus > 0:
-        from ..experiments.deposition import stiffening_moduli
+        from .stiffening import stiffening_moduli
         target = max(float(params.E_c), float(params.E_b) if cfg.fibres.spheres_per_fibre > 1
                      else 0.0)
         stages = len(stiffening_moduli(min(cfg.deposition.modulus, target), target))
