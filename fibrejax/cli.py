@@ -50,7 +50,8 @@ def say_knobs(sources: dict, out=None) -> None:
 
 
 def parse_vary(text: str) -> tuple[str, list[float]]:
-    """``KEY=v1,v2,...`` -> (KEY, [v1, v2, ...]); the key must be one an ensemble can vary."""
+    """``KEY=v1,v2,...`` -> (KEY, [v1, v2, ...]); the key's form is checked here, whether
+    it is a traced parameter where the scene is built (fibrejax.scene.sweepable)."""
     import tomllib
 
     from .config.schema import ensemble_key_problem

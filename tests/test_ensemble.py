@@ -373,3 +373,55 @@ def test_a_batched_dem_step_keeps_its_conds(monkeypatch):
     batched = str(jax.make_jaxpr(jax.vmap(step))(stack(sc.state), stack(sc.params)))
     assert alone >= 4                     # the chunks' skips and the rebuild's
     assert batched.count("cond[") == alone
+
+
+def _traced_leaves(setup) -> dict:
+    """{(pytree, attribute path): value} of a member's traced parameters as its program
+    gets them (the DEM's, the gas's at the member's velocity, the drag law's)."""
+    import jax
+    trees = {"dem": setup.scene.params, "gas": setup.gas_params_at(setup.velocities[0]),
+             "drag": setup.drag_params}
+    return {(t, tuple(p.name for p in path)): np.asarray(v)
+            for t, tree in trees.items()
+            for path, v in jax.tree_util.tree_flatten_with_path(tree)[0]}
+
+
+@pytest.mark.slow
+def test_every_sweepable_key_is_a_traced_leaf_and_no_other_key_is(tmp_path, capsys):
+    # the derived list (fibrejax.scene.sweepable, from the parameter pytrees) against the
+    # members' programs themselves: varying a key over two values gives two members whose
+    # traced leaves differ exactly in the leaves that key sets, and the seed varies the
+    # initial positions only. Exact comparisons: the leaves are copied from the config.
+    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.scene.sweepable import leaf_key, parameter_pytrees, sweepable_keys
+    base = config.load(QUICK, [t for t in TINY if not t.startswith("dem.dt")]
+                       + ['dem.normal="linear"'])           # a law with constants of its own
+    keys = sweepable_keys(base)
+    assert {"material.E_b", "gas.mu_g", "protocol.velocities", "drag.constants.c0",
+            "dem.normal_constants.k_n", "scene.seed"} <= set(keys)
+    for key in keys:
+        section, name, *const = key.split(".")
+        value = getattr(getattr(base, section), name)
+        if const:                                   # a law's constant: its default here
+            tree = parameter_pytrees(base)["drag" if section == "drag" else "dem"]
+            value = float(getattr(getattr(tree, name) if section == "dem" else tree, const[0]))
+        value = value[0] if isinstance(value, tuple) else value
+        other = value + 1 if key == "scene.seed" else 0.5 * value if value else 0.5
+        cfg = config.replace_keys(base, {"ensemble.vary": key, "ensemble.values": [value, other]})
+        cfgs = member_configs(cfg)
+        scenes, _ = member_scenes(cfgs, key)
+        a, b = (_traced_leaves(FluidizationSetup(c, sc)) for c, sc in zip(cfgs, scenes))
+        differ = {leaf for leaf in a if not np.array_equal(a[leaf], b[leaf])}
+        if key == "scene.seed":
+            assert not differ and not np.array_equal(scenes[0].state.spheres.x,
+                                                     scenes[1].state.spheres.x)
+        else:
+            assert differ and differ == {leaf for leaf in a if leaf_key(*leaf) == key}, (key, differ)
+    # a key that fixes the program or its shapes: one line naming it and what can vary
+    out = tmp_path / "out"
+    assert main(["sweep", QUICK, "--vary", "fibres.n_fibres=10,20", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fibrejax: config error: fibres.n_fibres: not a "
+                                               "traced parameter"), err
+    assert all(k in err[0] for k in sweepable_keys(config.load(QUICK))), err
+    assert not out.exists()

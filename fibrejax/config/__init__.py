@@ -11,7 +11,7 @@ dataclasses (:mod:`fibrejax.config.schema`). A bad value raises
 :class:`ConfigError` whose one-line message names the key and what is allowed;
 the command line prints it and exits with status 2. The key tables of
 ``docs/configs.md`` are generated from the same metadata
-(``python -m fibrejax.config.docs``).
+(``python -m fibrejax.docgen``).
 
 The package is a leaf: building a config imports no engine (no JAX, no job). It checks the
 form and the ranges; the names of registered models and their constants are checked where
@@ -22,7 +22,7 @@ from ..errors import ConfigError
 from .build import from_dict, parse_override, replace, replace_keys, to_dict
 from .fields import Meta, Section, setting
 from .paths import output_dir
-from .schema import (ENSEMBLE_KEYS, SECTIONS, CalibrationSection, Config, DemSection,
+from .schema import (SECTIONS, CalibrationSection, Config, DemSection,
                      DepositionSection, DomainSection, DragSection, EnsembleSection,
                      FibresSection, FidelitySection, GasSection, GridSection, MaterialSection,
                      OutputSection, ProtocolSection, SceneSection)
@@ -34,5 +34,5 @@ __all__ = [
     "from_dict", "to_dict", "to_toml", "replace", "replace_keys", "parse_override", "output_dir",
     "SceneSection", "FibresSection", "MaterialSection", "DomainSection", "DemSection",
     "DepositionSection", "GasSection", "DragSection", "GridSection", "ProtocolSection",
-    "FidelitySection", "OutputSection", "CalibrationSection", "EnsembleSection", "ENSEMBLE_KEYS",
+    "FidelitySection", "OutputSection", "CalibrationSection", "EnsembleSection",
 ]

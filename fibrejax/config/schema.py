@@ -3,7 +3,7 @@
 Every key is a :func:`fibrejax.config.fields.setting` with its default (the seed
 paper's materials where it has one), unit, allowed range and one-line doc; the
 key tables of ``docs/configs.md`` are generated from them
-(``python -m fibrejax.config.docs``). Key names are the engine's names
+(``python -m fibrejax.docgen``). Key names are the engine's names
 (``material.nu_c`` is ``DEMParams.nu_c``).
 
 Annotations here are real types (no ``from __future__ import annotations``):
@@ -460,19 +460,21 @@ class CalibrationSection(Section):
                 raise ConfigError("calibration.parameters", f"{name!r} is not a constant of "
                                   f"drag law {cfg.drag.law!r} or a porosity knob; allowed: "
                                   f"{', '.join(allowed)}")
-ENSEMBLE_KEYS = ("material.rho", "material.E_c", "material.nu_c", "material.zeta", "material.mu",
-                 "material.mu_wall", "material.beta_c", "material.E_b", "material.beta_b",
-                 "domain.gravity", "gas.rho_g", "gas.mu_g", "protocol.velocities", "scene.seed")
-"""Keys an ensemble may vary (besides ``drag.constants.<name>``): the traced parameters
-(DEMParams, GasParams, the inlet velocity) and the insertion seed (the initial state).
-Everything else fixes the compiled program or the shapes, which the members share."""
-
-
 def ensemble_key_problem(key: str) -> str | None:
-    """Why ``key`` cannot be an ensemble's ``vary`` (None if it can)."""
-    if key and key not in ENSEMBLE_KEYS and not key.startswith("drag.constants."):
-        return (f"not a traced parameter an ensemble can vary; allowed: "
-                f"{', '.join(ENSEMBLE_KEYS)}, drag.constants.<name>")
+    """Why ``key`` cannot name an ensemble's ``vary``, by its form (None if it can): a key
+    of a section (``section.key``), or a constant of a table (``drag.constants.<name>``).
+    Which keys are traced parameters is derived from the parameter pytrees where the scene
+    is built (:func:`fibrejax.scene.sweepable.check_vary`; the config imports no engine)."""
+    if not key:
+        return None
+    section, _, rest = key.partition(".")
+    name, _, constant = rest.partition(".")
+    fields = {f.name: f for f in dataclasses.fields(SECTIONS[section])} if section in SECTIONS \
+        else {}
+    if name not in fields or bool(constant) != (fields[name].type is Table) \
+            or "." in constant:
+        return ("not a key an ensemble can vary: expected section.key (e.g. material.E_b) "
+                "or a law's constant (e.g. drag.constants.c0)")
     return None
 
 
@@ -486,9 +488,11 @@ class EnsembleSection(Section):
     NAME: ClassVar[str] = "ensemble"
     vary: str = setting("", rule=_ensemble_key,
                         doc="the key that differs between the members of an ensemble "
-                        "(`fibrejax sweep`, job `ensemble`): a [material] key, "
-                        "`domain.gravity`, `gas.rho_g`, `gas.mu_g`, `drag.constants.<name>`, "
-                        "`protocol.velocities` (one U per member: independent runs) or "
+                        "(`fibrejax sweep`, job `ensemble`): a leaf of the traced parameters "
+                        "(checked where the scene is built, `fibrejax.scene.sweepable`): a "
+                        "[material] key, `domain.gravity`, `gas.rho_g`, `gas.mu_g`, a law's "
+                        "constant (`drag.constants.<name>`, `dem.normal_constants.<name>`), "
+                        "`protocol.velocities` (one U per member: independent runs), or "
                         "`scene.seed` (the initial state); \"\" = no ensemble")
     values: tuple[float, ...] = setting((), empty=True,
                                         doc="its value in each member, one member per entry, "
@@ -540,4 +544,4 @@ SECTIONS: dict[str, type[Section]] = {f.name: f.type for f in dataclasses.fields
 MOVED = {"material.nu": "material.nu_c", "gas.drag": "drag.law"}
 """Keys of earlier versions and where they live now (named in the unknown-key message)."""
 
-__all__ = ["Config", "SECTIONS", "MOVED", "INF", "ENSEMBLE_KEYS"] + [c.__name__ for c in SECTIONS.values()]
+__all__ = ["Config", "SECTIONS", "MOVED", "INF"] + [c.__name__ for c in SECTIONS.values()]

@@ -11,12 +11,13 @@ fibrejax/experiments/fluidization.py and deposition.py, as one batched program
 
 What the members share, so that they are one program:
 
-- **Static shapes**: the key must be a traced parameter (or the insertion seed,
-  fibrejax.config.ENSEMBLE_KEYS); the neighbour table has one size for all, regrown for
-  all when any member's overflows.
-- **One deposition** when the varied key cannot change it (the gas, the drag constants,
-  the velocities: :data:`DEPOSITION_FREE`): the bed is deposited once and every member
-  starts its sweep from it.
+- **Static shapes**: the key must be a leaf of the traced parameter pytrees (or the
+  insertion seed: :func:`fibrejax.scene.sweepable.sweepable_keys`, derived from the
+  pytrees); the neighbour table has one size for all, regrown for all when any member's
+  overflows.
+- **One deposition** when the varied key sets no leaf of the DEM's parameters (the gas,
+  the drag constants, the velocities: :meth:`EnsembleJob.shared_deposition`): the bed is
+  deposited once and every member starts its sweep from it.
 - **The time step** at every stage: the smallest of the members' own, the stiffest
   member's (the deposition's fall and stiffening stages, the DEM step of the sweep and
   its sub-step count n_sub). The job says which member sets it and stores it
@@ -40,14 +41,15 @@ import os
 import jax
 import numpy as np
 
-from ..config import Config, choices, replace, replace_keys
+from ..config import Config, replace, replace_keys
 from ..config.fields import meta_of
 from ..config.schema import SECTIONS
 from ..errors import ConfigError
 from ..io.results import write_ensemble
 from ..runner import Ensemble
 from ..scene.build import build_scene, check_scene, fibre_model, params_from_config, time_step
-from ..scene.names import check_drag_constants, check_names
+from ..scene.names import CONSTANT_TABLES, check_names
+from ..scene.sweepable import SEED, check_vary
 from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
 from ..scene.sizes import sphere_diameter
 from .base import Briefing
@@ -55,16 +57,11 @@ from .deposition import Beds, DepositionJob
 from .fluidization import FluidizationJob, FluidizationSetup
 
 
-DEPOSITION_FREE = ("gas.rho_g", "gas.mu_g", "protocol.velocities")
-"""Keys (besides ``drag.constants.<name>``) the deposition does not depend on: members that
-differ in them deposit one bed (:meth:`EnsembleJob.shared_deposition`)."""
-
-
 def member_value(key: str, value: float):
     """The config value of ``key`` in a member whose ensemble value is ``value``."""
     if key == "protocol.velocities":
         return [value]                      # one superficial velocity per member
-    if key == "scene.seed":
+    if key == SEED:
         if not float(value).is_integer():
             raise ConfigError("ensemble.values", f"scene.seed takes integers, got {value!r}")
         return int(value)
@@ -75,33 +72,34 @@ def member_configs(cfg: Config) -> list[Config]:
     """The config of each member: ``cfg`` with ``ensemble.vary`` set to its value, its
     [ensemble] section cleared and ``scene.job`` "auto" (what a serial run would use).
 
-    Raises ConfigError naming the key: an unknown or non-traced key, a drag constant the
-    law lacks, a value outside the key's range.
+    Raises ConfigError naming the key: a key that is no leaf of the traced parameters
+    (:func:`fibrejax.scene.sweepable.check_vary`: the one line lists those that are), a
+    value outside the key's range (a law's constant: checked here, as where a scene is
+    built).
     """
     key, values = cfg.ensemble.vary, cfg.ensemble.values
     if not key:
         raise ConfigError("ensemble.vary", "no key to vary: give --vary KEY=v1,v2,... or an "
                                            "[ensemble] section with vary and values")
-    if key.startswith("drag.constants."):
-        name = key[len("drag.constants."):]
-        allowed = choices.drag_law_constants(cfg.drag.law)
-        if name not in allowed:
-            raise ConfigError(key, f"not a constant of drag law {cfg.drag.law!r}; allowed: "
-                                   f"{', '.join(allowed)}")
+    check_names(cfg)
+    check_vary(cfg, key)
     if key == "protocol.velocities" and not cfg.gas.enabled:
         raise ConfigError(key, "a dry config (gas.enabled = false) has no velocities to vary")
     base = replace_keys(cfg, {"ensemble.vary": "", "ensemble.values": [], "scene.job": "auto"})
     members = [replace(base, key, member_value(key, v)) for v in values]
-    if key.startswith("drag.constants."):
+    if key.count(".") == 2:
         for member in members:
-            check_drag_constants(member)        # the law's range (the config checks form only)
+            check_names(member)        # a law constant's range (the config checks form only)
     return members
 
 
 def key_unit(cfg: Config, key: str) -> str:
-    """The unit of an ensemble key (its setting's, or the drag constant's)."""
-    if key.startswith("drag.constants."):
-        return choices.drag_law_constants(cfg.drag.law)[key.split(".", 2)[2]]["unit"] or "1"
+    """The unit of an ensemble key (its setting's, or the law constant's)."""
+    table, _, constant = key.rpartition(".")
+    if table in CONSTANT_TABLES:
+        law_key, constants_of = CONSTANT_TABLES[table]
+        section, name = law_key.split(".")
+        return constants_of(getattr(getattr(cfg, section), name))[constant]["unit"] or "1"
     section, name = key.split(".", 1)
     field = next(f for f in dataclasses.fields(SECTIONS[section]) if f.name == name)
     return meta_of(field).unit or "1"
@@ -120,7 +118,7 @@ def member_scenes(cfgs: list[Config], key: str) -> list:
         raise ConfigError("fidelity.rigid_above", f"splits the members between "
                           f"{' and '.join(models)} fibres (by their simulated E_b); "
                           "the members share one program: set it outside the varied range, or 0")
-    if key == "scene.seed":
+    if key == SEED:
         scenes = [build_scene(c) for c in cfgs]
     else:
         base = build_scene(cfgs[0])
@@ -195,9 +193,10 @@ class EnsembleJob(FluidizationJob, DepositionJob):
         return Beds(scenes=self.scenes(), members=self.runner, labels=self.labels)
 
     def shared_deposition(self) -> bool:
-        """The gas, the drag law and the velocities do not touch the dry deposition: then
-        the members' beds are one bed, deposited once (the fibres are inserted once too)."""
-        return self.key in DEPOSITION_FREE or self.key.startswith("drag.constants.")
+        """A key that sets no leaf of the DEM's parameters (nor the seed: the gas, the drag
+        law's constants, the velocities) does not touch the dry deposition: then the
+        members' beds are one bed, deposited once (the fibres are inserted once too)."""
+        return check_vary(self.cfg, self.key) <= {"gas", "drag"}
 
     def own_clocks(self) -> list[tuple[float, int]]:
         """Each member's own (dt_gas, n_sub) at the common DEM step (the one rule,

@@ -23,6 +23,7 @@ from ..config.fields import meta_of
 from ..config.schema import SECTIONS
 from ..errors import ConfigError
 from ..plugins import load_plugins
+from . import shapes  # noqa: F401  (fibres.shape's registry, named by kind in the config)
 
 CHECKED_ELSEWHERE = ("scene.job",)
 """Registry keys checked where their part is used (the job: where it is picked)."""
@@ -45,6 +46,12 @@ def check_names(cfg: Config) -> None:
                     raise ConfigError(key, f"must be one of {', '.join(allowed)}; got {v!r}")
     check_drag_constants(cfg)
     check_contact_constants(cfg)
+
+
+CONSTANT_TABLES = {"drag.constants": ("drag.law", drag_law_constants),
+                   **{key: (law_key, constants_of) for key, (law_key, _, _, constants_of)
+                      in CONTACT_CONSTANTS.items()}}
+"""The laws' tables of constants: table key -> (the key naming the law, its constants)."""
 
 
 def check_drag_constants(cfg: Config) -> None:
