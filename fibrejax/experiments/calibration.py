@@ -5,15 +5,20 @@
 1. the frozen bed: deposited from the config (the deposition phase of
    :mod:`fibrejax.experiments.deposition`; kept as DIR/bed.h5, a deposition's results file),
    or read from an earlier results.h5 or bed.h5 (its last deposition snapshot, else its
-   last fluidization snapshot) or checkpoint.h5 (``calibration.bed``);
+   last fluidization snapshot) or checkpoint.h5 (``calibration.bed``); or several beds
+   (``calibration.beds`` deposited from consecutive seeds as one batched program, kept in
+   DIR/beds/, or ``calibration.bed_files``), fitted at once;
 2. the target data: inline, CSV or HDF5 (``calibration.data``), U (m/s), the bed's
    pressure drop (Pa) and optionally its uncertainty;
 3. the fit: the loss L = sum_i w_i ((dp_i - D_i) / D_i)^2 of the steady frozen-bed
-   pressure drop at every U, one vmapped call, its gradient by the implicit function
-   theorem (fibrejax.experiments.calibration_fit), Adam or L-BFGS in transformed
-   coordinates, a progress bar with the loss;
+   pressure drop at every U, one vmapped call (on several beds the mean of their losses,
+   vmapped over the beds too; with ``calibration.umf`` plus the term of the model's U_mf,
+   a root of dp(U) = W), its gradient by the implicit function theorem
+   (fibrejax.experiments.calibration_fit), Adam or L-BFGS in transformed coordinates, a
+   progress bar with the loss;
 4. the analysis: the Gauss-Newton covariance (J^T W J)^-1, standard errors, correlations,
-   eigenvectors and condition number;
+   eigenvectors and condition number; on several beds beside it the packing's share from
+   the between-bed scatter (a sandwich over the beds);
 5. the outputs, written atomically: DIR/calibration.h5 (fibrejax.io.calibration),
    DIR/calibration.png, DIR/fitted.toml (the fitted values as config keys).
 
@@ -36,7 +41,7 @@ import numpy as np
 
 from .. import analysis
 from ..cfd.projection import GasParams, gas_time_step
-from ..config import Config, loads, to_dict, to_toml
+from ..config import Config, loads, replace, to_dict, to_toml
 from ..config.schema import POROSITY_KNOBS
 from ..config.tomlfile import toml_string, toml_value
 from ..errors import ConfigError, SimulationError
@@ -48,13 +53,15 @@ from ..scene.gasbuild import PACKED_POROSITY, grid_from_config
 from ..scene.sizes import sphere_diameter
 from ..coupling.mapping import EPS_MIN
 from .base import Briefing, Job
-from .calibration_fit import (BedModel, ModelSettings, Objective, describe_combination,
-                              gauss_newton, make_steps, parameter_space)
+from .calibration_fit import (BedModel, ModelSettings, Objective, UmfTarget,
+                              describe_combination, gauss_newton, make_steps,
+                              packing_covariance, parameter_space)
 
 CALIBRATION = "calibration.h5"
 FITTED = "fitted.toml"
 FIGURE = "calibration.png"
 BED = "bed.h5"                # the bed a calibration deposited (calibration.bed = "deposit")
+BEDS = "beds"                 # the folder of the beds it deposited when calibration.beds > 1
 VISCOUS_NUMBER = 0.5          # of the gas steps towards the steady state (stable to 0.6)
 
 
@@ -361,32 +368,83 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
 # --------------------------------------------------------------------------------------------
 def check_calibration(cfg: Config) -> None:
     """Every static check of a calibration before anything is written (ConfigError)."""
+    cal = cfg.calibration
     parameter_space(cfg)
-    load_target_data(cfg.calibration)
-    if cfg.calibration.bed == "deposit":
+    umf_target(cfg, load_target_data(cal), 1, None)
+    for path in cal.bed_files:
+        if not os.path.isfile(path):
+            raise ConfigError("calibration.bed_files", f"file not found: {path}")
+    if not cal.bed_files and cal.bed == "deposit":
         from ..scene.build import check_scene
         check_scene(cfg)
-    elif not os.path.isfile(cfg.calibration.bed):
-        raise ConfigError("calibration.bed", f"file not found: {cfg.calibration.bed} (or use "
+    elif not cal.bed_files and not os.path.isfile(cal.bed):
+        raise ConfigError("calibration.bed", f"file not found: {cal.bed} (or use "
                           "\"deposit\")")
     grid_from_config(cfg, sphere_diameter(cfg))
 
 
-class CalibrationSetup:
-    """The objective of a config's calibration for a given bed (fibrejax.experiments.
-    calibration_fit): grid, gas steps per U, model arrays, fitted parameters."""
+def beds_from_files(cfg: Config, paths) -> list[FrozenBed]:
+    """The frozen beds of ``calibration.bed_files`` (:func:`bed_from_file` each); beds fitted
+    together are one program, so they must hold as many spheres (ConfigError naming them)."""
+    beds = [bed_from_file(cfg, p) for p in paths]
+    counts = [b.x.shape[0] for b in beds]
+    if len(set(counts)) > 1:
+        raise ConfigError("calibration.bed_files", f"the beds hold {counts} spheres; beds "
+                          "fitted together must hold as many (deposit them with one config "
+                          "and other seeds)")
+    return beds
 
-    def __init__(self, cfg: Config, bed: FrozenBed, data: TargetData | None = None):
-        self.cfg, self.bed = cfg, bed
+
+def umf_target(cfg: Config, data: TargetData, n_spheres: int, dt_of) -> UmfTarget | None:
+    """The measured U_mf of [calibration] as a fit target (None when not given): W the
+    buoyant weight per area of the bed (:func:`fibrejax.analysis.bed_weight_per_area` of
+    its n_spheres spheres of the config's mass, the definition the fluidization job uses),
+    the loss weight (umf / sigma)^2 over the sum of all points' (D_i / sigma_i)^2 and it."""
+    cal = cfg.calibration
+    if not cal.umf > 0:
+        return None
+    if data.uncertainty is None:
+        raise ConfigError("calibration.umf", "a joint fit of the pressure drops and U_mf "
+                          "weighs each by its own uncertainty: give the pressure drops' too "
+                          "(calibration.uncertainty, or an uncertainty column in "
+                          "calibration.data)")
+    from ..scene.build import params_from_config
+    Lx, _, Lz = cfg.domain.size
+    W = float(analysis.bed_weight_per_area(n_spheres, float(params_from_config(cfg).sphere_mass),
+                                           cfg.domain.gravity, Lx * Lz, rho_g=cfg.gas.rho_g,
+                                           rho_f=cfg.material.rho))
+    w_u = (cal.umf / cal.umf_uncertainty) ** 2
+    total = float(np.sum(data.raw_weight)) + w_u
+    rtol = cal.steady_tolerance or default_steady_tolerance(cfg.fidelity.precision)
+    eps = float(np.finfo(np.dtype(jnp.result_type(float))).eps)
+    return UmfTarget(value=cal.umf, sigma=cal.umf_uncertainty, weight_per_area=W,
+                     weight=w_u / total, tolerance=max(1e-3 * rtol, 1000 * eps), dt_of=dt_of)
+
+
+class CalibrationSetup:
+    """The objective of a config's calibration for a given bed, or several (a list of
+    :class:`FrozenBed` with as many spheres each: the model then holds their centres as
+    [B, N, 3], fibrejax.experiments.calibration_fit): grid, gas steps per U, model arrays,
+    fitted parameters, the U_mf target. ``bed`` is the first bed, ``beds`` all of them."""
+
+    def __init__(self, cfg: Config, bed, data: TargetData | None = None):
+        self.beds = list(bed) if isinstance(bed, (list, tuple)) else [bed]
+        self.cfg, self.bed = cfg, self.beds[0]
+        bed = self.bed
         self.data = load_target_data(cfg.calibration) if data is None else data
         self.space = parameter_space(cfg)
         cal, gas = cfg.calibration, cfg.gas
         self.grid = grid_from_config(cfg, 2 * bed.radius)
         gp = GasParams.create(rho_g=gas.rho_g, mu_g=gas.mu_g,
                               gravity=(0.0, -cfg.domain.gravity, 0.0))
-        self.dt = np.array([float(gas_time_step(self.grid, gp, U / PACKED_POROSITY, cfl=cal.cfl,
-                                                viscous_number=VISCOUS_NUMBER))
-                            for U in self.data.U])
+
+        def dt_of(U):
+            """The gas step (s) at each U (m/s): the stable step of the steady iteration."""
+            return np.array([float(gas_time_step(self.grid, gp, u / PACKED_POROSITY,
+                                                 cfl=cal.cfl, viscous_number=VISCOUS_NUMBER))
+                             for u in np.ravel(U)]).reshape(np.shape(U))
+
+        self.dt = dt_of(np.asarray(self.data.U, float))
         self.steady_tolerance = (cal.steady_tolerance
                                  or default_steady_tolerance(cfg.fidelity.precision))
         self.settings = ModelSettings(grid=self.grid, law=cfg.drag.law, kernel=gas.kernel,
@@ -397,15 +455,23 @@ class CalibrationSetup:
         self.head = float(analysis.gas_hydrostatic_head(gas.rho_g, cfg.domain.gravity, Ly))
         w = self.data.raw_weight
         f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
-        self.model = BedModel(x=f(bed.x), radius=f(bed.radius), rho_g=gp.rho_g, mu_g=gp.mu_g,
+        x = (bed.x if len(self.beds) == 1 else np.stack([b.x for b in self.beds]))
+        self.umf = umf_target(cfg, self.data, int(bed.x.shape[0]), dt_of)
+        # the loss's weights sum to 1 over every point: the pressure drops and U_mf
+        total = float(np.sum(w)) + ((cal.umf / cal.umf_uncertainty) ** 2 if self.umf else 0.0)
+        self.model = BedModel(x=f(x), radius=f(bed.radius), rho_g=gp.rho_g, mu_g=gp.mu_g,
                               gravity=gp.gravity, U=f(self.data.U), dt=f(self.dt),
                               head=f(self.head), data=f(self.data.pressure_drop),
-                              weight=f(w / np.sum(w)))
-        self.objective = Objective(self.settings, self.model, self.space)
+                              weight=f(w / total))
+        self.objective = Objective(self.settings, self.model, self.space, self.umf)
         Lx, _, Lz = cfg.domain.size
-        x = bed.x.reshape(-1, 1, 3)
-        self.bed_height = float(analysis.bed_height(x))
-        self.bed_porosity = float(analysis.bed_porosity(x, bed.radius, Lx * Lz, self.bed_height))
+        heights, porosities = [], []
+        for b in self.beds:
+            xb = b.x.reshape(-1, 1, 3)
+            heights.append(float(analysis.bed_height(xb)))
+            porosities.append(float(analysis.bed_porosity(xb, b.radius, Lx * Lz, heights[-1])))
+        self.bed_heights, self.bed_porosities = np.array(heights), np.array(porosities)
+        self.bed_height, self.bed_porosity = heights[0], porosities[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -427,7 +493,7 @@ class CalibrationJob(Job):
 
     name = "calibration"
     run_files = (CALIBRATION,)
-    outputs = (CALIBRATION, FIGURE, FITTED, BED)
+    outputs = (CALIBRATION, FIGURE, FITTED, BED, BEDS)
     resumable = False
     command = "calibrate"
     kept_on_interrupt = ("calibration.h5 and fitted.toml hold the best parameters so far, if "
@@ -457,36 +523,70 @@ class CalibrationJob(Job):
     @staticmethod
     def inputs(cfg: Config) -> list[tuple[str, str]]:
         cal = cfg.calibration
-        return ([("calibration.bed", cal.bed)] if cal.bed != "deposit" else []) + (
+        return ([("calibration.bed", cal.bed)] if cal.bed != "deposit" else []) + [
+            ("calibration.bed_files", p) for p in cal.bed_files] + (
             [("calibration.data", cal.data)] if cal.data else [])
 
-    def _deposit(self) -> FrozenBed:
-        """The bed deposited from the config (the one deposition path, DepositionPhase),
-        kept as DIR/bed.h5 (a deposition's results file: a later calibration can read it)."""
+    def deposit(self) -> list[FrozenBed]:
+        """The beds deposited from the config (the one deposition path, DepositionPhase):
+        ``calibration.beds`` of them, from the seeds scene.seed, scene.seed + 1, ..., as one
+        batched program (the members of an ensemble over scene.seed:
+        :func:`fibrejax.experiments.ensemble.member_scenes`, one DEM step for all); each kept
+        as a deposition's results file (a later calibration can read it): DIR/bed.h5 for
+        one bed, DIR/beds/seed_<seed>.h5 for several. Public for notebooks and tests: a job
+        made with a JobContext on an existing folder deposits without fitting."""
         from ..io.results import ResultsRecorder
+        from ..runner import Ensemble
         from ..scene.build import build_scene
-        from .deposition import DepositionPhase, static_attrs
-        scene = build_scene(self.cfg)
-        recorder = ResultsRecorder()
-        recorder.set_attrs(static_attrs(self.cfg, scene))
-        bed = DepositionPhase(self, scene, recorder, lambda progress: None).run()
-        path = self.ctx.folder.file(BED)
-        recorder.write(path, xdmf=False)
-        if not bed.settled:
-            self.ctx.say("calibration: the deposited bed has not settled; it is calibrated as "
-                         "it lies")
-        return FrozenBed(x=np.asarray(bed.state.spheres.x, float).reshape(-1, 3),
-                         radius=float(scene.params.radius),
-                         source=f"deposited from the config ({bed.steps} DEM steps, "
-                                f"{bed.time:.4g} s), kept in {path}")
+        from .deposition import Beds, DepositionPhase, static_attrs
+        from .ensemble import member_scenes
+        cfg, n = self.cfg, self.cfg.calibration.beds
+        if n == 1:
+            scenes = [build_scene(cfg)]
+            beds = Beds.one(scenes[0])
+            paths = [self.ctx.folder.file(BED)]
+        else:
+            seeds = [cfg.scene.seed + k for k in range(n)]
+            cfgs = [replace(cfg, "scene.seed", s) for s in seeds]
+            scenes, _ = member_scenes(cfgs, "scene.seed")
+            beds = Beds(scenes=scenes, members=Ensemble(n),
+                        labels=tuple(f"bed {k} (seed {s}): " for k, s in enumerate(seeds)))
+            os.makedirs(self.ctx.folder.file(BEDS), exist_ok=True)
+            paths = [os.path.join(self.ctx.folder.file(BEDS), f"seed_{s}.h5") for s in seeds]
+        recorders = [ResultsRecorder() for _ in scenes]
+        for rec, sc in zip(recorders, scenes):
+            rec.set_attrs(static_attrs(sc.cfg, sc))
+        done = DepositionPhase(self, scenes[0] if n == 1 else beds,
+                               recorders[0] if n == 1 else recorders, lambda progress: None).run()
+        done = [done] if n == 1 else done
+        out = []
+        for k, (bed, rec, path, sc) in enumerate(zip(done, recorders, paths, scenes)):
+            rec.write(path, xdmf=False)
+            if not bed.settled:
+                self.ctx.say(f"calibration: the deposited bed {path} has not settled; it is "
+                             "calibrated as it lies")
+            out.append(FrozenBed(x=np.asarray(bed.state.spheres.x, float).reshape(-1, 3),
+                                 radius=float(sc.params.radius),
+                                 source=f"deposited from the config (seed {sc.cfg.scene.seed}, "
+                                        f"{bed.steps} DEM steps, {bed.time:.4g} s), kept in "
+                                        f"{path}"))
+        return out
+
+    def _beds(self) -> list[FrozenBed]:
+        """The frozen beds of [calibration]: deposited, or read from calibration.bed_files or
+        calibration.bed."""
+        cal = self.cfg.calibration
+        if cal.bed_files:
+            return beds_from_files(self.cfg, cal.bed_files)
+        if cal.bed == "deposit":
+            return self.deposit()
+        return [bed_from_file(self.cfg, cal.bed)]
 
     def run(self) -> dict:
         t0 = time.perf_counter()
         cfg, ctx = self.cfg, self.ctx
         check_calibration(cfg)
-        bed = (self._deposit() if cfg.calibration.bed == "deposit"
-               else bed_from_file(cfg, cfg.calibration.bed))
-        setup = CalibrationSetup(cfg, bed)
+        setup = CalibrationSetup(cfg, self._beds())
         n, P = len(setup.data.U), len(setup.space.fitted)
         if n <= P:
             ctx.say(f"calibration: {n} target points for {P} parameters: the fit is not "
@@ -516,8 +616,12 @@ class CalibrationJob(Job):
             what = "loss" if not np.isfinite(ev.loss) else "gradient"
             raise SimulationError(f"calibration step {k}: non-finite {what} (loss = "
                                   f"{ev.loss:.6g}) at {values}{kept}")
+        if ev.umf is not None and not ev.umf.converged:
+            raise SimulationError(f"calibration step {k}: the model's U_mf was not found: "
+                                  f"{ev.umf.message} ({values}){kept}")
         if not np.all(ev.converged):
-            U = [float(u) for u, ok in zip(setup.data.U, ev.converged) if not ok]
+            ok = np.all(np.reshape(ev.converged, (-1, len(setup.data.U))), axis=0)
+            U = [float(u) for u, fine in zip(setup.data.U, ok) if not fine]
             raise SimulationError(f"calibration step {k}: the gas did not reach its steady "
                                   f"state within calibration.max_gas_steps = "
                                   f"{setup.settings.max_steps} steps at U = {U} m/s ({values}): "
@@ -567,24 +671,69 @@ class CalibrationJob(Job):
         return result
 
 
+def joint_rows(data: TargetData, umf: UmfTarget | None, index, dp, J_beds, umf_U=None,
+               umf_gradient=None):
+    """The fit's rows, per bed: (Jacobian [B, m, P], data [m], raw weights [m], relative
+    residuals [B, m]) from the pressure drops dp [B, n] (or [n]) and their Jacobians J_beds
+    [B, n, P]; m = n target points, plus one for U_mf in a joint fit (``umf``): its row
+    d U_mf / d theta (``umf_gradient`` [B, P_full], the fitted ``index`` taken), datum umf,
+    weight (umf / sigma_umf)^2, residual (U_mf - umf) / umf (``umf_U`` [B]): the residual
+    vector [(dp_i - D_i) / sigma_i ..., (U_mf - umf) / sigma_umf] of chi^2."""
+    D, w = data.pressure_drop, data.raw_weight
+    B = np.shape(J_beds)[0]
+    rel = (np.reshape(dp, (B, -1)) - D) / D
+    if umf is None:
+        return J_beds, D, w, rel
+    g = np.reshape(umf_gradient, (B, -1))[:, list(index)]
+    Um = np.reshape(umf_U, (B,))
+    return (np.concatenate([J_beds, g[:, None, :]], axis=1), np.append(D, umf.value),
+            np.append(w, (umf.value / umf.sigma) ** 2),
+            np.concatenate([rel, ((Um - umf.value) / umf.value)[:, None]], axis=1))
+
+
 def analyse(setup: CalibrationSetup, first, best) -> dict:
-    """Model curves, residuals and the Gauss-Newton analysis at the best parameters."""
-    J = setup.objective.jacobian(best.theta_full)
-    D = setup.data.pressure_drop
-    rel = (best.dp - D) / D
-    theta = np.array([best.theta_full[p.index] for p in setup.space.fitted])
-    gn = gauss_newton(J, D, setup.data.raw_weight, rel, theta,
-                      setup.data.uncertainty is not None, setup.space.fitted_names)
+    """Model curves, residuals and the Gauss-Newton analysis at the best parameters.
+
+    On one bed the covariance is :func:`gauss_newton`'s. On several, the loss is their
+    mean, and the analysis gives two: the pooled (packing-blind) one, :func:`gauss_newton`
+    of the beds' mean model (mean Jacobian, mean residual: the noise of the data alone,
+    what one bed would report), and beside it the packing's share from the between-bed
+    scatter (:func:`fibrejax.experiments.calibration_fit.packing_covariance`), their sum
+    ``covariance_total`` and ``standard_error_total``. In a joint fit to a measured U_mf
+    its row is one more of every Jacobian (the implicit gradient of the model's U_mf)."""
+    sp = setup.space
+    J_beds = setup.objective.bed_jacobians(best.theta_full)
+    umf_grad = best.umf.gradient if setup.umf is not None else None
+    Jb, D, w, rel_b = joint_rows(setup.data, setup.umf, [p.index for p in sp.fitted], best.dp,
+                                 J_beds, best.umf.U if setup.umf is not None else None,
+                                 umf_grad)
+    theta = np.array([best.theta_full[p.index] for p in sp.fitted])
+    sigma_given = setup.data.uncertainty is not None
+    gn = gauss_newton(Jb.mean(axis=0), D, w, rel_b.mean(axis=0), theta, sigma_given,
+                      sp.fitted_names)
+    B = len(setup.beds)
+    gn.update(packing_covariance(Jb, D, w, rel_b, theta))     # NaN on one bed
+    gn["covariance_total"] = gn["covariance"] + gn["covariance_packing"]
+    gn["standard_error_total"] = np.sqrt(np.diag(gn["covariance_total"]))
+    gn["n_beds"] = B
     if gn["weak_directions"]:
         gn["profile"] = loss_profile(setup, best.theta_full, gn)
-    return dict(gn, theta_initial=np.array([first.theta_full[p.index]
-                                            for p in setup.space.fitted]),
-                theta_final=theta, loss_initial=first.loss, loss_final=best.loss,
-                gradient_norm=float(np.max(np.abs(best.grad))) if len(best.grad) else 0.0,
-                rms_relative_initial=float(np.sqrt(np.mean(((first.dp - D) / D) ** 2))),
-                rms_relative_final=float(np.sqrt(np.mean(rel ** 2))),
-                model_initial=first.dp, model_final=best.dp,
-                gas_steps_initial=first.steps, gas_steps_final=best.steps)
+    Dp = setup.data.pressure_drop
+    mean = lambda ev: np.mean(np.reshape(ev.dp, (B, -1)), axis=0)
+    rel_all = lambda ev: (np.reshape(ev.dp, (B, -1)) - Dp) / Dp
+    out = dict(gn, theta_initial=np.array([first.theta_full[p.index] for p in sp.fitted]),
+               theta_final=theta, loss_initial=first.loss, loss_final=best.loss,
+               gradient_norm=float(np.max(np.abs(best.grad))) if len(best.grad) else 0.0,
+               rms_relative_initial=float(np.sqrt(np.mean(rel_all(first) ** 2))),
+               rms_relative_final=float(np.sqrt(np.mean(rel_all(best) ** 2))),
+               model_initial=mean(first), model_final=mean(best),
+               gas_steps_initial=np.max(np.reshape(first.steps, (B, -1)), axis=0),
+               gas_steps_final=np.max(np.reshape(best.steps, (B, -1)), axis=0),
+               model_final_beds=np.reshape(best.dp, (B, -1)))
+    if setup.umf is not None:
+        out.update(umf_initial=np.reshape(first.umf.U, (B,)), umf_final=np.reshape(best.umf.U, (B,)),
+                   umf_gradient=np.reshape(umf_grad, (B, -1))[:, [p.index for p in sp.fitted]])
+    return out
 
 
 PROFILE_OFFSETS = np.linspace(-0.2, 0.2, 9)
@@ -607,8 +756,13 @@ def loss_profile(setup: CalibrationSetup, theta_full, gn: dict) -> dict:
             for j, p in enumerate(sp.fitted):
                 full[p.index] += t * v[j]
             inside = all(p.lower < full[p.index] < p.upper for p in sp.fitted)
-            losses.append(float(setup.objective._run(full, 1.0, np.zeros(setup.objective.n))[1])
-                          if inside else math.nan)
+            if not inside:
+                losses.append(math.nan)
+            elif setup.umf is None:
+                losses.append(float(setup.objective._run(full, 1.0,
+                                                         np.zeros(setup.objective.n))[1]))
+            else:                   # the U_mf term too
+                losses.append(setup.objective(sp.z_of(full)).loss)
         out[key] = np.array(losses)
     names = sp.fitted_names
     out["weakest"] = describe_combination(gn["eigenvectors"][:, 0], names)
@@ -639,7 +793,11 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
                  steady_tolerance=setup.steady_tolerance, grid_cells=np.asarray(setup.grid.shape),
                  wall_seconds=r["wall_seconds"], undetermined=r["undetermined"],
                  chi2=r["chi2"], dof=r["dof"], chi2_per_dof=r["chi2_per_dof"],
-                 chi2_far=int(r["chi2_far"]))
+                 chi2_far=int(r["chi2_far"]), n_beds=int(r["n_beds"]),
+                 packing_dof=int(r["packing_dof"]),
+                 umf=setup.cfg.calibration.umf if setup.umf is not None else math.nan,
+                 umf_uncertainty=(setup.cfg.calibration.umf_uncertainty
+                                  if setup.umf is not None else math.nan))
     data = ({"U": setup.data.U, "pressure_drop": D,
              "uncertainty": sigma if sigma is not None else np.full_like(D, np.nan),
              "weight": w / np.sum(w), "model_initial": r["model_initial"],
@@ -659,23 +817,49 @@ def calibration_content(setup: CalibrationSetup, history: FitHistory, r: dict):
             "transform": np.array([p.transform for p in sp.fitted]),
             "initial": r["theta_initial"], "final": r["theta_final"],
             "standard_error": r["standard_error"],
+            "standard_error_packing": r["standard_error_packing"],
+            "standard_error_total": r["standard_error_total"],
             "determined": np.asarray(r["determined"], np.int8),
             "lower": np.array([p.lower for p in sp.fitted]),
             "upper": np.array([p.upper for p in sp.fitted])},
            dict(name="1", unit="1", transform="1", initial=PER_PARAMETER, final=PER_PARAMETER,
-                standard_error=PER_PARAMETER, determined="1", lower=PER_PARAMETER,
+                standard_error=PER_PARAMETER, standard_error_packing=PER_PARAMETER,
+                standard_error_total=PER_PARAMETER, determined="1", lower=PER_PARAMETER,
                 upper=PER_PARAMETER), {})
+    pcov = "parameter units, row x column"
     cov = ({k: r[k] for k in ("jacobian", "gauss_newton", "covariance", "correlation", "scales",
-                               "eigenvalues", "eigenvectors", "combination_standard_error")},
-           dict(jacobian="Pa per parameter unit (columns: /parameters/unit)",
-                gauss_newton="1 / (parameter units, row x column)",
-                covariance="parameter units, row x column", correlation="1",
+                               "eigenvalues", "eigenvectors", "combination_standard_error",
+                               "covariance_packing", "covariance_one_bed", "covariance_beds",
+                               "covariance_total")},
+           dict(jacobian="Pa per parameter unit (columns: /parameters/unit); a U_mf row: m/s "
+                "per parameter unit", gauss_newton="1 / (parameter units, row x column)",
+                covariance=pcov, correlation="1",
                 scales=PER_PARAMETER, eigenvalues="1", eigenvectors="1",
-                combination_standard_error="1"),
+                combination_standard_error="1", covariance_packing=pcov,
+                covariance_one_bed=pcov, covariance_beds=pcov, covariance_total=pcov),
            dict(condition_number=r["condition_number"],
                 least_determined=describe_combination(r["eigenvectors"][:, 0], names)
-                if names else "", weak_directions=r["weak_directions"]))
+                if names else "", weak_directions=r["weak_directions"],
+                n_beds=int(r["n_beds"]), packing_dof=int(r["packing_dof"])))
     groups = {"data": data, "history": hist, "parameters": par, "covariance": cov}
+    beds = ({"source": np.array([b.source for b in setup.beds]),
+             "porosity": setup.bed_porosities, "height": setup.bed_heights,
+             "model_final": r["model_final_beds"],
+             "relative_residual_final": (r["model_final_beds"] - D) / D,
+             "scores": r["scores"]},
+            dict(source="1", porosity="1", height="m", model_final="Pa",
+                 relative_residual_final="1",
+                 scores="1 / (parameter units): J_b^T W (dp_b - D), per bed and parameter"), {})
+    groups["beds"] = beds
+    if setup.umf is not None:
+        t = setup.umf
+        groups["umf"] = ({"model_initial": r["umf_initial"], "model_final": r["umf_final"],
+                          "gradient": r["umf_gradient"]},
+                         dict(model_initial="m/s", model_final="m/s",
+                              gradient="m/s per parameter unit (columns: /parameters/unit)"),
+                         dict(measured=t.value, uncertainty=t.sigma,
+                              weight_per_area=t.weight_per_area,
+                              residual=float((np.mean(r["umf_final"]) - t.value) / t.sigma)))
     if "profile" in r:
         pr = r["profile"]
         groups["profile"] = ({k: pr[k] for k in ("offset", "loss_weakest", "loss_strongest")},
@@ -740,6 +924,41 @@ PRESSURE_WORDS = {"plenum": "a plenum below the distributor minus the outlet, wh
                   "face": "the inlet face minus the outlet"}
 
 
+def beds_lines(n_beds: int, porosities, packing_dof: int) -> list[str]:
+    """The table's line on the beds of a fit on several (none for one)."""
+    if n_beds < 2:
+        return []
+    eps = np.asarray(porosities, float)
+    return [f"  fitted on {n_beds} beds at once (porosity {np.min(eps):.4f}-{np.max(eps):.4f}, "
+            f"eq 4.1): 'with packing' adds the between-bed scatter of the packing (sandwich "
+            f"over the beds, {packing_dof} degrees of freedom; the data's bed one more draw) "
+            "to the one-bed standard error of the data's noise"]
+
+
+def parameter_rows(names, initial, final, se, determined, n_beds: int, se_total) -> list[str]:
+    """The parameter rows of the printed tables: initial, fitted (in parentheses and starred
+    where not determined), the one-bed standard error and, on several beds, the one with
+    the packing's scatter."""
+    head = f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"
+    rows = [head + (f"{'with packing':>14}" if n_beds > 1 else "")]
+    for n, a, b, e, ok, et in zip(names, np.atleast_1d(initial), np.atleast_1d(final),
+                                  np.atleast_1d(se), determined, np.atleast_1d(se_total)):
+        fitted = f"{float(b):.8g}" if ok else f"({float(b):.6g})*"
+        rows.append(f"  {n:<20}{float(a):>12.6g}{fitted:>14}{float(e):>12.3g}"
+                    + (f"{float(et):>14.3g}" if n_beds > 1 else ""))
+    return rows
+
+
+def umf_line(measured: float, sigma: float, model, weight_per_area: float) -> str:
+    """The table's line on the U_mf of a joint fit."""
+    U = np.atleast_1d(np.asarray(model, float))
+    shown = f"{np.mean(U):.5g} m/s" + (f" (mean of {len(U)} beds, {np.min(U):.5g}-"
+                                         f"{np.max(U):.5g})" if len(U) > 1 else "")
+    return (f"  U_mf: measured {measured:.5g} +- {sigma:.3g} m/s, model {shown} (where its "
+            f"pressure drop reaches the buoyant weight per area, {weight_per_area:.4g} Pa); "
+            f"residual {(np.mean(U) - measured) / sigma:+.2f} sigma")
+
+
 def calibration_table(setup: CalibrationSetup, r: dict) -> str:
     """The printed summary: parameters, errors, loss, conditioning."""
     rows = [f"calibration: {r['status']}, {r['steps']} steps ({r['evaluations']} evaluations)",
@@ -747,11 +966,13 @@ def calibration_table(setup: CalibrationSetup, r: dict) -> str:
             f"{r['rms_relative_initial']:.4g} -> {r['rms_relative_final']:.4g}",
             f"  fitted to the {setup.cfg.calibration.pressure} pressure drop "
             f"({PRESSURE_WORDS[setup.cfg.calibration.pressure]}); data: {setup.data.source}",
-            f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"]
-    for p, a, b, se, ok in zip(setup.space.fitted, r["theta_initial"], r["theta_final"],
-                               r["standard_error"], r["determined"]):
-        fitted = f"{b:.8g}" if ok else f"({b:.6g})*"
-        rows.append(f"  {p.name:<20}{a:>12.6g}{fitted:>14}{se:>12.3g}")
+            *beds_lines(r["n_beds"], setup.bed_porosities, r["packing_dof"])]
+    rows += parameter_rows(setup.space.fitted_names, r["theta_initial"], r["theta_final"],
+                           r["standard_error"], r["determined"], r["n_beds"],
+                           r["standard_error_total"])
+    if setup.umf is not None:
+        rows.append(umf_line(setup.umf.value, setup.umf.sigma, r["umf_final"],
+                             setup.umf.weight_per_area))
     names = setup.space.fitted_names
     if names:
         rows.append(f"  condition number of the scaled J^T W J: {r['condition_number']:.3g}; "
@@ -797,14 +1018,19 @@ def calibration_summary(cal: dict) -> str:
             f"  bed: {a['bed_source']}; {int(a['n_spheres'])} spheres of "
             f"{1e3 * float(a['sphere_diameter']):.4g} mm, height {1e3 * float(a['bed_height']):.4g} "
             f"mm, porosity {float(a['bed_porosity']):.4f} (eq 4.1)",
-            f"  drag law {a['drag_law']}",
-            f"  {'parameter':<20}{'initial':>12}{'fitted':>14}{'std error':>12}"]
+            f"  drag law {a['drag_law']}"]
     names = list(par["name"])
+    n_beds = int(a.get("n_beds", 1))
+    if n_beds > 1:
+        rows += beds_lines(n_beds, cal["beds"]["porosity"], int(a["packing_dof"]))
     determined = np.asarray(par.get("determined", np.ones(len(names))), int)
-    for n, i, f, se, ok in zip(names, np.atleast_1d(par["initial"]), np.atleast_1d(par["final"]),
-                               np.atleast_1d(par["standard_error"]), determined):
-        fitted = f"{float(f):.8g}" if ok else f"({float(f):.6g})*"
-        rows.append(f"  {n:<20}{float(i):>12.6g}{fitted:>14}{float(se):>12.3g}")
+    rows += parameter_rows(names, par["initial"], par["final"], par["standard_error"],
+                           determined, n_beds,
+                           par.get("standard_error_total", np.full(len(names), math.nan)))
+    if "umf" in cal:
+        u = cal["umf"]["attrs"]
+        rows.append(umf_line(float(u["measured"]), float(u["uncertainty"]),
+                             cal["umf"]["model_final"], float(u["weight_per_area"])))
     if names:
         least = cal.get("covariance", {}).get("attrs", {}).get("least_determined", "")
         rows.append(f"  condition number of the scaled J^T W J: "
@@ -835,4 +1061,5 @@ __all__ = ["CALIBRATION", "FITTED", "FIGURE", "BED", "TargetData", "load_target_
            "FrozenBed", "bed_from_file", "check_calibration", "CalibrationSetup",
            "CalibrationJob", "analyse", "calibration_content", "write_fitted_toml",
            "calibration_table", "calibration_summary", "fitted_config",
-           "default_steady_tolerance", "DATA_COLUMNS"]
+           "default_steady_tolerance", "DATA_COLUMNS", "BEDS", "beds_from_files", "umf_target",
+           "joint_rows"]

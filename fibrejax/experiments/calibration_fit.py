@@ -12,12 +12,19 @@ optimizer steps and the Gauss-Newton analysis (docs/calibration.md).
   the three knobs. a = 1, b = 0 is the loss gradient; a = 0, b = e_i a row of the
   Jacobian. Which parameters are fitted is decided on the host, so changing them
   recompiles nothing.
-- :class:`Objective`: the loss and its gradient in the fitted coordinates z (host).
+- :func:`beds_pressure_drops`: several frozen beds (one shape) in one vmapped call, the
+  parameters copied per bed so that one reverse pass gives every bed's own Jacobian row.
+- :func:`pressure_drop_at`, :func:`solve_umf`: the model's U_mf, the root of dp(U) = W
+  (Newton on the host), and its implicit gradient -(d dp / d theta) / (d dp / d U).
+- :class:`Objective`: the loss and its gradient in the fitted coordinates z (host), with
+  the U_mf term when one is fitted.
 - :class:`AdamSteps`, :class:`LbfgsSteps`: optax's Adam, and optax's L-BFGS direction
   (scale_by_lbfgs) with a backtracking (Armijo) line search on the host, each trial one
   call of the compiled program.
 - :func:`gauss_newton`: J^T W J, the covariance, standard errors, correlations and the
   eigen-analysis that says which combinations the data determine.
+- :func:`packing_covariance`: the packing's share of the covariance of a fit on several
+  beds (a sandwich with the beds as clusters).
 """
 from __future__ import annotations
 
@@ -222,18 +229,45 @@ def bed_pressure_drops(settings: ModelSettings, model: BedModel, theta_full, n_l
     return jax.vmap(one)(model.U, model.dt)
 
 
+def beds_pressure_drops(settings: ModelSettings, model: BedModel, theta_beds, n_law: int):
+    """:func:`bed_pressure_drops` of several frozen beds at once: ``model.x`` [B, N, 3]
+    (the beds' sphere centres, one shape for all: beds deposited with one config),
+    ``theta_beds`` [B, P_full] (one copy of the parameters per bed, so that one reverse pass
+    gives every bed's own derivative); one program, vmapped over the beds. Returns (dp [B,
+    n], gas steps [B, n], converged [B, n])."""
+    return jax.vmap(lambda x, th: bed_pressure_drops(settings, model.replace(x=x), th, n_law))(
+        model.x, theta_beds)
+
+
 def loss_of(dp, data, weight):
-    """L = sum_i w_i ((dp_i - D_i) / D_i)^2: the weighted squared relative error."""
+    """L = sum_i w_i ((dp_i - D_i) / D_i)^2: the weighted squared relative error; for the
+    pressure drops of several beds (dp [B, n]) its mean over the beds (the sum over beds
+    divided by B, so that one bed's loss and several beds' read alike)."""
     rel = (dp - data) / data
-    return jnp.sum(weight * rel * rel)
+    return jnp.mean(jnp.sum(weight * rel * rel, axis=-1))
 
 
 @functools.partial(jax.jit, static_argnames=("settings", "n_law"))
 def evaluate(settings: ModelSettings, n_law: int, model: BedModel, theta_full, a, b):
-    """(dp [n], L, J^T (a dL/d dp + b) [P_full], gas steps [n], converged [n])."""
-    def f(theta):
-        dp, steps, ok = bed_pressure_drops(settings, model, theta, n_law)
-        return dp, (steps, ok)
+    """(dp [n], L, J^T (a dL/d dp + b) [P_full], gas steps [n], converged [n]).
+
+    Several beds (``model.x`` [B, N, 3]): dp, steps, converged [B, n], ``b`` [B, n] or [n]
+    (the same cotangent in every bed) and the vector-Jacobian product per bed, [B, P_full]
+    (``theta_full`` copied per bed: bed b's row is J_b^T (a dL/d dp_b + b_b)); the loss
+    gradient is the sum of the rows."""
+    if model.x.ndim == 3:
+        beds = model.x.shape[0]
+
+        def f(theta):
+            dp, steps, ok = beds_pressure_drops(settings, model, theta, n_law)
+            return dp, (steps, ok)
+
+        theta_full = jnp.broadcast_to(theta_full, (beds,) + theta_full.shape)
+        b = jnp.broadcast_to(b, (beds, model.U.shape[0]))
+    else:
+        def f(theta):
+            dp, steps, ok = bed_pressure_drops(settings, model, theta, n_law)
+            return dp, (steps, ok)
 
     dp, vjp, (steps, ok) = jax.vjp(f, theta_full, has_aux=True)
     loss, dloss = jax.value_and_grad(loss_of)(dp, model.data, model.weight)
@@ -241,9 +275,36 @@ def evaluate(settings: ModelSettings, n_law: int, model: BedModel, theta_full, a
     return dp, loss, grad, steps, ok
 
 
+@functools.partial(jax.jit, static_argnames=("settings", "n_law"))
+def pressure_drop_at(settings: ModelSettings, n_law: int, model: BedModel, theta_full, U, dt):
+    """The bed's pressure drop at one superficial velocity U (m/s, gas step dt s) and its
+    derivatives: (dp, d dp / d U, d dp / d theta [P_full], gas steps, converged), every
+    entry one per bed when ``model.x`` is [B, N, 3] (then U and dt are [B]). One steady
+    solve and one reverse pass (the implicit gradient, by the implicit function theorem)
+    per bed; the derivative with respect to U at the fixed gas step dt (the steady state
+    does not depend on the step: :func:`fibrejax.experiments.fixed_bed.steady_bed_pressure_drop`)."""
+    def one(x, theta, u, step):
+        def f(th, uu):
+            dp, steps, ok = bed_pressure_drops(settings, model.replace(x=x, U=uu[None],
+                                                                      dt=step[None]), th, n_law)
+            return dp[0], (steps[0], ok[0])
+
+        dp, vjp, (steps, ok) = jax.vjp(f, theta, u, has_aux=True)
+        d_theta, d_u = vjp(jnp.ones_like(dp))
+        return dp, d_u, d_theta, steps, ok
+
+    if model.x.ndim == 3:
+        beds = model.x.shape[0]
+        return jax.vmap(one)(model.x, jnp.broadcast_to(theta_full, (beds,) + theta_full.shape),
+                             U, dt)
+    return one(model.x, theta_full, U, dt)
+
+
 @dataclasses.dataclass
 class Evaluation:
-    """One evaluation at z: the loss, its gradient in z, the pressure drops, the gas steps."""
+    """One evaluation at z: the loss, its gradient in z, the pressure drops, the gas steps
+    (dp, steps, converged [B, n] on several beds) and, in a fit to a measured U_mf, the
+    model's U_mf (:class:`UmfSolution`, else None)."""
 
     z: np.ndarray
     theta_full: np.ndarray
@@ -252,19 +313,110 @@ class Evaluation:
     dp: np.ndarray
     steps: np.ndarray
     converged: np.ndarray
+    umf: "UmfSolution | None" = None
 
     @property
     def finite(self) -> bool:
         return bool(np.isfinite(self.loss) and np.all(np.isfinite(self.grad)))
 
 
-class Objective:
-    """The loss in the fitted coordinates z (host side of :func:`evaluate`)."""
+@dataclasses.dataclass(frozen=True)
+class UmfTarget:
+    """A measured minimum fluidization velocity in the fit (``calibration.umf``).
 
-    def __init__(self, settings: ModelSettings, model: BedModel, space: ParameterSpace):
-        self.settings, self.model, self.space = settings, model, space
+    Attributes:
+      value: U_mf measured (m/s); sigma: its standard deviation (m/s).
+      weight_per_area: W (Pa), the buoyant weight per area the bed's pressure drop reaches
+        at U_mf (:func:`fibrejax.analysis.bed_weight_per_area`, as the fluidization job).
+      weight: its share of the loss, (value / sigma)^2 over the sum of every point's w.
+      tolerance: the root is accepted where |dp(U) - W| <= tolerance W (the job: 1e-3 of
+        the steady tolerance, at least 1000 float epsilons, which the pressure drop's
+        round-off can reach).
+      dt_of: U (m/s, array) -> the gas step (s) there, as the target points get theirs.
+    """
+
+    value: float
+    sigma: float
+    weight_per_area: float
+    weight: float
+    tolerance: float
+    dt_of: object
+
+
+@dataclasses.dataclass
+class UmfSolution:
+    """The model's U_mf: U (m/s; [B] on several beds), its gradient d U_mf / d theta
+    [P_full] ([B, P_full]), the Newton iterations, whether it converged and, if not, why."""
+
+    U: np.ndarray
+    gradient: np.ndarray
+    iterations: int
+    converged: bool
+    message: str = ""
+
+
+UMF_ITERATIONS = 30
+"""Newton iterations allowed for the model's U_mf."""
+
+
+def umf_start(U, dp, weight_per_area: float, fallback: float) -> np.ndarray:
+    """A first U_mf of the model: where an Ergun-shaped fit a U + b U^2 of its pressure drops
+    at the target velocities meets W (:func:`fibrejax.analysis.fluidization.
+    umf_weight_intersection`), per bed (dp [n] or [B, n]); ``fallback`` where none."""
+    from ..analysis.fluidization import umf_weight_intersection
+    rows = np.atleast_2d(np.asarray(dp, float))
+    start = np.array([umf_weight_intersection(U, r, weight_per_area) for r in rows])
+    start = np.where(np.isfinite(start) & (start > 0), start, fallback)
+    return start if np.ndim(dp) == 2 else start[0]
+
+
+def solve_umf(settings: ModelSettings, n_law: int, model: BedModel, theta_full,
+              target: UmfTarget, start) -> UmfSolution:
+    """The model's U_mf: the root of dp(U) = W of the frozen bed (dp the pressure
+    ``settings.pressure`` names, W ``target.weight_per_area``), by Newton's method on the
+    host, each iteration one call of :func:`pressure_drop_at` (dp and d dp / d U by the
+    implicit gradient; steps kept within a factor 2). Its gradient by the implicit function
+    theorem at the root: d U_mf / d theta = -(d dp / d theta) / (d dp / d U), from the
+    same call that accepted the root. Several beds: one root per bed, in one call each
+    iteration."""
+    dtype = model.U.dtype
+    U = np.array(start, float)
+    W = target.weight_per_area
+    theta = jnp.asarray(theta_full, dtype)
+    for k in range(1, UMF_ITERATIONS + 1):
+        out = pressure_drop_at(settings, n_law, model, theta, jnp.asarray(U, dtype),
+                               jnp.asarray(target.dt_of(U), dtype))
+        dp, d_u, d_theta, _, ok = (np.asarray(o, float) for o in out)
+        if not np.all(ok):
+            return UmfSolution(U, np.full(d_theta.shape, np.nan), k, False,
+                               f"the gas found no steady state at U = {U} m/s within "
+                               f"calibration.max_gas_steps = {settings.max_steps}")
+        if not np.all(d_u > 0):
+            return UmfSolution(U, np.full(d_theta.shape, np.nan), k, False,
+                               f"the pressure drop does not rise with U at U = {U} m/s")
+        res = dp - W
+        if np.all(np.abs(res) <= target.tolerance * W):
+            return UmfSolution(U, -d_theta / np.asarray(d_u)[..., None], k, True)
+        U = np.clip(U - res / d_u, 0.5 * U, 2.0 * U)
+    return UmfSolution(U, np.full(d_theta.shape, np.nan), UMF_ITERATIONS, False,
+                       f"Newton's method for U_mf did not converge in {UMF_ITERATIONS} "
+                       f"iterations (last U = {U} m/s, dp - W = {res} Pa)")
+
+
+class Objective:
+    """The loss in the fitted coordinates z (host side of :func:`evaluate`).
+
+    With ``umf`` (:class:`UmfTarget`) the loss adds w_u ((U_mf - umf) / umf)^2, U_mf the
+    model's (:func:`solve_umf`, started from the previous evaluation's; its mean over the
+    beds of several), and the gradient its implicit one."""
+
+    def __init__(self, settings: ModelSettings, model: BedModel, space: ParameterSpace,
+                 umf: UmfTarget | None = None):
+        self.settings, self.model, self.space, self.umf = settings, model, space, umf
         self.n = int(model.U.shape[0])
+        self.beds = int(model.x.shape[0]) if model.x.ndim == 3 else 1
         self.calls = 0
+        self._umf_start = None
 
     def _run(self, theta_full, a, b):
         dtype = self.model.U.dtype
@@ -274,22 +426,47 @@ class Objective:
                        jnp.asarray(b, dtype))
         return [np.asarray(o) for o in out]
 
+    def model_umf(self, theta_full, dp) -> UmfSolution:
+        """The model's U_mf at ``theta_full`` (dp: its pressure drops at the target points,
+        for the first start)."""
+        t = self.umf
+        start = (self._umf_start if self._umf_start is not None
+                 else umf_start(np.asarray(self.model.U), dp, t.weight_per_area, t.value))
+        sol = solve_umf(self.settings, self.space.n_law, self.model, theta_full, t, start)
+        if sol.converged:
+            self._umf_start = sol.U
+        return sol
+
     def __call__(self, z) -> Evaluation:
         z = np.asarray(z, dtype=float)
         full, slope = self.space.theta_full(z)
         dp, loss, grad, steps, ok = self._run(full, 1.0, np.zeros(self.n))
+        grad = grad.sum(axis=0) if grad.ndim == 2 else grad
+        loss, sol = float(loss), None
+        if self.umf is not None:
+            t = self.umf
+            sol = self.model_umf(full, dp)
+            r = (np.atleast_1d(sol.U) - t.value) / t.value
+            loss += t.weight * float(np.mean(r * r))
+            grad = grad + t.weight * np.mean(2.0 * r[:, None] / t.value
+                                             * np.atleast_2d(sol.gradient), axis=0)
         gz = np.array([grad[p.index] for p in self.space.fitted]) * slope
-        return Evaluation(z=z, theta_full=full, loss=float(loss), grad=gz, dp=dp, steps=steps,
-                          converged=ok)
+        return Evaluation(z=z, theta_full=full, loss=loss, grad=gz, dp=dp, steps=steps,
+                          converged=ok, umf=sol)
 
-    def jacobian(self, theta_full) -> np.ndarray:
-        """d dp_i / d theta_j of the fitted parameters (Pa per unit), [n, P]: one reverse
-        pass per target point."""
+    def bed_jacobians(self, theta_full) -> np.ndarray:
+        """d dp_bi / d theta_j of the fitted parameters (Pa per unit), [B, n, P] (B = 1 for
+        one bed): one reverse pass per target point, every bed's row at once."""
         rows = []
         for i in range(self.n):
-            grad = self._run(theta_full, 0.0, np.eye(self.n)[i])[2]
-            rows.append([grad[p.index] for p in self.space.fitted])
-        return np.array(rows)
+            grad = np.atleast_2d(self._run(theta_full, 0.0, np.eye(self.n)[i])[2])
+            rows.append(grad[:, [p.index for p in self.space.fitted]])
+        return np.stack(rows, axis=1)
+
+    def jacobian(self, theta_full) -> np.ndarray:
+        """d dp_i / d theta_j of the fitted parameters (Pa per unit), [n, P]; on several
+        beds that of their mean pressure drop (the pooled model)."""
+        return np.mean(self.bed_jacobians(theta_full), axis=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -462,6 +639,67 @@ def gauss_newton(J, data, raw_weight, residual, theta, sigma_given: bool,
                 chi2=chi2, dof=dof, chi2_per_dof=chi2_per_dof, chi2_far=chi2_far)
 
 
+def packing_covariance(J_beds, data, raw_weight, residual_beds, theta) -> dict:
+    """The packing's share of the fitted parameters' covariance, from a joint fit on B >= 2
+    frozen beds (docs/calibration.md, "Packing scatter").
+
+    The estimate is a sandwich with the beds as clusters (the cluster-robust covariance of
+    an M-estimator): H = sum_b J_b^T W J_b, g_b = J_b^T W (dp_b - D) (bed b's share of the
+    loss gradient, J_b [n, P] its Jacobian, W = diag(w_i / D_i^2) as in
+    :func:`gauss_newton`), and
+
+        C_beds = B / (B - 1) H^-1 (sum_b (g_b - g_mean) (g_b - g_mean)^T) H^-1,
+
+    the variance of the joint fit over the draw of its B model beds (B / (B - 1) the usual
+    small-sample factor). Why a sandwich, not a bootstrap or a jackknife over beds: at the
+    joint minimum sum_b g_b = 0, and the data, common to every bed, enter every g_b alike,
+    so the g_b's scatter is the between-bed scatter of the packings and nothing else, from
+    the Jacobians the Gauss-Newton analysis computes anyway (no refit: a jackknife refits B
+    times, a bootstrap hundreds of times, each a fit of B - 1 or B beds); to first order
+    H^-1 g_b is minus the shift a fit on bed b alone would make, so C_beds is the
+    jackknife's variance linearised. One bed's packing covariance is then V = B C_beds (a
+    fit on one bed scatters B times as much as the mean of B).
+
+    The data's bed is one more draw of the packing (a rig's bed; or synthetic data made on
+    another deposited bed): its packing enters the fit as a model bed's does, so the
+    covariance of the fitted parameters about the constants that hold for every packing is
+    the noise's (:func:`gauss_newton` of the pooled model) plus C_packing = V (1 + 1/B).
+    It has B - 1 degrees of freedom: with 4 beds, its standard errors are known to about
+    +-40 % (the error over the standard error then follows Student's t with B - 1 degrees
+    of freedom where the packing dominates). A rig whose cross-section spans many model
+    boxes averages its own packing scatter over them: for it V (1 + 1/B) over-counts the
+    data bed's share, and V / B (``covariance_beds``) is the model beds' alone.
+
+    Args:
+      J_beds: [B, n, P] (Pa per unit); data: D [n] (Pa); raw_weight: w [n];
+      residual_beds: (dp_b - D) / D [B, n]; theta: the fitted values [P] (the scales).
+    Returns a dict: covariance_beds (C_beds), covariance_one_bed (V), covariance_packing
+    (V (1 + 1/B)), standard_error_packing (its diagonal's root), packing_dof (B - 1),
+    scores (g_b [B, P]).
+    """
+    J = np.asarray(J_beds, float)
+    B, n, P = J.shape
+    D = np.asarray(data, float)
+    w = np.asarray(raw_weight, float)
+    r = np.asarray(residual_beds, float).reshape(B, n)
+    H = np.einsum("bni,n,bnj->ij", J, w / D ** 2, J)
+    g = np.einsum("bni,n,bn->bi", J, w / D, r)           # J_b^T W (dp_b - D), dp_b - D = D r
+    gc = g - g.mean(axis=0)
+    theta = np.asarray(theta, float)
+    scale = np.where(theta != 0, np.abs(theta), 1.0)
+    lam, vec = np.linalg.eigh(scale[:, None] * H * scale[None, :])
+    if B < 2 or not P or not lam[0] > SINGULAR * lam[-1]:
+        nan = np.full((P, P), math.nan if B < 2 else math.inf)
+        return dict(covariance_beds=nan, covariance_one_bed=nan, covariance_packing=nan,
+                    standard_error_packing=np.diag(nan).copy(), packing_dof=B - 1, scores=g)
+    Hinv = scale[:, None] * ((vec / lam) @ vec.T) * scale[None, :]
+    C_beds = B / (B - 1) * Hinv @ (gc.T @ gc) @ Hinv
+    V = B * C_beds
+    C = V * (1.0 + 1.0 / B)
+    return dict(covariance_beds=C_beds, covariance_one_bed=V, covariance_packing=C,
+                standard_error_packing=np.sqrt(np.diag(C)), packing_dof=B - 1, scores=g)
+
+
 def describe_combination(vector, names, threshold=0.1) -> str:
     """An eigenvector as text: "0.70 c0 + 0.70 c1 - 0.12 chi0" (relative changes; entries
     below ``threshold`` in size left out), sign fixed so the largest entry is positive."""
@@ -474,6 +712,8 @@ def describe_combination(vector, names, threshold=0.1) -> str:
 
 __all__ = ["KNOB_RANGES", "Parameter", "ParameterSpace", "parameter_space", "ModelSettings",
            "BedModel", "bed_pressure_drops", "loss_of", "evaluate", "Evaluation", "Objective",
+           "beds_pressure_drops", "pressure_drop_at", "UmfTarget", "UmfSolution", "umf_start",
+           "solve_umf", "UMF_ITERATIONS", "packing_covariance",
            "AdamSteps", "LbfgsSteps", "make_steps", "SINGULAR", "ILL_CONDITIONED", "CHI2_TAIL",
            "chi2_cdf", "gauss_newton",
            "describe_combination"]
