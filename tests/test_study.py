@@ -194,6 +194,7 @@ def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path)
     page = (tmp_path / "docs" / "reproduction.md").read_text()
     row = lambda text: next(line for line in page.splitlines() if text in line)
     assert "0.14 s at U = 0.819 m/s [fast] | yes" in row("| case06 | energy period T = 0.13 s")
+    assert "checks the porosity reading" in page and "not run yet." in row("porosity reading")
     assert "1.45 +- 0.014 m/s (2 seeds) [fast]: +0% | yes" in row("U_mf = 1.45 m/s for AR 6")
     assert "| no |" in row("U_mf = 1.15 m/s for AR 3") and "+22%" in row("for AR 3")
     yes = sum(" | yes | " in line for line in page.splitlines())
@@ -242,7 +243,8 @@ def test_the_paper_study_names_every_case_at_fast_with_two_seeds():
     study = load_study(os.path.join(PAPER, "study.toml"))
     fast = {u.case for u in study.units if u.preset == "fast" and not u.label and u.seed in (1, 2)}
     assert fast == {f"case{c:02d}" for c in range(1, 17)}
-    assert sum(u.preset == "fast" and u.label != "umf" for u in study.units) == 2 * 17  # + 13 bonded
+    assert sum(u.preset == "fast" and u.label not in ("umf", "tension") for u in study.units) \
+        == 2 * 17  # + 13 bonded
     umf = {u.case: u.at_umf for u in study.units if u.label == "umf"}
     assert set(umf) == {f"case{c:02d}" for c in (6, 7, 8, 9, 10, 14, 15, 16)}
     assert umf["case06"] == (1.0, 1.17) and umf["case10"] == (1.0, 1.17, 1.31)  # figs 11, 13
@@ -299,6 +301,29 @@ def test_a_run_says_its_steps_and_cost_before_it_starts():
     hours = (DEFAULT_RATES["c_dem"] * 1728 * (1.0 + 57.0) / s.dt_dem
              + DEFAULT_RATES["c_gas"] * s.n_cells * 57.0 / s.dt_gas) / 3600
     assert f"about {hours:.2g} h" in line
+
+
+def test_the_tension_run_shifts_the_porosity_the_drag_sees_by_the_stated_offset(tmp_path):
+    # the unit's override is paper.TENSION_OFFSET, the offset Ergun needs for 1.15 m/s at the
+    # packed porosity (to the rounding of the offset); the report compares its U_mf with both
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import write_report
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    unit = next(u for u in study.units if u.label == "tension")
+    assert f"gas.porosity_offset={paper.TENSION_OFFSET}" in unit.overrides
+    assert paper.porosity_for_umf(1.15) - 0.393 == pytest.approx(paper.TENSION_OFFSET, abs=1e-3)
+    summ = tmp_path / "summ"
+    summ.mkdir()
+    for uid, label, umf in (("case06-fast-s1", "", 0.68), ("case06-fast-tension-s1", "tension",
+                                                           1.17)):
+        s = _fake_summary(uid, "case06", umf, 0.393)
+        s["unit"]["label"] = label
+        (summ / f"{uid}.json").write_text(json.dumps(s))
+    write_report(study, str(summ), str(tmp_path / "docs"))
+    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    line = next(x for x in page.splitlines() if "checks the porosity reading" in x)
+    assert f"{paper.ergun_umf(0.393 + paper.TENSION_OFFSET):.2f} m/s" in line
+    assert "against 0.680 m/s" in line and "value is reached" in line
 
 
 def test_a_held_run_keeps_each_hold_s_time_series_split_at_its_end():

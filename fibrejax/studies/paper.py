@@ -411,6 +411,30 @@ def _order_claim(groups, cases, test, describe):
         "" if ok else describe(vals)
 
 
+TENSION_OFFSET = 0.152
+"""The porosity offset of the tension run (``case06 fast tension``, configs/paper/study.toml):
+the drag sees the packed spheres' porosity 0.393 as 0.545, Ergun's porosity for 1.15 m/s."""
+
+
+def _tension_run_lines(groups) -> list[str]:
+    """The run that checks the porosity reading of the tension: case 6 with the drag seeing a
+    porosity larger by TENSION_OFFSET (``gas.porosity_offset``), against the same case as
+    it is and against Ergun's U_mf at the shifted porosity."""
+    g, base = groups.get(("case06", "fast", "tension")), _best(groups, "case06", "fast")
+    head = (f"The run that checks the porosity reading (case 6 at `fast` with the drag seeing "
+            f"a porosity larger by {TENSION_OFFSET}, `gas.porosity_offset`: the study's "
+            "`case06-fast-tension` unit): ")
+    if not (g and g.complete and base and base.complete):
+        return [head + "not run yet."]
+    (m, s, n), (m0, _, _) = g.scalar("U_mf"), base.scalar("U_mf")
+    eps0 = base.scalar("porosity_initial")[0]
+    erg = ergun_umf(eps0 + TENSION_OFFSET)
+    return [head + f"U_mf = {_fmt(m, s, n, ' m/s')} against {m0:.3f} m/s without the offset "
+            f"and Ergun's {erg:.2f} m/s at porosity {eps0 + TENSION_OFFSET:.3f}; the paper's "
+            f"value {'is' if 1.15 <= m <= 1.3 else 'is not'} reached by the porosity the "
+            "drag sees alone."]
+
+
 def ergun_umf(eps: float, d=D_SPHERE, rho_p=RHO_P, rho_g=RHO_G, mu=MU_G) -> float:
     """U_mf (m/s) of spheres from Ergun's equation set equal to the buoyant weight:
     150 mu U (1-eps)^2/(eps^3 d^2) + 1.75 rho_g U^2 (1-eps)/(eps^3 d) = (1-eps)(rho_p-rho_g) g."""
@@ -634,8 +658,10 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "(0.36-0.42): a different porosity definition (e.g. over the whole box, freeboard",
         "included) or a drag law weaker than Ergun's by the factor between the two U_mf values",
         "would be needed. These are calculations (fibrejax.studies.paper.ergun_umf,",
-        "porosity_for_umf), not runs; fibrejax's own U_mf for case 6 is in the table above, and its",
+        "porosity_for_umf); fibrejax's own U_mf for case 6 is in the table above, and its",
         "defaults are not changed to match the paper.",
+        "",
+        *_tension_run_lines(groups),
         "",
         "## The plateau",
         "",
