@@ -100,10 +100,11 @@ def _tolerance_e(zeta, omega0_dt, e):
 @pytest.mark.parametrize("kind", ["pair", "wall"])
 def test_linear_law_head_on_restitution_and_contact_time(impacts, kind):
     """Measured restitution (rebound / approach speed) equals the law's e within the bound of
-    the step's error (:func:`_tolerance_e`; measured 4e-5 .. 1.8e-3, bounds 1.1e-3 .. 2.5e-2),
-    and the contact lasts the damped half period within one step (measured 0.06 .. 0.53 steps);
-    the duration's error falls fourfold with a fourfold smaller step (first order: measured
-    ratios 4.0 .. 4.2), so the runs converge to the oscillator, not to another law."""
+    the step's error (:func:`_tolerance_e`; e = 0.9, 0.5, 0.1 at 100 and 400 steps per
+    contact: measured |e_DEM - e| 3.7e-5 .. 3.6e-3, bounds 7.4e-4 .. 5.2e-2), and the contact
+    lasts the damped half period within one step (measured 0.05 .. 0.54 steps short); the
+    duration's error falls fourfold with a fourfold smaller step (first order: measured ratios
+    4.0 .. 4.2), so the runs converge to the oscillator, not to another law."""
     m_eff = M / 2 if kind == "pair" else M
     for e in RESTITUTIONS:
         t_c, zeta = _half_period(m_eff, e)
@@ -156,6 +157,7 @@ def test_linear_law_constants_come_from_the_config_and_set_the_step():
                           normal_constants=LinearParams.create())
 
 
+@pytest.mark.slow   # ~60 s on the shared 2-core machine (one forward-mode compilation)
 def test_linear_law_restitution_is_differentiable_in_its_constant():
     """d e_DEM / d e through 120 DEM steps (forward mode) equals the central finite
     difference of the same runs (the law's constant is a traced leaf: calibratable), and is
