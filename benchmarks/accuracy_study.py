@@ -202,7 +202,7 @@ def run_one(kind: str, run: str, seeds: list[int], out: str) -> list[dict]:
     import jax
 
     from fibrejax import set_precision
-    from fibrejax.experiments import run_job
+    from fibrejax.jobs import run_job
     from fibrejax.io.results import read_results
 
     compile_s = [0.0]
@@ -386,7 +386,7 @@ def extrapolate(rates: dict, gas_ms: float) -> None:
     from fibrejax import config
     from fibrejax.config.presets import PRESETS
     from fibrejax.scene.build import fibre_model, params_from_config, time_step
-    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+    from fibrejax.scene.gas import (gas_dt_and_substeps, gas_params_from_config,
                                          grid_from_config)
     from fibrejax.scene.sizes import sphere_diameter
     print("| case | preset | precision | fibres | DEM step (s) | DEM steps | gas steps | "

@@ -34,7 +34,7 @@ import xla_stats                   # noqa: E402
 
 from fibrejax.dem import bonds as bonds_mod           # noqa: E402
 from fibrejax.dem.integrate import Spheres, leapfrog_update  # noqa: E402
-from fibrejax.params import DEMParams                 # noqa: E402
+from fibrejax.dem.params import DEMParams                 # noqa: E402
 from fibrejax.precision import set_precision          # noqa: E402
 
 F, N_PER_FIBRE, RADIUS, DT = 1728, 6, 1.092e-3, 1e-6

@@ -48,9 +48,9 @@ from fibrejax import config  # noqa: E402
 from fibrejax.cfd.projection import GasParams, initial_gas_state, pressure_drop  # noqa: E402
 from fibrejax.coupling.drag import DiFeliceParams  # noqa: E402
 from fibrejax.coupling.exchange import bed_geometry  # noqa: E402
-from fibrejax.experiments.calibration import CalibrationSetup, bed_from_file  # noqa: E402
-from fibrejax.experiments.calibration_fit import bed_pressure_drops, evaluate  # noqa: E402
-from fibrejax.experiments.fixed_bed import (fixed_bed_pressure_drop, frozen_bed_step,  # noqa: E402
+from fibrejax.jobs.calibration import CalibrationSetup, bed_from_file  # noqa: E402
+from fibrejax.jobs.calibration_fit import bed_pressure_drops, evaluate  # noqa: E402
+from fibrejax.jobs.fixed_bed import (fixed_bed_pressure_drop, frozen_bed_step,  # noqa: E402
                                             scaled_problem, steady_bed_pressure_drop)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -257,7 +257,7 @@ def gradient_methods(pb: Problem, scan_steps: list):
         err = float(np.max(np.abs(np.asarray(g) / g_ref - 1)))
         print(f"{name:48} {t:13.3f} {t_c:12.1f} {temp:10.2f} MB {err:16.2e}")
         sys.stdout.flush()
-    print("the calibration job keeps the first: fibrejax.implicit.fixed_point (its own "
+    print("the calibration job keeps the first: fibrejax.fixed_point.fixed_point (its own "
           "iteration, implicit-function-theorem VJP by GMRES)")
 
 

@@ -7,7 +7,7 @@ The scene is the quickstart's (configs/quickstart.toml), a paper-like bed at a s
 modulus: AR = 4 fibres (d_eq = 3.969 mm: four 2.5 mm spheres), E_c = E_b = 4.4e5 Pa, the
 paper's friction, damping and gas (air, Di Felice drag), a box 100 mm tall with the
 quickstart's floor area per fibre (40 x 24 mm for 240 fibres; 24 mm deep, the paper's b,
-down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.experiments.
+down to a square floor for small beds), gas cells of two sphere diameters. Each bed is inserted at random and deposited (fibrejax.jobs.
 deposition.deposit_bed, cached in --cache). The coupled scene is the one a run builds
 (fibrejax.scene.coupled.build_coupled_scene: the config's drag law, kernel, porosity knobs
 and advection damping; the gas step of the one step rule, fibrejax.coupling.timestep: CFL
@@ -45,7 +45,7 @@ from fibrejax.precision import set_precision        # noqa: E402
 from fibrejax.runner import CoupledProgram, advance, run_chunk  # noqa: E402
 from fibrejax.scene.build import build_scene         # noqa: E402
 from fibrejax.scene.coupled import build_coupled_scene  # noqa: E402
-from fibrejax.experiments.deposition import deposit_bed  # noqa: E402
+from fibrejax.jobs.deposition import deposit_bed  # noqa: E402
 from fibrejax.progress import NullMeter             # noqa: E402
 
 SCOPES = ("dem", "mapping", "gas")

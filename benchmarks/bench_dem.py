@@ -76,7 +76,7 @@ import xla_stats                   # noqa: E402
 
 from fibrejax.dem import system as dem              # noqa: E402
 from fibrejax.dem.timestep import choose_time_step  # noqa: E402
-from fibrejax.params import DEMModel, DEMParams, Domain  # noqa: E402
+from fibrejax.dem.params import DEMModel, DEMParams, Domain  # noqa: E402
 from fibrejax.precision import set_precision        # noqa: E402
 from fibrejax.runner import DEMProgram, advance, run_chunk  # noqa: E402
 
@@ -137,14 +137,14 @@ def tile_x(x, v, w, lengths, k):
 def deposit_bed(n_fibres, cache_dir):
     """Settled bed of n_fibres fibres at the target modulus: (x, v, w, box lengths).
 
-    The project's own deposition (fibrejax.experiments.deposition.deposit_bed): inserted
+    The project's own deposition (fibrejax.jobs.deposition.deposit_bed): inserted
     at random in the whole box, fallen at E_SETTLE with strongly damped contacts (e = 0.3)
     until settled (rms speed below 1 cm/s, steady height, at least 0.25 s), then
     stiffened to E_TARGET in stages of sqrt(10), QUENCH_STEPS steps per quench cycle.
     Cached in cache_dir.
     """
     from fibrejax.config import from_dict
-    from fibrejax.experiments.deposition import deposit_bed as deposit
+    from fibrejax.jobs.deposition import deposit_bed as deposit
     from fibrejax.progress import NullMeter
     from fibrejax.scene.build import build_scene
     path = os.path.join(cache_dir, f"bed_{n_fibres}f_E{E_TARGET:.0e}_v3.npz")

@@ -62,8 +62,8 @@ def main():
     import jax.numpy as jnp
 
     from fibrejax import config
-    from fibrejax.experiments.deposition import deposit_bed
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.deposition import deposit_bed
+    from fibrejax.jobs.fluidization import FluidizationSetup
     from fibrejax.progress import NullMeter
     from fibrejax.runner import DEMProgram, Ensemble, advance, run_chunk
 

@@ -35,7 +35,7 @@ def measure(bed: str, parts) -> dict:
     import test_calibration as T
     from scipy import stats
 
-    from fibrejax.experiments.calibration import CalibrationSetup, bed_from_file
+    from fibrejax.jobs.calibration import CalibrationSetup, bed_from_file
     cfg = T._cfg(bed)
     setup = CalibrationSetup(cfg, bed_from_file(cfg, bed))
     sp = setup.space

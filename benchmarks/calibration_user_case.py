@@ -80,7 +80,7 @@ def main() -> None:
     a = ap.parse_args()
     from fibrejax import config, set_precision
     from fibrejax.cli import main as cli
-    from fibrejax.experiments import run_job
+    from fibrejax.jobs import run_job
     set_precision("float64")
     os.makedirs(a.out, exist_ok=True)
     toml = os.path.join(a.out, "fluid110.toml")

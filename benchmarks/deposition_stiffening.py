@@ -5,7 +5,7 @@ twice from the same insertion, for several seeds:
 
   full     the fall at the target moduli (0.4 of the eq 3.1 step, 2.4e-7 s);
   staged   the fall at `deposition.modulus` (default 4.4e6 Pa, a 32x larger step), then
-           stiffened to 4.4e9 Pa in stages of sqrt(10) (fibrejax.experiments.deposition);
+           stiffened to 4.4e9 Pa in stages of sqrt(10) (fibrejax.jobs.deposition);
   rigid    as staged, with rigid fibres (`fibres.model = "rigid"`, fibrejax/dem/rigid.py:
            no bonds, so the contacts alone set the step: 0.4 of the Rayleigh limit);
   rigid-full  rigid fibres falling at 4.4e9 Pa.
@@ -27,7 +27,7 @@ import numpy as np
 
 from fibrejax import set_precision
 from fibrejax.config import from_dict
-from fibrejax.experiments.deposition import deposit_bed
+from fibrejax.jobs.deposition import deposit_bed
 from fibrejax.progress import NullMeter
 from fibrejax.scene.build import build_scene
 

@@ -56,9 +56,9 @@ def main():
 
     from fibrejax import config
     from fibrejax.dem import system as dem
-    from fibrejax.experiments.deposition import Beds, deposit_beds
-    from fibrejax.experiments.ensemble import member_configs, member_scenes
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.deposition import Beds, deposit_beds
+    from fibrejax.jobs.ensemble import member_configs, member_scenes
+    from fibrejax.jobs.fluidization import FluidizationSetup
     from fibrejax.io.checkpoint import load_checkpoint, save_checkpoint
     from fibrejax.progress import NullMeter
     from fibrejax.runner import Ensemble, SaveAt, observers, run_chunk

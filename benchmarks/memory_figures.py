@@ -64,7 +64,7 @@ def reset_peak():
 from fibrejax import config, set_precision
 from fibrejax.dem import neighbours
 from fibrejax.scene import budget
-from fibrejax.experiments.fluidization import FluidizationSetup
+from fibrejax.jobs.fluidization import FluidizationSetup
 from fibrejax.runner import advance
 cfg = config.load(sys.argv[1], sys.argv[2:])
 set_precision(cfg.fidelity.precision)

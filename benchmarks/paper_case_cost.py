@@ -50,7 +50,7 @@ def main(argv=None):
     import jax
     import xla_stats
     from fibrejax.dem import system as dem
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.fluidization import FluidizationSetup
     from fibrejax.io import checkpoint as ckpt
     from fibrejax.runner import advance, run_chunk
 

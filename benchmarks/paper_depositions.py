@@ -17,7 +17,7 @@ import os
 import time
 
 from fibrejax import config, set_precision
-from fibrejax.experiments import run_job
+from fibrejax.jobs import run_job
 from fibrejax.io.results import read_results
 from fibrejax.progress import TqdmMeter
 

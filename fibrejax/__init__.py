@@ -19,7 +19,7 @@ The few things a user needs are here (the rest lives in its package, docs/archit
   :class:`CoupledProgram`, :func:`advance`, :class:`SaveAt`, :mod:`observers`
   (fibrejax.runner);
 - jobs and their files: :func:`run_job`, :data:`JOBS`, :class:`Job`
-  (fibrejax.experiments), :func:`read_results` (fibrejax.io.results; docs/output.md);
+  (fibrejax.jobs), :func:`read_results` (fibrejax.io.results; docs/output.md);
 - the precision: :func:`set_precision`, :func:`get_precision`; ``__version__``.
 
 Everything is imported when it is first used, so that ``import fibrejax`` (and the
@@ -50,9 +50,9 @@ _LAZY = {
     "SaveAt": (".runner", "SaveAt"),
     "advance": (".runner", "advance"),
     "observers": (".runner.observers", None),
-    "run_job": (".experiments", "run_job"),
-    "JOBS": (".experiments", "JOBS"),
-    "Job": (".experiments", "Job"),
+    "run_job": (".jobs", "run_job"),
+    "JOBS": (".jobs", "JOBS"),
+    "Job": (".jobs", "Job"),
     "read_results": (".io.results", "read_results"),
     "set_precision": (".precision", "set_precision"),
     "get_precision": (".precision", "get_precision"),

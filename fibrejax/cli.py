@@ -5,7 +5,7 @@
 runs the members (the config with KEY at each value) as one batched program (the ensemble
 job, docs/ensembles.md). ``fibrejax analyze`` and ``fibrejax plot`` read the results file of
 any registered job: the file names its job and the job's ``summarize`` and ``plot`` do the
-rest (fibrejax.experiments.base.Job); this module names no job.
+rest (fibrejax.jobs.base.Job); this module names no job.
 
 Bad input (unknown key, wrong type, out-of-range value, a bed that does not fit,
 a time step above the limit, a scene larger than the memory, a folder that holds a
@@ -78,7 +78,7 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
 
 def cmd_sweep(args) -> int:
     from . import config as config_mod
-    from .experiments import job_for_command
+    from .jobs import job_for_command
     cfg, sources = config_mod.load_with_sources(args.config, args.set or [])
     if args.vary:
         if len(args.vary) > 1:
@@ -95,14 +95,14 @@ def cmd_sweep(args) -> int:
 def _run(cfg, args, members: int = 1, sources: dict | None = None) -> int:
     # cfg's form and ranges were checked by the config (no JAX, no engine imported yet); the
     # memory estimate next imports no job, gas solver, coupling or h5py (fibrejax.scene.budget
-    # needs the DEM's parameter pytree, fibrejax.params: JAX), so both refuse at once.
+    # needs the DEM's parameter pytree, fibrejax.dem.params: JAX), so both refuse at once.
     # job_for then imports the jobs, loads the plugins (fibrejax.plugins) and checks
     # scene.job; Job.check the other names (tests/test_layers.py holds the CLI to this order)
     from . import config as config_mod
     out = config_mod.output_dir(cfg, args.out)
     from .scene.budget import check_memory
     check_memory(cfg, members)
-    from .experiments import job_for
+    from .jobs import job_for
     return _start(cfg, args, out, job_for(cfg), sources)
 
 
@@ -127,7 +127,7 @@ def _run_in(cfg, out: str, job: str, resume: bool, overwrite: bool,
             knob_sources: dict | None = None) -> int:
     """Run ``job`` into ``out`` behind the folder guard; a folder this made is removed again
     if the run fails before writing anything in it."""
-    from .experiments import JOBS, RunFolder, run_job
+    from .jobs import JOBS, RunFolder, run_job
     from .io.runlock import FolderInUse
     job_cls = JOBS.get(job)
     RunFolder.for_job(out, job_cls).check(resume=resume, overwrite=overwrite,
@@ -162,7 +162,7 @@ def cmd_calibrate(args) -> int:
     from . import config as config_mod
     cfg = config_mod.load(args.config, args.set or [])
     out = config_mod.output_dir(cfg, args.out)
-    from .experiments import job_for_command
+    from .jobs import job_for_command
     return _start(cfg, args, out, job_for_command("calibrate"))
 
 
@@ -185,9 +185,9 @@ def _one_line(error: BaseException) -> str:
 
 def _results_path(path: str) -> str:
     """The results file of ``path``: the file itself, or the one a folder holds
-    (fibrejax.experiments.results_file: results.h5, else a registered job's own file)."""
+    (fibrejax.jobs.results_file: results.h5, else a registered job's own file)."""
     if os.path.isdir(path):
-        from .experiments import results_file
+        from .jobs import results_file
         path = results_file(path)
     if not os.path.exists(path):
         raise ConfigError("results", f"no such file: {path}")
@@ -196,7 +196,7 @@ def _results_path(path: str) -> str:
 
 def _results_and_job(path: str):
     """(results dict, the job class that wrote it): the registry reads every job's file."""
-    from .experiments import results_job
+    from .jobs import results_job
     from .plots import load_results
     res = load_results(path)
     return res, results_job(res, path)
@@ -294,7 +294,7 @@ def main(argv=None) -> int:
         return 3
     except KeyboardInterrupt as e:
         signum = getattr(e, "signum", signal.SIGINT)
-        from .experiments.base import Job
+        from .jobs.base import Job
         kept = getattr(args, "job_cls", Job).kept_on_interrupt
         print(f"fibrejax: interrupted by {signal.Signals(signum).name}; {kept}",
               file=sys.stderr)

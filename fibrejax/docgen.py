@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import experiments  # noqa: F401  (the registry of jobs: scene.job)
+from . import jobs  # noqa: F401  (the registry of jobs: scene.job)
 from .config.docs import BEGIN, DOC, END, rewrite
 from .scene import shapes  # noqa: F401  (the registry of fibre shapes: fibres.shape)
 

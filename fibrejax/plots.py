@@ -579,7 +579,7 @@ def format_summary_table(res: dict) -> str:
     4 significant digits, "nan" where undefined; warnings (a bed at the outlet) last.
     A partial sweep (a stopped run) shows its finished velocities and says so. Which
     text a file gets is its job's (``Job.summarize``;
-    :func:`fibrejax.experiments.summarize_results` dispatches).
+    :func:`fibrejax.jobs.summarize_results` dispatches).
     """
     lines = []
     name = scene_name(res)

@@ -13,7 +13,7 @@ A plugin is a module that, when imported, registers entries into the registries 
 
 :func:`load_plugins` loads both, each once per process, before the names a config gives
 are checked (:func:`fibrejax.scene.names.check_names`, where a scene is checked or built;
-:func:`fibrejax.experiments.job_for`, where the job is picked), so a plugin's names work
+:func:`fibrejax.jobs.job_for`, where the job is picked), so a plugin's names work
 from a TOML file and the command line, and an unknown name is refused with the registered
 names, the plugins' among them. A plugin that fails to load is a :class:`ConfigError` of
 one line: which plugin, the exception's message and what to do. docs/architecture.md

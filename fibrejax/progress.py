@@ -13,7 +13,7 @@ the stream is a terminal, plain lines (:class:`LineMeter`) where it is not (CI, 
 cluster's batch log, a file), since a bar redrawn into a file writes every update.
 
 The runner knows nothing of meters: the jobs turn its chunk reports into ``update``
-calls in their own after-chunk hooks (fibrejax/experiments/deposition.py, fluidization.py).
+calls in their own after-chunk hooks (fibrejax/jobs/deposition.py, fluidization.py).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 import os
 
 from fibrejax.config import from_dict
-from fibrejax.experiments.deposition import deposit_bed
+from fibrejax.jobs.deposition import deposit_bed
 from fibrejax.progress import NullMeter
 from fibrejax.scene.build import build_scene
 
@@ -37,7 +37,7 @@ def deposited_bed(n_fibres, n_per_fibre, size, time, d_eq=3.969e-3, E_c=4.4e6, E
     """(scene, DepositedBed) of n_fibres fibres of n_per_fibre spheres settled for <= time s.
 
     Settled: past the free-fall time, rms speed < 2 mm/s, eq 4.1 height steady (the
-    deposition's own rule, fibrejax.experiments.deposition.SettleRule).
+    deposition's own rule, fibrejax.jobs.deposition.SettleRule).
     """
     cfg = from_dict({
         "scene": {"seed": seed},

@@ -22,7 +22,7 @@ from fibrejax.dem.contact import ContactLaw, contact_force, effective_moduli
 from fibrejax.dem.integrate import Spheres, leapfrog_update
 from fibrejax.dem.tangential import empty_history
 from fibrejax.dem.walls import empty_wall_history, wall_forces
-from fibrejax.params import DEMParams
+from fibrejax.dem.params import DEMParams
 
 
 def _pair_forces(s, hist, params, dt, model, m_f, normal_clamp):

@@ -23,7 +23,7 @@ from fibrejax.dem.bonds import (
     BondState, bond_damping_from_restitution, bond_elastic_energy, bond_forces,
     bond_restitution_from_damping, bond_stiffness, init_bonds)
 from fibrejax.dem.integrate import Spheres, kinetic_energy, leapfrog_update
-from fibrejax.params import DEMParams
+from fibrejax.dem.params import DEMParams
 
 R = 1.0e-3                  # sphere radius (m)
 L_B = 2.0 * R               # bond length (m)

@@ -139,7 +139,7 @@ def test_plenum_pressure_from_the_face_porosities():
     import jax.numpy as jnp
 
     from fibrejax.coupling.mapping import porosity_faces
-    from fibrejax.experiments.fluidization import BUDGET_SAVE, FluidizationSetup
+    from fibrejax.jobs.fluidization import BUDGET_SAVE, FluidizationSetup
     from fibrejax.runner import run_chunk
 
     cfg = config.load(QUICK, ["fibres.n_fibres=20", "domain.size=[0.024, 0.04, 0.024]",
@@ -199,7 +199,7 @@ def test_momentum_budget_closes_in_a_fluidized_bed(tmp_path):
     # 1.4 m/s, where the 2.4-cell bed slugs: 0.2 s windows do not average a plug's motion.
     # A sign error in the walls (24 % of the weight at 1.4 m/s) or a missing inlet momentum
     # flux (4 %) fails.
-    from fibrejax.experiments import run_job
+    from fibrejax.jobs import run_job
     from fibrejax.io.results import read_results
 
     cfg = config.load(QUICK, BUDGET_BED)

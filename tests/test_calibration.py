@@ -27,13 +27,13 @@ from fibrejax._pytree import pytree_dataclass
 from fibrejax.cli import main
 from fibrejax.coupling.exchange import bed_geometry
 from fibrejax.coupling.mapping import interpolate_cells_to_spheres
-from fibrejax.experiments import calibration_fit, run_job
-from fibrejax.experiments.calibration import (CalibrationSetup, bed_from_file,
+from fibrejax.jobs import calibration_fit, run_job
+from fibrejax.jobs.calibration import (CalibrationSetup, bed_from_file,
                                               load_target_data)
-from fibrejax.experiments.calibration_fit import gauss_newton
+from fibrejax.jobs.calibration_fit import gauss_newton
 from fibrejax.io.calibration import read_calibration
 from fibrejax.io.checkpoint import save_checkpoint
-from fibrejax.scene.gasbuild import porosity_from_config
+from fibrejax.scene.gas import porosity_from_config
 
 U = [0.05, 0.1, 0.2, 0.3, 0.4, 0.5]
 TRUTH = {"c0": 1.10, "c1": 0.85}          # the synthetic truth: c0 +10 %, c1 -15 %
@@ -306,8 +306,8 @@ def test_analyze_and_plot_read_a_calibrations_folder_and_fitted_toml_runs_as_is(
         calibration_bed, tmp_path, capsys):
     # the file names its job; `fibrejax analyze DIR` / `fibrejax plot DIR` find calibration.h5
     # in the folder and dispatch to the calibration job's summarize / plot
-    from fibrejax.experiments import job_for, results_job
-    from fibrejax.experiments.calibration import CalibrationJob
+    from fibrejax.jobs import job_for, results_job
+    from fibrejax.jobs.calibration import CalibrationJob
     from fibrejax.io.results import read_results
     from fibrejax.scene.build import check_scene
     folder = calibration_bed
@@ -404,7 +404,7 @@ def test_fitted_porosity_knobs_reach_the_coupled_model(bed, synthetic, tmp_path)
     merged = config.replace(cfg, "gas.porosity_offset",
                             config.load(str(out / "fitted.toml")).gas.porosity_offset)
     assert porosity_from_config(merged)[2] == r["parameters"]["final"][1] != 0.0
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.fluidization import FluidizationSetup
     assert FluidizationSetup(merged).csys.porosity == porosity_from_config(merged)
 
 
@@ -453,7 +453,7 @@ def test_non_finite_loss_stops_with_exit_3_naming_step_and_parameters(bed, tmp_p
 def test_an_adjoint_gmres_that_does_not_converge_stops_the_fit(bed, synthetic, tmp_path, capsys,
                                                                monkeypatch):
     # issue 21, part 2: the gradient's linear solve (I - dG/dg)^T lambda = dL/dg*, GMRES in
-    # fibrejax.implicit, given one iteration and an unreachable tolerance, fails; the
+    # fibrejax.fixed_point, given one iteration and an unreachable tolerance, fails; the
     # parameter cotangent is then NaN by design, and the fit must stop with exit 3 naming a
     # non-finite gradient at its first step, never step on with it
     import jax

@@ -19,9 +19,9 @@ import pytest
 from _beds import CALIBRATE
 
 from fibrejax import config
-from fibrejax.experiments import calibration_fit, run_job
-from fibrejax.experiments.calibration import CalibrationSetup, bed_from_file
-from fibrejax.experiments.calibration_fit import gauss_newton, packing_covariance
+from fibrejax.jobs import calibration_fit, run_job
+from fibrejax.jobs.calibration import CalibrationSetup, bed_from_file
+from fibrejax.jobs.calibration_fit import gauss_newton, packing_covariance
 from fibrejax.io.calibration import read_calibration
 
 U = [0.05, 0.1, 0.2, 0.3, 0.4, 0.5]
@@ -35,8 +35,8 @@ def bed_folder(tmp_path_factory):
     """The folder of ten beds of configs/calibrate.toml (seeds 3-12) that a calibration with
     calibration.beds = 10 deposits (CalibrationJob.deposit: one batched program, an ensemble
     over scene.seed), without the fit: beds/seed_<seed>.h5."""
-    from fibrejax.experiments.base import JobContext, RunFolder
-    from fibrejax.experiments.calibration import CalibrationJob
+    from fibrejax.jobs.base import JobContext, RunFolder
+    from fibrejax.jobs.calibration import CalibrationJob
     out = tmp_path_factory.mktemp("beds")
     cfg = config.load(CALIBRATE, [f"calibration.beds={len(SEEDS)}"])
     job = CalibrationJob(cfg, JobContext(folder=RunFolder.for_job(str(out), CalibrationJob),
@@ -258,7 +258,7 @@ def test_the_model_umf_is_where_dp_reaches_the_weight_and_its_gradient_is_implic
     # the steady state converged to 1e-11 per step and the roots to 2e-13 of W, the two U_mf
     # of a quotient carry ~1e-12 of U_mf, ~1e-8 of the quotient at h = 1e-4 relative, and its
     # truncation ~h^2 = 1e-8: bound 1e-6 (the loss gradient's, test_calibration.py).
-    from fibrejax.experiments.calibration_fit import solve_umf
+    from fibrejax.jobs.calibration_fit import solve_umf
     path, s0, truth, dp, _ = umf_truth
     cfg = _umf_cfg(path, dp, 0.7, "calibration.steady_tolerance=1e-11",
                    "calibration.max_gas_steps=20000", 'calibration.parameters=["c0", "c1", "chi0"]')
@@ -303,7 +303,7 @@ def test_the_joint_fit_covers_its_errors_and_umf_informs_the_inertial_constant(u
     # the two slowest points alone (0.05, 0.1 m/s, where the drop is nearly all viscous)
     # c0's standard error is over twice that with U_mf added (2.78 times measured).
     from test_calibration import NOISE, _check_coverage
-    from fibrejax.experiments.calibration import TargetData, joint_rows
+    from fibrejax.jobs.calibration import TargetData, joint_rows
     path, s, truth, dp_true, sol = umf_truth
     sp = s.space
     idx = [p.index for p in sp.fitted]

@@ -184,11 +184,11 @@ def test_one_metre_box_is_refused_at_once(tmp_path, capsys, monkeypatch):
 
 
 def test_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
-    import fibrejax.experiments
+    import fibrejax.jobs
 
     def oom(*args, **kwargs):
         raise MemoryError("Unable to allocate 7.7 GiB for an array")
 
-    monkeypatch.setattr(fibrejax.experiments, "run_job", oom)
+    monkeypatch.setattr(fibrejax.jobs, "run_job", oom)
     assert main(["run", _write(tmp_path, TINY), "--out", str(tmp_path / "o")]) == 2
     _one_error_line(capsys, "out of memory", "7.7 GiB")

@@ -151,7 +151,7 @@ def test_importing_and_building_a_config_imports_no_engine():
     code = ("import sys, fibrejax.config as c; cfg = c.load(sys.argv[1], ['dem.tangential=\"x\"']);"
             " c.replace(cfg, 'drag.constants.c0', 0.6); c.Config(); print(sorted(m for m in "
             "sys.modules if m.split('.')[0] in ('jax', 'h5py', 'numpy', 'matplotlib') or "
-            "m.startswith(('fibrejax.experiments', 'fibrejax.scene', 'fibrejax.dem', "
+            "m.startswith(('fibrejax.jobs', 'fibrejax.scene', 'fibrejax.dem', "
             "'fibrejax.coupling', 'fibrejax.cfd', 'fibrejax.runner', 'fibrejax.registry'))))")
     env = {k: v for k, v in os.environ.items() if k != "FIBREJAX_PRECISION"}
     r = subprocess.run([sys.executable, "-c", code, QUICK], capture_output=True, text=True,
@@ -161,7 +161,7 @@ def test_importing_and_building_a_config_imports_no_engine():
 
 
 def test_auto_is_one_rule_and_a_job_name_is_checked_where_the_job_is_picked():
-    from fibrejax.experiments import JOBS, auto_job, job_for
+    from fibrejax.jobs import JOBS, auto_job, job_for
     dry = config.load(QUICK, ["gas.enabled=false"])
     assert auto_job(config.load(QUICK)) == "fluidization" and auto_job(dry) == "deposition"
     sweep = config.replace_keys(config.load(QUICK), {"ensemble.vary": "material.E_b",
@@ -241,7 +241,7 @@ def test_drag_constants_reach_the_built_scene():
     # evaluated directly with that constant
     from fibrejax.coupling.exchange import bed_geometry, implicit_drag
     from fibrejax.coupling.mapping import interpolate_faces_to_spheres
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.fluidization import FluidizationSetup
 
     tiny = ["fibres.n_fibres=20", "domain.size=[0.03, 0.05, 0.015]", "protocol.velocities=[1.0]",
             'fidelity.precision="float64"']
@@ -273,7 +273,7 @@ def test_names_are_one_line_before_anything_is_written_on_every_path(tmp_path, c
     # the law's range) and `calibrate`
     from fibrejax import set_precision
     from fibrejax.cli import main
-    from fibrejax.experiments.ensemble import member_configs
+    from fibrejax.jobs.ensemble import member_configs
     cfg = config.replace_keys(config.load(QUICK), {"ensemble.vary": "drag.constants.c0",
                                                   "ensemble.values": [0.5, -1.0]})
     _raises("drag.constants.c0", member_configs, cfg, match="must be in")

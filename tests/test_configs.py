@@ -65,7 +65,7 @@ def test_every_config_validates_and_passes_static_checks(path):
     cfg = config.load(path)
     check_scene(cfg)  # raises ConfigError on a bed that does not fit or a step above the limit
     if cfg.gas.enabled:
-        from fibrejax.scene.gasbuild import grid_from_config
+        from fibrejax.scene.gas import grid_from_config
 
         d = sphere_diameter(cfg)
         grid = grid_from_config(cfg, d)  # raises ConfigError on cells smaller than a sphere

@@ -19,7 +19,7 @@ from _drivers import (batch_params, crossing_times, damped_hertz_restitution, dr
 from fibrejax.dem.contact import ContactLaw, contact_force, effective_moduli
 from fibrejax.dem.tangential import TANGENTIAL_MODELS, empty_history
 from fibrejax.registry import UnknownName
-from fibrejax.params import DEMParams
+from fibrejax.dem.params import DEMParams
 
 R_S, RHO, E_C, NU, MU = 1.092e-3, 500.0, 4.4e9, 0.3, 0.485
 M_S = RHO * 4.0 / 3.0 * math.pi * R_S ** 3

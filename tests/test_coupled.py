@@ -1,5 +1,5 @@
 """The two-clock coupled DEM-CFD step (fibrejax.coupling: system, exchange, step, timestep,
-run) and the fixed-bed experiment (fibrejax.experiments.fixed_bed).
+run) and the fixed-bed experiment (fibrejax.jobs.fixed_bed).
 
 Independent references: the single-sphere terminal velocity of the Di Felice /
 Dallavalle drag balance; Ergun's (1952) packed-bed law at the measured porosity
@@ -32,8 +32,8 @@ from fibrejax.coupling.system import make_coupled_system
 from fibrejax.coupling.timestep import choose_gas_time_step, drag_relaxation_time, two_clocks
 from fibrejax.dem import system as dem
 from fibrejax.dem.timestep import choose_time_step
-from fibrejax.experiments.fixed_bed import fixed_bed_pressure_drop, steady_bed_pressure_drop
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.jobs.fixed_bed import fixed_bed_pressure_drop, steady_bed_pressure_drop
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 
 RHO_G, MU_AIR, G = 1.204, 1.81e-5, 9.81
 D_SPHERE = 3.969e-3           # AR = 1 spheres of the paper's cases 1 and 4
@@ -128,7 +128,7 @@ def test_lattice_column_pressure_drop_is_ergun():
 
 
 def test_steady_fixed_point_equals_a_long_march():
-    # The fixed-point solver (fibrejax.implicit: iterate until one step changes the scaled state
+    # The fixed-point solver (fibrejax.fixed_point: iterate until one step changes the scaled state
     # by < 1e-10) against an independent path to the same steady state: 1500 plain gas steps
     # of the checkpointed scan. On the disordered column the fixed point stops after 40-90
     # steps; both must agree to the last 1e-9 of the approach (measured: ~2e-13).

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from fibrejax.dem import system as dem
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import DEMProgram, run_chunk
 from fibrejax.scene.fibres import insert_fibres
 

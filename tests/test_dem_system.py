@@ -8,7 +8,7 @@ from _drivers import damped_hertz_restitution, hertz_impact_theory, wall_forces_
 from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
 from fibrejax.dem.tangential import TANGENTIAL_MODELS
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import DEMProgram, advance, run_chunk
 from fibrejax.scene.fibres import insert_fibres
 

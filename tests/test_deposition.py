@@ -14,7 +14,7 @@ import pytest
 
 from fibrejax import analysis
 from fibrejax.config import from_dict
-from fibrejax.experiments.deposition import (SettleRule, deposit_bed, free_fall_time,
+from fibrejax.jobs.deposition import (SettleRule, deposit_bed, free_fall_time,
                                              stiffening_moduli)
 from fibrejax.progress import NullMeter
 from fibrejax.scene.build import build_scene

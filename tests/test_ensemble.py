@@ -21,8 +21,8 @@ import pytest
 
 from fibrejax import config, set_precision
 from fibrejax.cli import main
-from fibrejax.experiments import JOBS, job_for, run_job
-from fibrejax.experiments.ensemble import member_configs, member_scenes
+from fibrejax.jobs import JOBS, job_for, run_job
+from fibrejax.jobs.ensemble import member_configs, member_scenes
 from fibrejax.io.results import read_results
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -275,7 +275,7 @@ fibrejax.set_precision("float64")
 import jax
 import jax.numpy as jnp
 from fibrejax import config
-from fibrejax.experiments.fluidization import FluidizationSetup
+from fibrejax.jobs.fluidization import FluidizationSetup
 from fibrejax.runner import Ensemble
 assert len(jax.devices()) == 2, jax.devices()
 cfg = config.load(sys.argv[1], sys.argv[2:])
@@ -331,7 +331,7 @@ def test_a_stopped_dry_sweep_resumes_where_it_stopped(tmp_path):
     # the uninterrupted one bit for bit; its checkpoint refuses another config.
     import signal
 
-    from test_experiments import SignalAt
+    from test_jobs import SignalAt
     cfg = config.replace_keys(
         config.load(QUICK, TINY + ["gas.enabled=false", "dem.chunk_steps=100",
                                    "output.snapshots=3"]),
@@ -392,7 +392,7 @@ def test_every_sweepable_key_is_a_traced_leaf_and_no_other_key_is(tmp_path, caps
     # members' programs themselves: varying a key over two values gives two members whose
     # traced leaves differ exactly in the leaves that key sets, and the seed varies the
     # initial positions only. Exact comparisons: the leaves are copied from the config.
-    from fibrejax.experiments.fluidization import FluidizationSetup
+    from fibrejax.jobs.fluidization import FluidizationSetup
     from fibrejax.scene.sweepable import leaf_key, parameter_pytrees, sweepable_keys
     base = config.load(QUICK, [t for t in TINY if not t.startswith("dem.dt")]
                        + ['dem.normal="linear"'])           # a law with constants of its own

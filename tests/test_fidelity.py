@@ -82,7 +82,7 @@ def test_rigid_above_switches_stiff_fibres_only():
 
 
 def test_an_ensemble_split_between_bonded_and_rigid_is_refused():
-    from fibrejax.experiments.ensemble import member_configs, member_scenes
+    from fibrejax.jobs.ensemble import member_configs, member_scenes
     cfg = cfg_with(fidelity={"rigid_above": 4.4e6},
                    ensemble={"vary": "material.E_b", "values": [4.4e9, 4.4e4]})
     with pytest.raises(ConfigError, match="fidelity.rigid_above: splits the members"):

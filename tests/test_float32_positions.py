@@ -18,7 +18,7 @@ import pytest
 from fibrejax.dem import system as dem
 from fibrejax.dem.contact import effective_moduli
 from fibrejax.dem.integrate import Spheres, leapfrog_update, split_positions, two_sum
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 
 R = 1.092e-3            # the paper's case 10 spheres (2.184 mm)
 E = 4.4e9               # the paper's contact modulus (Pa)

@@ -83,7 +83,7 @@ def test_the_docs_say_gravity_must_be_positive():
 
 # ------------------------------------------------------------------ #10 holds and records
 def _record(overrides=()):
-    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+    from fibrejax.scene.gas import (gas_dt_and_substeps, gas_params_from_config,
                                          grid_from_config, record_time)
     from fibrejax.scene.sizes import sphere_diameter
     cfg = config.load(QUICK, SMALL + list(overrides))
@@ -159,7 +159,7 @@ def test_a_sweep_without_a_plateau_is_not_printed_as_agreeing_with_the_weight(tm
     import h5py
     from test_plots import write_results
 
-    from fibrejax.experiments import summarize_results
+    from fibrejax.jobs import summarize_results
     path = tmp_path / "results.h5"
     write_results(path, U_mf_found=False, name="no_plateau")
     with h5py.File(path, "a") as f:        # as the fluidization job writes a sweep with none
@@ -212,7 +212,7 @@ def test_a_chunk_longer_than_the_fall_does_not_stretch_it(tmp_path):
                                       "dem.chunk_steps=100000", "output.snapshots=1",
                                       'fidelity.precision="float64"'])
     dt = time_step(cfg, params_from_config(cfg))
-    from fibrejax.experiments import run_job
+    from fibrejax.jobs import run_job
     run_job(cfg, str(out), quiet=True)
     with h5py.File(out / "results.h5") as f:
         steps = int(f["deposition"].attrs["steps"])
@@ -398,7 +398,7 @@ def _hdf5_data(path, U, dp=np.array([10.0, 20.0, 30.0])):
     ("mismatched", np.array([0.1, 0.2, 0.3]), np.array([10.0, 20.0]), "2 values for 3 U"),
 ])
 def test_bad_hdf5_calibration_data_is_one_line(tmp_path, name, U, dp, needle):
-    from fibrejax.experiments.calibration import load_target_data
+    from fibrejax.jobs.calibration import load_target_data
     path = tmp_path / f"{name}.h5"
     _hdf5_data(path, U, dp)
     cal = config.from_dict({"calibration": {"data": str(path)}}).calibration
@@ -413,7 +413,7 @@ def test_bad_hdf5_calibration_data_is_one_line(tmp_path, name, U, dp, needle):
     ("header", b"U,pressure_drop\n", "no data rows"),
 ])
 def test_bad_csv_calibration_data_is_one_line(tmp_path, name, data, needle):
-    from fibrejax.experiments.calibration import load_target_data
+    from fibrejax.jobs.calibration import load_target_data
     path = tmp_path / f"{name}.csv"
     path.write_bytes(data)
     cal = config.from_dict({"calibration": {"data": str(path)}}).calibration
@@ -429,7 +429,7 @@ def test_a_jobs_checkpoint_is_a_calibration_bed(tmp_path, job):
     import collections
 
     from fibrejax.config import to_toml
-    from fibrejax.experiments.calibration import bed_from_file
+    from fibrejax.jobs.calibration import bed_from_file
     from fibrejax.io.checkpoint import save_checkpoint
     from fibrejax.scene.sizes import sphere_diameter
     Spheres = collections.namedtuple("Spheres", "x x_lo")

@@ -27,10 +27,10 @@ from fibrejax.dem.integrate import Spheres
 from fibrejax.io import results as results_mod
 from fibrejax.io.checkpoint import (checkpoint_leaves, load_checkpoint, read_checkpoint_meta,
                                     save_checkpoint)
-from fibrejax.io.hdf5 import ATTR_UNITS, DATASET_UNITS
+from fibrejax.io.units import ATTR_UNITS, DATASET_UNITS
 from fibrejax.io.results import ResultsRecorder, cell_centre_velocity, read_results
 from fibrejax.io.xdmf import write_xdmf
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.scene.fibres import insert_fibres
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -879,7 +879,7 @@ def test_a_real_runs_file_is_what_docs_output_md_says(tmp_path):
     # `NAME_units` the docs give. A dataset added, dropped, renamed, reshaped or with
     # another unit fails it.
     from fibrejax import config
-    from fibrejax.experiments import run_job
+    from fibrejax.jobs import run_job
     quick = os.path.join(ROOT, "configs", "quickstart.toml")
     cfg = config.load(quick, [
         "fibres.n_fibres=20", "domain.size=[0.03, 0.05, 0.015]", "deposition.time=0.02",

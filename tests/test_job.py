@@ -22,7 +22,7 @@ from fibrejax.coupling.drag import DRAG_LAWS, uniform_bed_pressure_gradient
 from fibrejax.coupling.mapping import (coupling_weights, interpolate_cells_to_spheres,
                                        porosity_cells)
 from fibrejax.errors import SimulationError
-from fibrejax.experiments import fluidization, run_job
+from fibrejax.jobs import fluidization, run_job
 from fibrejax.io.checkpoint import read_checkpoint_meta
 from fibrejax.io.results import read_results
 from fibrejax.progress import NullMeter

@@ -8,10 +8,10 @@ import pytest
 import fibrejax.cli
 from fibrejax import set_precision
 from fibrejax.cli import main
-from fibrejax.experiments import JOBS, Job, results_job
-from fibrejax.experiments.deposition import DepositionJob
-from fibrejax.experiments.ensemble import EnsembleJob
-from fibrejax.experiments.fluidization import FluidizationJob
+from fibrejax.jobs import JOBS, Job, results_job
+from fibrejax.jobs.deposition import DepositionJob
+from fibrejax.jobs.ensemble import EnsembleJob
+from fibrejax.jobs.fluidization import FluidizationJob
 from fibrejax.io.results import ResultsRecorder
 
 
@@ -63,7 +63,7 @@ def test_a_job_registered_elsewhere_has_its_own_analyze_and_plot(tmp_path, capsy
     assert capsys.readouterr().out.split() == [str(tmp_path / "figs" / "toy.txt")]
     assert (tmp_path / "figs" / "toy.txt").read_text() == "drawn"
     # the library's entry points dispatch the same way
-    from fibrejax.experiments import summarize_results
+    from fibrejax.jobs import summarize_results
     assert summarize_results(path).startswith("toy summary")
 
 
@@ -113,7 +113,7 @@ def test_a_jobs_check_runs_before_anything_is_written(tmp_path, capsys, monkeypa
 
 
 def test_interrupt_message_is_the_jobs(monkeypatch, tmp_path, capsys):
-    import fibrejax.experiments.calibration as cal
+    import fibrejax.jobs.calibration as cal
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

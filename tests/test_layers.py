@@ -13,7 +13,7 @@ PKG = os.path.join(ROOT, "fibrejax")
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
 
 ENGINE = ("dem", "cfd", "coupling")
-ABOVE_ENGINE = ("experiments", "runner", "io", "studies", "cli", "plots")
+ABOVE_ENGINE = ("jobs", "runner", "io", "studies", "cli", "plots")
 """The engine knows nothing of jobs, files or the screen: it imports none of these."""
 
 def _module_name(path: str) -> str:
@@ -107,7 +107,7 @@ def test_the_graph_is_read_from_the_source():
     # the reader sees what is there: known edges of both kinds, relative and absolute
     edges = imports()
     assert ("fibrejax.scene.names", "fibrejax.config", True) in edges
-    assert ("fibrejax.cli", "fibrejax.experiments", False) in edges      # inside a function
+    assert ("fibrejax.cli", "fibrejax.jobs", False) in edges      # inside a function
     assert ("fibrejax.dem.contact", "fibrejax.registry", True) not in edges  # via tangential
     g = graph((a, b) for a, b, _ in edges)
     assert {"config", "errors"} <= g["scene"] and "dem" in g["coupling"]
@@ -126,7 +126,7 @@ def test_no_cycle_between_packages():
     # by kind (fibrejax.config.choices.RegisteredNames), the docs generator is
     # fibrejax.docgen, the deposition's stiffening schedule is the scene's
     # (fibrejax.scene.stiffening), and the jobs draw and summarize through plots, which
-    # imports no job (the dispatch by the file's job is fibrejax.experiments.plot_results)
+    # imports no job (the dispatch by the file's job is fibrejax.jobs.plot_results)
     g = graph((a, b) for a, b, _ in imports())
     assert cycles(g) == [], cycles(g)
 
@@ -144,7 +144,7 @@ def _cli_modules(*argv):
             "print(rc, sorted({m.split('.')[0] if not m.startswith('fibrejax') else "
             "'.'.join(m.split('.')[:2]) for m in sys.modules if m.split('.')[0] in "
             "('jax', 'h5py', 'numpy') or m.startswith(('fibrejax.dem', 'fibrejax.cfd', "
-            "'fibrejax.coupling', 'fibrejax.experiments', 'fibrejax.runner', 'fibrejax.io', "
+            "'fibrejax.coupling', 'fibrejax.jobs', 'fibrejax.runner', 'fibrejax.io', "
             "'fibrejax.studies', 'fibrejax.plots'))}))")
     env = {k: v for k, v in os.environ.items() if k != "FIBREJAX_PRECISION"}
     r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
@@ -156,7 +156,7 @@ def _cli_modules(*argv):
 def test_the_command_line_refuses_a_bad_value_before_it_imports_jax_or_the_engine(tmp_path):
     # cli.py's order: the config's checks (form, ranges) import nothing heavy; the memory
     # estimate imports no job, gas solver, coupling, file code or h5py (it needs the DEM's
-    # parameter pytree, fibrejax.params: JAX, and the DEM's model registries)
+    # parameter pytree, fibrejax.dem.params: JAX, and the DEM's model registries)
     out = str(tmp_path / "out")
     rc, err, loaded = _cli_modules("run", QUICK, "--set", "material.E_b=-1", "--out", out)
     assert rc == 2 and err.startswith("fibrejax: config error: material.E_b:"), err

@@ -25,7 +25,7 @@ from fibrejax.dem.normal import NORMAL_LAWS, Linear, LinearParams
 from fibrejax.dem.oscillator import damping_ratio_from_restitution
 from fibrejax.dem.timestep import choose_time_step
 from fibrejax.errors import ConfigError
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 
 R, RHO, K_N = 1.092e-3, 500.0, 1e5              # the paper's sphere, k_n the law's default
 M = RHO * 4.0 / 3.0 * math.pi * R ** 3

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from fibrejax import plots
-from fibrejax.experiments import plot_results, summarize_results
+from fibrejax.jobs import plot_results, summarize_results
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -54,7 +54,7 @@ import numpy as np
 
 from fibrejax._pytree import pytree_dataclass
 from fibrejax.coupling.drag import DRAG_LAWS, DragLaw, LawParams, constant, drag_force
-from fibrejax.experiments import JOBS, Job
+from fibrejax.jobs import JOBS, Job
 
 IMPORTS = []
 IMPORTS.append(1)
@@ -85,7 +85,7 @@ class ProbeJob(Job):
 
     def run(self):
         from fibrejax.scene.build import build_scene
-        from fibrejax.scene.gasbuild import drag_params_from_config
+        from fibrejax.scene.gas import drag_params_from_config
         from fibrejax.scene.sizes import sphere_diameter
         scene = build_scene(self.cfg)
         law = DRAG_LAWS.get(self.cfg.drag.law)
@@ -121,7 +121,7 @@ def site(tmp_path, monkeypatch):
     plugin state are restored afterwards."""
     from fibrejax.coupling.drag import DRAG_LAWS
     from fibrejax.dem.tangential import TANGENTIAL_MODELS
-    from fibrejax.experiments import JOBS
+    from fibrejax.jobs import JOBS
     from fibrejax.scene.shapes import FIBRE_SHAPES
     for reg in (DRAG_LAWS, TANGENTIAL_MODELS, JOBS, FIBRE_SHAPES):
         monkeypatch.setattr(reg, "_entries", dict(reg._entries))
@@ -173,7 +173,7 @@ def test_an_unknown_name_lists_the_plugins_names(site):
     assert msg.endswith(f"{', '.join(DRAG_LAWS.names())}; got 'stokes'"), msg
     msg = one_line_error(check_names, plugin_cfg(fibres__shape="zigzag"), key="fibres.shape")
     assert "straight, arc" in msg and msg.endswith(", test_plugin_L; got 'zigzag'"), msg
-    from fibrejax.experiments import job_for
+    from fibrejax.jobs import job_for
     msg = one_line_error(job_for, plugin_cfg(scene__job="probe"), key="scene.job")
     assert "test_plugin_job" in msg, msg
 

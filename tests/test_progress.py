@@ -82,7 +82,7 @@ precision = "float64"
 
 def test_the_command_line_gives_a_log_the_line_meter(tmp_path, capsys, monkeypatch):
     # what the job is handed where stderr is not a terminal (here: captured by pytest)
-    import fibrejax.experiments as jobs
+    import fibrejax.jobs as jobs
     got = {}
 
     def fake_run_job(cfg, out, meter, **kwargs):

@@ -167,7 +167,7 @@ def test_body_force_and_torque_of_a_force_couple():
 
 # --------------------------------------------------------------------------- in the DEM system
 from fibrejax.dem import system as dem                       # noqa: E402
-from fibrejax.params import DEMModel, DEMParams, Domain       # noqa: E402
+from fibrejax.dem.params import DEMModel, DEMParams, Domain       # noqa: E402
 
 
 def _two_chains(fibre_model, mu, beta_c, n=4, speed=0.4):

@@ -8,7 +8,7 @@ import pytest
 
 from fibrejax.cli import main
 from fibrejax.errors import ConfigError
-from fibrejax.experiments import RunFolder
+from fibrejax.jobs import RunFolder
 from fibrejax.io.runlock import BACKUP, LOCK, FolderInUse, lock_folder
 
 from _beds import TINY_DRY as TINY  # noqa: E402

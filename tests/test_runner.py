@@ -13,7 +13,7 @@ import pytest
 
 from fibrejax.dem import system as dem
 from fibrejax.errors import SimulationError
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import (DEMProgram, Interrupted, InterruptFlag, SaveAt, advance,
                              deferred_interrupts, observers, run_chunk)
 

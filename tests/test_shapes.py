@@ -12,7 +12,7 @@ import pytest
 
 from fibrejax.dem import system as dem
 from fibrejax.errors import ConfigError
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import DEMProgram, run_chunk
 from fibrejax.scene.fibres import insert_fibres
 from fibrejax.scene.shapes import FIBRE_SHAPES, arc, straight

@@ -42,7 +42,7 @@ from fibrejax.dem.contact import effective_moduli
 from fibrejax.dem.timestep import (choose_time_step, critical_time_step, hertz_contact_time,
                                    rayleigh_time_step)
 from fibrejax.errors import ConfigError
-from fibrejax.params import DEMModel, DEMParams, Domain
+from fibrejax.dem.params import DEMModel, DEMParams, Domain
 from fibrejax.runner import DEMProgram, SaveAt, advance
 from fibrejax.scene.fibres import insert_fibres
 
@@ -558,7 +558,7 @@ def test_gas_velocity_from_zero_to_blow_out(gas_bed, which):
     # its buoyancy rho_g V_s g (hydrostatic pressure, no flow: 1e-9); at 2 U_t (the terminal
     # velocity) the whole bed is blown up against the top wall within 0.06 s and pushes it (a
     # job flags such a velocity:
-    # tests/test_experiments.py::test_a_bed_blown_to_the_outlet_is_reported).
+    # tests/test_jobs.py::test_a_bed_blown_to_the_outlet_is_reported).
     B = gas_bed
     U = {"still": 0.0, "3umf": 3.0 * B["U_mf"], "blowout": 2.0 * B["U_t"]}[which]
     s0, s1, (dP, given, top, y_max, y_min) = B["go"](U)

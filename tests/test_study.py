@@ -221,7 +221,7 @@ def test_the_tension_calculation_is_ergun_balanced_against_the_weight():
 
 
 def test_a_sweep_says_its_cost_and_what_a_preset_or_a_stiff_member_does():
-    from fibrejax.experiments.ensemble import member_configs
+    from fibrejax.jobs.ensemble import member_configs
     from fibrejax.studies.models import sweep_notes
 
     def notes(preset, values):

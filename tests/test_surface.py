@@ -69,7 +69,7 @@ def test_import_fibrejax_is_cheap():
     # the curated names are imported when first used: the command line's start and
     # `import fibrejax` load no job, no scene and no plotting
     code = ("import sys, fibrejax; print(sorted(m for m in sys.modules if m.startswith("
-            "('fibrejax.experiments', 'fibrejax.scene', 'fibrejax.runner', 'matplotlib', "
+            "('fibrejax.jobs', 'fibrejax.scene', 'fibrejax.runner', 'matplotlib', "
             "'h5py'))))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                        timeout=120)

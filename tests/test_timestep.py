@@ -11,7 +11,7 @@ from fibrejax.dem.integrate import Spheres, leapfrog_update
 from fibrejax.dem.timestep import (bond_critical_time_step, choose_time_step,
                                    critical_time_step, rayleigh_time_step)
 from fibrejax.errors import ConfigError
-from fibrejax.params import DEMParams
+from fibrejax.dem.params import DEMParams
 
 R = 1.092e-3  # the AR = 6 fibre of the paper's cases 10-16 (d_s = 2.184 mm)
 
@@ -130,7 +130,7 @@ def test_the_jobs_clocks_are_the_coupling_rule_and_unchanged_for_the_paper_confi
     from fibrejax.cfd import gas_time_step
     from fibrejax.coupling.mapping import EPS_MIN
     from fibrejax.scene.build import params_from_config, sphere_diameter, time_step
-    from fibrejax.scene.gasbuild import (gas_dt_and_substeps, gas_params_from_config,
+    from fibrejax.scene.gas import (gas_dt_and_substeps, gas_params_from_config,
                                          grid_from_config, started_gas_dt_and_substeps,
                                          sweep_gas_speed)
     for path, sets in _paper_and_quickstart():
@@ -157,8 +157,8 @@ def test_a_resumed_sweep_keeps_the_clocks_it_started_with(tmp_path):
     says so; equal ones change nothing."""
     from _beds import TINY_DRY
     from fibrejax.config import loads
-    from fibrejax.experiments.base import JobContext, RunFolder
-    from fibrejax.experiments.fluidization import FluidizationJob, FluidizationSetup
+    from fibrejax.jobs.base import JobContext, RunFolder
+    from fibrejax.jobs.fluidization import FluidizationJob, FluidizationSetup
     cfg = loads(TINY_DRY.replace("enabled = false", "enabled = true"))
     said = []
     ctx = JobContext(folder=RunFolder(str(tmp_path)))

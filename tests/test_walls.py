@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 from _drivers import (batch_params, crossing_times, damped_hertz_restitution,
                       hertz_impact_theory, normal_impact_states, peak, simulate)
 from fibrejax.dem.walls import empty_wall_history, wall_forces
-from fibrejax.params import DEMParams
+from fibrejax.dem.params import DEMParams
 from fibrejax.registry import UnknownName
 
 R_S, RHO, E_C, NU, MU = 1.092e-3, 500.0, 4.4e9, 0.3, 0.485

@@ -16,7 +16,7 @@ the command line prints it and exits with status 2. The key tables of
 The package is a leaf: building a config imports no engine (no JAX, no job). It checks the
 form and the ranges; the names of registered models and their constants are checked where
 the scene is built (:func:`fibrejax.scene.names.check_names`), the job's where it is
-picked (:func:`fibrejax.experiments.job_for`).
+picked (:func:`fibrejax.jobs.job_for`).
 """
 from ..errors import ConfigError
 from .build import from_dict, parse_override, replace, replace_keys, to_dict

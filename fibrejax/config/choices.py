@@ -88,7 +88,7 @@ def drag_law_constants(law: str) -> dict[str, dict]:
 
 def fibre_models() -> tuple[str, ...]:
     """How a fibre's spheres hold together (``fibres.model``): bonds or one rigid body."""
-    from ..params import FIBRE_MODELS
+    from ..dem.params import FIBRE_MODELS
     return FIBRE_MODELS
 
 

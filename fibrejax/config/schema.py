@@ -46,8 +46,8 @@ class SceneSection(Section):
                        doc="the job `fibrejax run` runs: \"auto\" = `ensemble` when "
                        "`ensemble.vary` is set, else `deposition` when `gas.enabled` is "
                        "false, else `fluidization` (a frozen bed with `gas.frozen_bed`) "
-                       "(fibrejax.experiments.auto_job); or a job's name from the registry "
-                       "(fibrejax/experiments/__init__.py); \"fluidization\" needs "
+                       "(fibrejax.jobs.auto_job); or a job's name from the registry "
+                       "(fibrejax/jobs/__init__.py); \"fluidization\" needs "
                        "`gas.enabled` = true")
     plugins: tuple[str, ...] = setting(
         (), empty=True, rule=_module_names,

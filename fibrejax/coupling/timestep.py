@@ -1,7 +1,7 @@
 """The two clocks' step sizes: the gas step and the DEM sub-steps inside it (one rule).
 
 The gas advances by dt_gas, the DEM by dt_gas / n_sub with the gas force held
-(docs/coupling.md). The rule, used by the jobs (fibrejax.scene.gasbuild.gas_dt_and_substeps),
+(docs/coupling.md). The rule, used by the jobs (fibrejax.scene.gas.gas_dt_and_substeps),
 the tests and the benchmarks alike:
 
 1. dt_dem, the DEM step, from eq 3.1 and the Hertz/Rayleigh limit

@@ -337,7 +337,7 @@ def bond_forces(x, v, w, bonds: BondState, params, dt):
       x: positions at t_n, [F, n, 3] (m), each fibre unwrapped (contiguous).
       v, w: half-step velocities v_{n-1/2} (m/s), w_{n-1/2} (rad/s), [F, n, 3].
       bonds: stored loads at t_{n-1}, i.e. for the positions x - v dt.
-      params: :class:`fibrejax.params.DEMParams` (E_b, zeta, beta_b, radius, rho used).
+      params: :class:`fibrejax.dem.params.DEMParams` (E_b, zeta, beta_b, radius, rho used).
       dt: time step (s); v dt is the displacement increment of the last step.
 
     Returns:

@@ -7,7 +7,7 @@ history by default) with the damping of eq 2.8, and the Coulomb cap of the total
 The law of a contact is one argument, a :class:`ContactLaw`: the two models (static,
 resolved from their registries once, when the model is built) with the constants each
 owns, and the shared materials E*, G*, mu, beta_c (traced). :func:`contact_law` makes
-it from a :class:`fibrejax.params.DEMModel` and :class:`fibrejax.params.DEMParams`.
+it from a :class:`fibrejax.dem.params.DEMModel` and :class:`fibrejax.dem.params.DEMParams`.
 
 Conventions (all SI):
 
@@ -56,7 +56,7 @@ def effective_moduli(params):
 
     ``1/E* = 2 (1 - nu_c^2) / E_c`` and ``1/G* = 2 (2 - nu_c) / G_c`` with
     ``G_c = E_c / (2 (1 + nu_c))`` (Hertz 1882; Mindlin 1949; as used by
-    Thornton & Yin 1991). ``params`` is a :class:`fibrejax.params.DEMParams`.
+    Thornton & Yin 1991). ``params`` is a :class:`fibrejax.dem.params.DEMParams`.
 
     Returns:
       (E_star, G_star).
@@ -119,7 +119,7 @@ class ContactLaw:
 def law_constants(normal=None, tangential=None, normal_constants=(),
                   tangential_constants=()) -> dict:
     """The ``normal_constants`` and ``tangential_constants`` of
-    :meth:`fibrejax.params.DEMParams.create`: the ``Params`` of the normal law and of the
+    :meth:`fibrejax.dem.params.DEMParams.create`: the ``Params`` of the normal law and of the
     tangential model (names or classes) with the given (name, value) pairs (a config's
     ``dem.normal_constants``, ``dem.tangential_constants``), the others at their defaults."""
     return dict(normal_constants=normal_law(normal).Params.create(**dict(normal_constants)),

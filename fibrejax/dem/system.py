@@ -31,7 +31,7 @@ import numpy as np
 from .._pytree import pytree_dataclass, static
 from ..batching import member_cond, select, shared_cond
 from ..errors import SimulationError
-from ..params import DEMModel, DEMParams
+from .params import DEMModel, DEMParams
 from . import active as act
 from . import bonds as bonds_mod
 from . import multidevice

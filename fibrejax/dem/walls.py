@@ -60,7 +60,7 @@ def wall_forces(x, v, w, radius, fibre_mass, wall_hist, params, Ly, top_wall: bo
         eqs 2.7-2.8 against an immovable wall).
       wall_hist: History of the tangential ``model`` with leading shape [N, 2]
         (slot 0 the bottom wall, slot 1 the top wall), :func:`empty_wall_history`.
-      params: :class:`fibrejax.params.DEMParams` (E_c, nu_c, mu_wall, beta_c used).
+      params: :class:`fibrejax.dem.params.DEMParams` (E_c, nu_c, mu_wall, beta_c used).
       Ly: height of the top wall (m).
       top_wall: static; when False only the bottom wall acts (the top slot stays
         empty and costs nothing).

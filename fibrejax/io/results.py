@@ -7,9 +7,9 @@ run that is killed while writing keeps the previous complete file. The job calls
 :meth:`ResultsRecorder.write` after each completed superficial velocity.
 
 Every dataset gets a ``units`` attribute from the one table
-:data:`fibrejax.io.hdf5.DATASET_UNITS`; a dataset that is not in the table must be
+:data:`fibrejax.io.units.DATASET_UNITS`; a dataset that is not in the table must be
 given its units explicitly (``units={"name": "m"}``), otherwise ValueError. Known
-attributes get a sibling ``<attr>_units`` attribute (:data:`fibrejax.io.hdf5.ATTR_UNITS`).
+attributes get a sibling ``<attr>_units`` attribute (:data:`fibrejax.io.units.ATTR_UNITS`).
 
 :func:`read_results` reads a file back into plain dicts and lists of numpy arrays.
 An ensemble's file (:func:`write_ensemble`) holds one such run per member in
@@ -32,7 +32,7 @@ import h5py
 import numpy as np
 
 from .atomic import atomic_h5
-from .hdf5 import ATTR_UNITS, DATASET_UNITS, sphere_snapshot_arrays
+from .units import ATTR_UNITS, DATASET_UNITS, sphere_snapshot_arrays
 
 PHASES = ("deposition", "fluidization")
 RESERVED_GROUPS = ("summary", "timeseries", "particles", "gas", "members", "ensemble")

@@ -7,7 +7,7 @@ drives chunks from the host (:func:`advance`: neighbour-table overflow redone
 with a regrown table, non-finite and runaway checks, hooks for progress,
 sampling and checkpoints, a stop condition, Ctrl-C/SIGTERM at chunk
 boundaries). It knows nothing of files, configs or the screen: the jobs in
-:mod:`fibrejax.experiments` pass that in as hooks. :mod:`.ensemble` runs the members of a
+:mod:`fibrejax.jobs` pass that in as hooks. :mod:`.ensemble` runs the members of a
 sweep as one batched program (vmapped, sharded over devices, failing members masked).
 """
 from .ensemble import Ensemble, EnsembleProgram, MemberFailure, Single

@@ -25,7 +25,7 @@ the chunk is redone from its start without them, so the others are exactly what 
 without the failed members computes.
 
 :class:`Single` has the same interface for one plain run (no batch axis): the jobs are
-written once for both (fibrejax/experiments/fluidization.py, deposition.py).
+written once for both (fibrejax/jobs/fluidization.py, deposition.py).
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from ..dem import system as dem
 from ..dem.contact import law_constants
 from ..dem.timestep import choose_time_step
 from ..errors import ConfigError
-from ..params import DEMModel, DEMParams, Domain
+from ..dem.params import DEMModel, DEMParams, Domain
 from .budget import check_memory
 from .names import check_names
 from .fibres import check_fits, insert_fibres
@@ -168,7 +168,7 @@ def check_scene(cfg: Config) -> list[str]:
                           f"{cfg.material.rho:g} kg/m^3: fibres lighter than their gas float "
                           "(a negative bed weight) and no bed forms or fluidizes")
     if cfg.gas.enabled:
-        from .gasbuild import (check_holds, gas_dt_and_substeps, gas_params_from_config,
+        from .gas import (check_holds, gas_dt_and_substeps, gas_params_from_config,
                                grid_from_config, record_time)
         grid = grid_from_config(cfg, d)
         proto = cfg.protocol

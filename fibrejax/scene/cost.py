@@ -53,7 +53,7 @@ def run_size(cfg: Config) -> RunSize:
     """The :class:`RunSize` of a coupled run of ``cfg`` (its steps from the config's own
     step rules, nothing built but the parameters)."""
     from ..scene.build import fibre_model, params_from_config, sphere_diameter, time_step
-    from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
+    from ..scene.gas import gas_dt_and_substeps, gas_params_from_config, grid_from_config
     params = params_from_config(cfg)
     dt = time_step(cfg, params)
     grid = grid_from_config(cfg, sphere_diameter(cfg))

@@ -1,10 +1,10 @@
 """A coupled DEM-CFD scene from a config: the one place that assembles it.
 
-:func:`build_coupled_scene` is what the jobs (fibrejax.experiments.fluidization's
+:func:`build_coupled_scene` is what the jobs (fibrejax.jobs.fluidization's
 FluidizationSetup, and through it the ensemble), the benchmarks and the notebooks build
 a coupled run from: the DEM scene (:func:`fibrejax.scene.build.build_scene`), the gas grid,
 the gas and drag parameters, the two clocks (the one step rule,
-:func:`fibrejax.scene.gasbuild.gas_dt_and_substeps`) and the static
+:func:`fibrejax.scene.gas.gas_dt_and_substeps`) and the static
 :class:`fibrejax.coupling.system.CoupledSystem` with every [gas] and [drag] choice of the
 config (drag law, kernel, frozen bed, porosity knobs, advection damping).
 """
@@ -19,7 +19,7 @@ from ..config import Config
 from ..coupling.step import init_coupled
 from ..coupling.system import CoupledState, CoupledSystem, make_coupled_system
 from .build import Scene, build_scene
-from .gasbuild import (drag_params_from_config, gas_dt_and_substeps, gas_params_from_config,
+from .gas import (drag_params_from_config, gas_dt_and_substeps, gas_params_from_config,
                        grid_from_config, porosity_from_config)
 from .sizes import sphere_diameter
 

@@ -9,7 +9,7 @@ callable of :mod:`fibrejax.config.choices`) and the laws' constants (``drag.cons
 when a scene is checked or built (:func:`fibrejax.scene.build.check_scene`,
 ``build_scene``), so a model a user's module registered before that is allowed. The error
 is the config's one line, naming the key and the allowed names. ``scene.job`` is checked
-where the job is picked (:func:`fibrejax.experiments.job_for`). The plugins
+where the job is picked (:func:`fibrejax.jobs.job_for`). The plugins
 (:mod:`fibrejax.plugins`: entry points and ``scene.plugins``) are loaded first, so their
 names are allowed and listed.
 """

@@ -9,7 +9,7 @@ import math
 
 from ..config import Config
 from ..errors import ConfigError
-from ..params import equal_volume_sphere_diameter
+from ..dem.params import equal_volume_sphere_diameter
 
 
 def sphere_diameter(cfg: Config) -> float:

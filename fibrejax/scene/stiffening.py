@@ -5,7 +5,7 @@ A deposition falls with its moduli capped at ``deposition.modulus`` (a soft bed 
 in fewer, longer steps), then stiffens in stages a factor STIFFEN_FACTOR apart up to the
 moduli the scene uses. The schedule is a rule of the scene (its step count is checked
 where the scene is, :func:`fibrejax.scene.build.check_step_counts`) and of the deposition job
-(:mod:`fibrejax.experiments.deposition`), so it lives here, below both.
+(:mod:`fibrejax.jobs.deposition`), so it lives here, below both.
 """
 from __future__ import annotations
 

@@ -1,15 +1,15 @@
 """The keys an ensemble may vary, derived from the traced parameter pytrees.
 
-The members of an ensemble are one compiled program (fibrejax/experiments/ensemble.py), so
+The members of an ensemble are one compiled program (fibrejax/jobs/ensemble.py), so
 they may differ only in what the program traces: the leaves of the scene's parameter
 pytrees, read from the config where the scene is built,
 
-- :class:`fibrejax.params.DEMParams` (:func:`fibrejax.scene.build.params_from_config`):
+- :class:`fibrejax.dem.params.DEMParams` (:func:`fibrejax.scene.build.params_from_config`):
   a leaf named as a ``[material]`` key is that key; the contact laws' constants (the
   pytrees ``normal_constants``, ``tangential_constants``) are ``dem.<pytree>.<name>``;
-- :class:`fibrejax.cfd.GasParams` (:func:`fibrejax.scene.gasbuild.gas_params_from_config`):
+- :class:`fibrejax.cfd.GasParams` (:func:`fibrejax.scene.gas.gas_params_from_config`):
   a leaf named as a ``[gas]`` key is that key;
-- the drag law's ``Params`` (:func:`fibrejax.scene.gasbuild.drag_params_from_config`):
+- the drag law's ``Params`` (:func:`fibrejax.scene.gas.drag_params_from_config`):
   ``drag.constants.<name>``;
 - the two leaves with a name of their own (:data:`RENAMED`): ``gravity`` is
   ``domain.gravity``, the inlet velocity ``U_in`` is ``protocol.velocities`` (one U per
@@ -30,7 +30,7 @@ from ..config import Config
 from ..config.schema import SECTIONS
 from ..errors import ConfigError
 from .build import params_from_config
-from .gasbuild import drag_params_from_config, gas_params_from_config
+from .gas import drag_params_from_config, gas_params_from_config
 
 SEED = "scene.seed"
 """The insertion seed: the one sweepable key that is no parameter (the initial state)."""

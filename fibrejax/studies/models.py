@@ -53,7 +53,7 @@ def sweep_notes(configs: list, key: str, labels=None) -> tuple[str, list[str]]:
     """What a batched sweep of ``configs`` (members differing in ``key``) will cost and what
     to know before it starts: (a cost line, warnings).
 
-    The members share the smallest of their DEM steps (fibrejax/experiments/ensemble.py),
+    The members share the smallest of their DEM steps (fibrejax/jobs/ensemble.py),
     so the cost is members x that step's count x the measured rates (eq C, per member).
     Warned: members that are the same model (a preset can make them so: E_b above
     ``fidelity.rigid_above`` makes every member rigid, and E_b then never reaches the

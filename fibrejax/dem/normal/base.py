@@ -5,7 +5,7 @@ A law is a :class:`NormalLaw` subclass registered in
 dataclass deriving from :class:`fibrejax.lawparams.LawParams` whose fields are made by
 :func:`fibrejax.lawparams.constant` (unit, doc, range), so the config validates,
 documents and sweeps them (``dem.normal_constants``) with no edit elsewhere; a law whose
-constants are the shared materials of :class:`fibrejax.params.DEMParams` (E_c, nu_c,
+constants are the shared materials of :class:`fibrejax.dem.params.DEMParams` (E_c, nu_c,
 beta_c: Hertz) has an empty ``Params``.
 
 The law gives, for a touching contact (``delta > 0``), the elastic normal force, its
@@ -56,7 +56,7 @@ class NormalLaw:
     @staticmethod
     def critical_time_step(constants, params) -> float:
         """The contact's limit dt_crit (s) of the DEM step (host, concrete numbers): its own
-        ``constants`` (a ``Params``) and the scene's :class:`fibrejax.params.DEMParams`."""
+        ``constants`` (a ``Params``) and the scene's :class:`fibrejax.dem.params.DEMParams`."""
         raise NotImplementedError
 
     @staticmethod

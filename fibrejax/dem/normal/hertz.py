@@ -2,7 +2,7 @@
 
 ``F_n = 4/3 E* sqrt(R*) delta^(3/2)`` and ``F_dn = -2 sqrt(5/6) beta_c sqrt(m_f* K_n) v_n``,
 ``K_n = 2 E* a`` (section 2.1). Its constants are the shared materials E_c, nu_c (through
-E*) and beta_c of :class:`fibrejax.params.DEMParams`, so its ``Params`` is empty.
+E*) and beta_c of :class:`fibrejax.dem.params.DEMParams`, so its ``Params`` is empty.
 """
 from __future__ import annotations
 

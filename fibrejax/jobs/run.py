@@ -124,7 +124,7 @@ def run_job(cfg: Config, out_dir: str, *, meter=None, resume: bool = False,
     returns its summary dict.
 
     The folder is refused if it holds a run of that job and neither ``resume`` nor
-    ``overwrite`` is given (fibrejax.experiments.base.RunFolder). Ctrl-C and SIGTERM stop
+    ``overwrite`` is given (fibrejax.jobs.base.RunFolder). Ctrl-C and SIGTERM stop
     the run at the next chunk boundary with a checkpoint written (or, for a calibration,
     with the best parameters so far; fibrejax.runner.Interrupted, a KeyboardInterrupt, is
     raised then). ``meter`` is a progress meter (fibrejax.progress; default: none).

@@ -35,7 +35,7 @@ from ..dem import system as dem
 from ..io.results import ResultsRecorder
 from ..runner import CoupledProgram, Interrupted, SaveAt, Single, observers
 from ..scene.coupled import build_coupled_scene
-from ..scene.gasbuild import started_gas_dt_and_substeps
+from ..scene.gas import started_gas_dt_and_substeps
 from ..scene.sizes import sphere_diameter
 from .base import Job, as_arrays, member_failures, restore_failures
 from .deposition import Beds, DepositionPhase, DepositionProgress, static_attrs
@@ -161,7 +161,7 @@ class SweepProgress:
 def started_clocks(setups: list) -> tuple[float, int]:
     """(dt_gas, n_sub) of a sweep checkpointed before checkpoints stored them: each
     member's clocks under the rule of that time
-    (:func:`fibrejax.scene.gasbuild.started_gas_dt_and_substeps`) at the common DEM step,
+    (:func:`fibrejax.scene.gas.started_gas_dt_and_substeps`) at the common DEM step,
     the smallest (an ensemble's members shared the smallest n_sub)."""
     return min(started_gas_dt_and_substeps(s.cfg, s.grid, s.gas_params, s.scene.dt)
                for s in setups)
@@ -179,7 +179,7 @@ class FluidizationJob(Job):
     """Deposition, then the velocity sweep (or a frozen bed's gas-only sweep).
 
     Written for the members of a run: one here (:meth:`members`), several in the
-    ensemble job (fibrejax/experiments/ensemble.py), which runs them as one program.
+    ensemble job (fibrejax/jobs/ensemble.py), which runs them as one program.
     """
 
     name = "fluidization"

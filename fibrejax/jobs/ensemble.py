@@ -6,7 +6,7 @@ config with ``ensemble.vary`` set to ``ensemble.values[k]`` (:func:`member_confi
 config a serial ``fibrejax run`` of that member would use); the members run the same job
 as that run would (the deposition, then the velocity sweep or the frozen bed's gas sweep;
 a dry config: the deposition alone), written once for both in
-fibrejax/experiments/fluidization.py and deposition.py, as one batched program
+fibrejax/jobs/fluidization.py and deposition.py, as one batched program
 (:class:`fibrejax.runner.Ensemble`: vmapped, the member axis sharded over the devices).
 
 What the members share, so that they are one program:
@@ -50,7 +50,7 @@ from ..runner import Ensemble
 from ..scene.build import build_scene, check_scene, fibre_model, params_from_config, time_step
 from ..scene.names import CONSTANT_TABLES, check_names
 from ..scene.sweepable import SEED, check_vary
-from ..scene.gasbuild import gas_dt_and_substeps, gas_params_from_config, grid_from_config
+from ..scene.gas import gas_dt_and_substeps, gas_params_from_config, grid_from_config
 from ..scene.sizes import sphere_diameter
 from .base import Briefing
 from .deposition import Beds, DepositionJob
@@ -200,7 +200,7 @@ class EnsembleJob(FluidizationJob, DepositionJob):
 
     def own_clocks(self) -> list[tuple[float, int]]:
         """Each member's own (dt_gas, n_sub) at the common DEM step (the one rule,
-        fibrejax.scene.gasbuild.gas_dt_and_substeps)."""
+        fibrejax.scene.gas.gas_dt_and_substeps)."""
         dt, d = self.scenes()[0].dt, sphere_diameter(self.cfgs[0])
         return [gas_dt_and_substeps(c, grid_from_config(c, d), gas_params_from_config(c), dt)
                 for c in self.cfgs]

@@ -4,11 +4,11 @@ Two ways to the gas through a frozen bed, with one step map G (:func:`frozen_bed
 one implicit-drag gas step of eqs 2.14-2.15 with the spheres at rest):
 
 - :func:`fixed_bed_pressure_drop`: ``n_steps`` steps of G from plug flow, a checkpointed
-  ``lax.scan`` (:func:`fibrejax.scan.checkpointed_scan`); reverse mode differentiates
+  ``lax.scan`` (:func:`fibrejax.checkpointed_scan.checkpointed_scan`); reverse mode differentiates
   every step, memory ~ sqrt(n_steps) gas states.
 - :func:`steady_bed_pressure_drop`: the steady state itself, the fixed point g* = G(g*),
   iterated until the change of one step is below a tolerance
-  (:func:`fibrejax.implicit.fixed_point`); its derivatives come from the implicit
+  (:func:`fibrejax.fixed_point.fixed_point`); its derivatives come from the implicit
   function theorem: one linear solve with the Jacobian of G at g* (GMRES, ``lineax``),
   so no iteration is stored: the backward pass holds one step's linearisation and the
   GMRES Krylov basis (restart 50), whatever the number of steps.
@@ -30,8 +30,8 @@ from ..cfd.grid import Grid
 from ..cfd.projection import GasParams, GasState, gas_step, initial_gas_state, pressure_drop
 from ..coupling.exchange import BedGeometry, bed_geometry, implicit_drag
 from ..coupling.mapping import EPS_MIN
-from ..implicit import fixed_point
-from ..scan import checkpointed_scan
+from ..fixed_point import fixed_point
+from ..checkpointed_scan import checkpointed_scan
 
 
 FROZEN_BED_DAMPING = 0.0
@@ -73,7 +73,7 @@ def fixed_bed_pressure_drop(x_spheres, radius, grid: Grid, gas_params: GasParams
     (U_in, rho_g, mu_g), radius, porosity_radius (the radius used only in the
     porosity model, default radius), the porosity ``knobs``
     (:class:`fibrejax.coupling.mapping.PorosityKnobs`, default none), x_spheres. The steps
-    are a two-level checkpointed scan (:func:`fibrejax.scan.checkpointed_scan`), so
+    are a two-level checkpointed scan (:func:`fibrejax.checkpointed_scan.checkpointed_scan`), so
     reverse-mode memory grows like sqrt(n_steps) gas states when n_steps has a divisor
     near its square root. The gas has the seed paper's boundary conditions
     (GasBC.from_params). With ``history=True`` returns (mean, pressure drop after every
@@ -173,7 +173,7 @@ def steady_bed_pressure_drop(geom: BedGeometry, radius, grid: Grid, gas_params: 
     (default plug flow, fibrejax.cfd.projection.initial_gas_state) G is iterated until
     one step changes no velocity by more than ``rtol`` (U_in + |u|) and no pressure by
     more than ``rtol`` (P + |p|), P the inlet pressure of ``gas0``, at most ``max_steps``
-    steps (:func:`fibrejax.implicit.fixed_point`).
+    steps (:func:`fibrejax.fixed_point.fixed_point`).
 
     Reverse-mode derivatives (with respect to everything traced: drag_params, gas_params,
     radius, the porosities and weights of ``geom``) are those of the exact fixed point, by

@@ -6,7 +6,7 @@ optimizer steps and the Gauss-Newton analysis (docs/calibration.md).
   between two bounds, theta = lo + e^z above a lower one, identity when unbounded).
 - :func:`evaluate`: ONE compiled program for every parameter vector, every fitted subset
   and every optimizer: the pressure drop of the frozen bed at every target U (one vmapped
-  call of :func:`fibrejax.experiments.fixed_bed.steady_bed_pressure_drop`), the loss
+  call of :func:`fibrejax.jobs.fixed_bed.steady_bed_pressure_drop`), the loss
   L = sum_i w_i ((dp_i - D_i) / D_i)^2 (weights summing to 1) and a vector-Jacobian
   product with the cotangent a dL/d(dp) + b, with respect to ALL constants of the law and
   the three knobs. a = 1, b = 0 is the loss gradient; a = 0, b = e_i a row of the
@@ -282,7 +282,7 @@ def pressure_drop_at(settings: ModelSettings, n_law: int, model: BedModel, theta
     entry one per bed when ``model.x`` is [B, N, 3] (then U and dt are [B]). One steady
     solve and one reverse pass (the implicit gradient, by the implicit function theorem)
     per bed; the derivative with respect to U at the fixed gas step dt (the steady state
-    does not depend on the step: :func:`fibrejax.experiments.fixed_bed.steady_bed_pressure_drop`)."""
+    does not depend on the step: :func:`fibrejax.jobs.fixed_bed.steady_bed_pressure_drop`)."""
     def one(x, theta, u, step):
         def f(th, uu):
             dp, steps, ok = bed_pressure_drops(settings, model.replace(x=x, U=uu[None],

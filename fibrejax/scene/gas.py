@@ -100,7 +100,7 @@ def record_time(cfg: Config, dt_gas: float) -> float:
 
 def check_holds(cfg: Config, dt_gas: float) -> list[str]:
     """Refuse holds and averaging windows that the records cannot carry: a hold of fewer
-    than two records, a window shorter than one record (fibrejax/experiments/fluidization.py
+    than two records, a window shorter than one record (fibrejax/jobs/fluidization.py
     runs each hold as ``max(2, ceil(hold_time / record))`` records). Returns the warning
     for a hold that whole records lengthen by more than HOLD_STRETCH ([] if none)."""
     hold, series = cfg.protocol.hold_time, cfg.output.series_interval

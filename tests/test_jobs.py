@@ -12,7 +12,7 @@ import pytest
 from _signals import SignalAt
 
 from fibrejax import config
-from fibrejax.experiments import JOBS, job_for, run_job
+from fibrejax.jobs import JOBS, job_for, run_job
 from fibrejax.io.checkpoint import read_checkpoint_meta
 from fibrejax.io.results import read_results
 

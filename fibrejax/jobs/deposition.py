@@ -156,7 +156,7 @@ class Beds:
     """What a deposition deposits: the scenes of its members and what runs them.
 
     A plain run has one scene and :class:`fibrejax.runner.Single`; an ensemble
-    (fibrejax/experiments/ensemble.py) one scene per member (equal static systems,
+    (fibrejax/jobs/ensemble.py) one scene per member (equal static systems,
     different traced values) and a :class:`fibrejax.runner.Ensemble`, which runs them as
     one batched program. ``labels`` prefix a member's messages (default: none for one
     scene, "member k: " for several).

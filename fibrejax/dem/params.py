@@ -11,8 +11,8 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from . import defaults
-from ._pytree import pytree_dataclass, static
+from .. import defaults
+from .._pytree import pytree_dataclass, static
 
 
 @pytree_dataclass

@@ -1,7 +1,7 @@
 """The jobs a user runs, above the engine: deposition, fluidization, ensembles, calibration, ...
 
 :data:`JOBS` is the registry of jobs (``scene.job``); :func:`run_job` runs the job a
-config asks for in an output folder. A new job is a :class:`~fibrejax.experiments.base.Job`
+config asks for in an output folder. A new job is a :class:`~fibrejax.jobs.base.Job`
 subclass in a file of its own plus one registration here, or in a user's package
 registered by a plugin (fibrejax.plugins; docs/architecture.md, "Plugins").
 ``scene.job = "auto"`` is one fixed rule that names a built-in job (:func:`auto_job`),

@@ -1,6 +1,6 @@
 """What every job shares: its output folder, its checkpoints, its interface.
 
-A job is a :class:`Job` subclass registered in :data:`fibrejax.experiments.JOBS`;
+A job is a :class:`Job` subclass registered in :data:`fibrejax.jobs.JOBS`;
 ``fibrejax run`` builds it from a config and calls :meth:`Job.run`. The rules
 every job keeps:
 
@@ -275,15 +275,15 @@ class Job:
     """A run a user asks for: built from a config, it writes its results into a folder.
 
     Subclasses set ``name`` and implement :meth:`run`; register them in
-    :data:`fibrejax.experiments.JOBS` (what ``scene.job = "auto"`` runs is one rule,
-    :func:`fibrejax.experiments.auto_job`). ``run_files``, ``outputs`` and ``resumable``
+    :data:`fibrejax.jobs.JOBS` (what ``scene.job = "auto"`` runs is one rule,
+    :func:`fibrejax.jobs.auto_job`). ``run_files``, ``outputs`` and ``resumable``
     tell :class:`RunFolder` what a run of this job is in a folder.
 
     A job owns its edges too, so that the command line names no job: :meth:`check`
     (every static check before anything is written), :meth:`summarize` (what
     ``fibrejax analyze`` prints of its results file) and :meth:`plot` (what ``fibrejax
     plot`` draws); the results file records the job that wrote it (root attribute
-    ``job``) and those two commands dispatch on it (:func:`fibrejax.experiments.results_job`).
+    ``job``) and those two commands dispatch on it (:func:`fibrejax.jobs.results_job`).
     ``command`` is a sub-command of its own that runs the job whatever ``scene.job``
     says (``fibrejax calibrate``, ``fibrejax sweep``); ``kept_on_interrupt`` is what the
     command line says is kept when Ctrl-C or SIGTERM stops it.
@@ -332,7 +332,7 @@ class Job:
     def run(self) -> dict:
         raise NotImplementedError
 
-    # -- what an ensemble (fibrejax/experiments/ensemble.py) does per member ------------------
+    # -- what an ensemble (fibrejax/jobs/ensemble.py) does per member ------------------
     def write_results(self, recorders: list) -> None:
         """Write the run's results.h5 from its recorders (one; an ensemble: one per member),
         with the root attribute ``job`` (this job's name)."""

@@ -3,7 +3,7 @@
 ``fibrejax calibrate CONFIG`` (docs/calibration.md):
 
 1. the frozen bed: deposited from the config (the deposition phase of
-   :mod:`fibrejax.experiments.deposition`; kept as DIR/bed.h5, a deposition's results file),
+   :mod:`fibrejax.jobs.deposition`; kept as DIR/bed.h5, a deposition's results file),
    or read from an earlier results.h5 or bed.h5 (its last deposition snapshot, else its
    last fluidization snapshot) or checkpoint.h5 (``calibration.bed``); or several beds
    (``calibration.beds`` deposited from consecutive seeds as one batched program, kept in
@@ -14,7 +14,7 @@
    pressure drop at every U, one vmapped call (on several beds the mean of their losses,
    vmapped over the beds too; with ``calibration.umf`` plus the term of the model's U_mf,
    a root of dp(U) = W), its gradient by the implicit function theorem
-   (fibrejax.experiments.calibration_fit), Adam or L-BFGS in transformed coordinates, a
+   (fibrejax.jobs.calibration_fit), Adam or L-BFGS in transformed coordinates, a
    progress bar with the loss;
 4. the analysis: the Gauss-Newton covariance (J^T W J)^-1, standard errors, correlations,
    eigenvectors and condition number; on several beds beside it the packing's share from
@@ -49,7 +49,7 @@ from ..io import checkpoint as ckpt
 from ..io.atomic import atomic_path
 from ..io.calibration import PER_PARAMETER, write_calibration
 from ..io.results import read_results
-from ..scene.gasbuild import PACKED_POROSITY, grid_from_config
+from ..scene.gas import PACKED_POROSITY, grid_from_config
 from ..scene.sizes import sphere_diameter
 from ..coupling.mapping import EPS_MIN
 from .base import Briefing, Job
@@ -424,7 +424,7 @@ def umf_target(cfg: Config, data: TargetData, n_spheres: int, dt_of) -> UmfTarge
 class CalibrationSetup:
     """The objective of a config's calibration for a given bed, or several (a list of
     :class:`FrozenBed` with as many spheres each: the model then holds their centres as
-    [B, N, 3], fibrejax.experiments.calibration_fit): grid, gas steps per U, model arrays,
+    [B, N, 3], fibrejax.jobs.calibration_fit): grid, gas steps per U, model arrays,
     fitted parameters, the U_mf target. ``bed`` is the first bed, ``beds`` all of them."""
 
     def __init__(self, cfg: Config, bed, data: TargetData | None = None):
@@ -531,7 +531,7 @@ class CalibrationJob(Job):
         """The beds deposited from the config (the one deposition path, DepositionPhase):
         ``calibration.beds`` of them, from the seeds scene.seed, scene.seed + 1, ..., as one
         batched program (the members of an ensemble over scene.seed:
-        :func:`fibrejax.experiments.ensemble.member_scenes`, one DEM step for all); each kept
+        :func:`fibrejax.jobs.ensemble.member_scenes`, one DEM step for all); each kept
         as a deposition's results file (a later calibration can read it): DIR/bed.h5 for
         one bed, DIR/beds/seed_<seed>.h5 for several. Public for notebooks and tests: a job
         made with a JobContext on an existing folder deposits without fitting."""
@@ -698,7 +698,7 @@ def analyse(setup: CalibrationSetup, first, best) -> dict:
     mean, and the analysis gives two: the pooled (packing-blind) one, :func:`gauss_newton`
     of the beds' mean model (mean Jacobian, mean residual: the noise of the data alone,
     what one bed would report), and beside it the packing's share from the between-bed
-    scatter (:func:`fibrejax.experiments.calibration_fit.packing_covariance`), their sum
+    scatter (:func:`fibrejax.jobs.calibration_fit.packing_covariance`), their sum
     ``covariance_total`` and ``standard_error_total``. In a joint fit to a measured U_mf
     its row is one more of every Jacobian (the implicit gradient of the model's U_mf)."""
     sp = setup.space
