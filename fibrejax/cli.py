@@ -175,7 +175,7 @@ def cmd_study(args) -> int:
         for path in write_report(study, args.summaries or study.summaries, args.report_dir):
             print(path)
         return 0
-    return run_study(study, only=args.only, runs=args.runs, summaries=args.summaries,
+    return run_study(study, only=",".join(args.only) if args.only else None, runs=args.runs, summaries=args.summaries,
                      status_only=args.status, jobs=args.jobs)
 
 
@@ -253,9 +253,9 @@ def main(argv=None) -> int:
                         "configs/paper/study.toml): what is missing, resume what is partial, "
                         "skip what is done; small JSON summaries per run (docs/reproduction.md)")
     st.add_argument("study")
-    st.add_argument("--only", default=None, metavar="X[,Y]",
+    st.add_argument("--only", action="append", default=None, metavar="X[,Y]",
                     help="run only these units: an index, a unit id or a case (--status lists "
-                         "them)")
+                         "them); repeat it or separate them by commas")
     st.add_argument("--status", action="store_true", help="print the status and cost table only")
     st.add_argument("--jobs", type=int, default=1,
                     help="units run at a time, each its own process (default 1)")

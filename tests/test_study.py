@@ -113,6 +113,10 @@ def test_status_tells_done_partial_missing_and_shared(tmp_path, capsys):
         study.select("case99")
     assert [u.id for u in study.select("a")] == ["a-paper-s1", "a-paper-s2", "a-paper-s3"]
     assert [u.id for u in study.select("3")] == ["b-paper-s1"]
+    # --only repeated adds units (it once kept only the last one, silently)
+    assert main(["study", path, "--status", "--only", "a-paper-s1", "--only", "b"]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if "-paper-s" in ln]
+    assert [ln.split("|")[2].strip() for ln in rows] == ["a-paper-s1", "b-paper-s1"]
 
 
 @pytest.mark.slow   # two tiny coupled runs in subprocesses: ~60-90 s
