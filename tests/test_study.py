@@ -192,12 +192,21 @@ def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path)
     held["per_U"] = {"U": [0.7, 0.819], "energy_period": [0.3, 0.14]}
     held["series"] = [{"U": u, "time": [0.01, 0.02, 0.03], "kinetic_energy": [1e-4, 2e-4, 1e-4],
                        "potential_energy": [0.1, 0.1, 0.1]} for u in (0.7, 0.819)]
-    for s in (sweep, held):
+    # case 10 held at 1.17 x 1.46 m/s: one fibre map, the lower two fibres at F/G = 2 and 1.5,
+    # the upper two at 1 and 0.75: the lower half over the upper half is 1.75 / 0.875 = 2
+    held10 = _fake_summary("case10-fast-umf-s1", "case10", 1.0, 0.64)
+    held10["unit"]["label"] = "umf"
+    held10["per_U"] = {"U": [1.708]}
+    held10["series"] = [{"U": 1.708, "time": [0.01, 0.02], "snapshots": [
+        {"time": 3.0, "axis": "x", "h_mm": [1, 2, 3, 4], "y_mm": [5, 40, 10, 30],
+         "fgf_over_gf": [2.0, 1.0, 1.5, 0.75]}]}]
+    for s in (sweep, held, held10):
         (summ / f"{s['unit']['id']}.json").write_text(json.dumps(s))
     paths = write_report(study, str(summ), str(tmp_path / "docs"))
     page = (tmp_path / "docs" / "reproduction.md").read_text()
     row = lambda text: next(line for line in page.splitlines() if text in line)
     assert "0.14 s at U = 0.819 m/s [fast] | yes" in row("| case06 | energy period T = 0.13 s")
+    assert "upper half: 2 (1 snapshots) [fast] | yes" in row("lower part of the bed")
     assert "checks the porosity reading" in page and "not run yet." in row("porosity reading")
     assert "1.45 +- 0.014 m/s (2 seeds) [fast]: +0% | yes" in row("U_mf = 1.45 m/s for AR 6")
     assert "| no |" in row("U_mf = 1.15 m/s for AR 3") and "+22%" in row("for AR 3")
@@ -348,3 +357,45 @@ def test_a_held_run_keeps_each_hold_s_time_series_split_at_its_end():
     rate = np.asarray(holds[1]["mixing_rate"])
     assert rate.size == 99 and rate[49] == pytest.approx(5000.0) and np.sum(rate != 0) == 1
     assert not any(holds[0]["mixing_rate"])
+
+
+def test_a_fibre_map_is_each_fibre_s_gas_force_over_its_weight_seen_from_the_front():
+    # two fibres of three spheres, their spheres stored out of order; the reference is the
+    # sum of the forces and masses by hand: fibre 0 |(3, 4, 0)| / (9.81 x 3 x 2e-5) and
+    # fibre 1 |(0, 1.2e-3, 0)| / (9.81 x 3 x 1e-5); fibre 1's centre at x = 0.13 m (unwrapped)
+    # is put back into the periodic box of Lx = 0.12 m, at 10 mm
+    from fibrejax.studies.summary import fibre_map, fibre_maps
+    fid = np.array([1, 0, 1, 0, 0, 1])
+    pos = np.zeros((6, 3))
+    pos[fid == 0] = [[0.02, 0.01, 0.005], [0.03, 0.01, 0.005], [0.04, 0.01, 0.005]]
+    pos[fid == 1] = [[0.12, 0.05, 0.01], [0.13, 0.05, 0.01], [0.14, 0.05, 0.01]]
+    f = np.zeros((6, 3))
+    f[fid == 0] = [[1.0, 1.0, 0.0], [1.0, 2.0, 0.0], [1.0, 1.0, 0.0]]
+    f[fid == 1] = [[0.0, 4e-4, 0.0]] * 3
+    mass = np.where(fid == 0, 2e-5, 1e-5)
+    snap = dict(fibre_id=fid, position=pos, gas_force=f, mass=mass,
+                attrs=dict(phase="fluidization", time=0.7))
+    m = fibre_map(snap, 9.81, (0.12, 0.15, 0.024))
+    assert m["axis"] == "x"
+    assert m["h_mm"] == pytest.approx([30.0, 10.0], rel=1e-4)
+    assert m["y_mm"] == pytest.approx([10.0, 50.0], rel=1e-4)
+    assert m["fgf_over_gf"] == pytest.approx([5.0 / (9.81 * 6e-5), 1.2e-3 / (9.81 * 3e-5)],
+                                             rel=2e-3)   # 3 significant digits kept
+    # the last two snapshots of each hold, their time from the hold's start
+    snaps = [dict(snap, attrs=dict(phase=ph, time=t)) for ph, t in
+             [("deposition", 0.1), ("fluidization", 0.4), ("fluidization", 0.7),
+              ("fluidization", 1.0), ("fluidization", 1.6), ("fluidization", 2.0)]]
+    holds = fibre_maps(snaps, [1.0, 2.0], 9.81, (0.12, 0.15, 0.024), per_hold=2)
+    assert [[s["time"] for s in h] for h in holds] == [[0.7, 1.0], [pytest.approx(0.6), 1.0]]
+
+
+def test_a_summary_is_written_with_its_number_lists_on_one_line(tmp_path):
+    from fibrejax.studies.summary import read_summary, write_summary
+    summ = {"format": "fibrejax-study-summary/1", "per_U": {"U": [0.2, 1e-05, -3.5, None]},
+            "unit": {"overrides": ["a=[1, 2]", "b"]}, "pdfs": {"m": [[1, 2], [3, None]]}}
+    path = str(tmp_path / "s.json")
+    write_summary(path, summ)
+    text = open(path).read()
+    assert read_summary(path) == summ
+    assert '"U": [ 0.2, 1e-05, -3.5, null ]' in text and "[ 3, null ]" in text
+    assert '"a=[1, 2]",\n' in text      # strings stay one per line

@@ -251,6 +251,49 @@ def _series_figure(groups, out, name, title, panels, ylabel):
     return _save(fig, out, name)
 
 
+FGF_MAP_MAX = 2.0   # fig 9's colour scale: F_gf / G_f from 0 to 2 (larger values saturate)
+
+
+def _map_figure(groups, out, name, title, cases):
+    """Fibre maps (fig 9) of the runs held at multiples of U_mf: one column per (case,
+    multiple), one row per snapshot of the hold (summary.fibre_maps), each fibre's centre
+    seen from the front and coloured by its F_gf / G_f."""
+    found = {(c, m): _held_at(groups, c, m)[:1] for c, m in cases}
+    nrow = max([len(f[0][1].get("snapshots") or []) for f in found.values() if f] + [1])
+    fig = Figure(figsize=(5.5 * len(cases) + 1.2, 2.0 * nrow + 1.0))
+    FigureCanvasAgg(fig)
+    last = None
+    for col, (case, multiple) in enumerate(cases):
+        f = found[(case, multiple)]
+        snaps = (f[0][1].get("snapshots") or []) if f else []
+        if not snaps:
+            ax = fig.add_subplot(nrow, len(cases), col + 1)
+            ax.set_axis_off()
+            _empty(ax, f"{case} ({ar_name(case)}) at {multiple:g} U_mf")
+            continue
+        s, h, m = f[0]
+        for row, snap in enumerate(snaps):
+            ax = fig.add_subplot(nrow, len(cases), row * len(cases) + col + 1)
+            last = ax.scatter(snap["h_mm"], snap["y_mm"], c=snap["fgf_over_gf"], s=1.5,
+                              cmap="viridis", vmin=0.0, vmax=FGF_MAP_MAX, linewidths=0)
+            ax.set_aspect("equal")
+            ax.set_ylim(bottom=0.0)
+            ax.tick_params(labelsize=7)
+            ax.set_ylabel("y (mm)", fontsize=7)
+            ax.set_title(("" if row else f"{case} ({ar_name(case)}), seed {s['unit']['seed']}, "
+                          f"U = {h['U']:.3g} m/s = {m:.3g} U_mf\n") +
+                         f"t = {snap['time']:.3g} s into the hold", fontsize=8)
+            if row == len(snaps) - 1:
+                ax.set_xlabel(f"{snap['axis']} (mm)", fontsize=7)
+    if last is not None:
+        fig.colorbar(last, ax=fig.axes, label="F_gf / G_f", shrink=0.6)
+    fig.suptitle(f"{title} (preset fast)", fontsize=9)
+    path = os.path.join(out, "reproduction", f"{name}.png")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fig.savefig(path, dpi=90)
+    return path
+
+
 def ar_name(case: str) -> str:
     return f"AR {AR[case]}" if case in AR else case
 
@@ -312,6 +355,10 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
     ax.set_ylabel("pdf")
     ax.set_title("fig 8c: orientation pdf, AR 3 at U/U_mf ~ 1.22 (preset fast)", fontsize=9)
     add("8c", "orientation pdf, AR 3 at U/U_mf = 1.22", _save(fig, out, "fig08c"))
+    add("9", "fibres coloured by F_gf/G_f at three instants, AR 6 at 1.17 U_mf (the paper's "
+        "case 10) and AR 1 beside it",
+        _map_figure(groups, out, "fig09", "fig 9: gas force over weight of each fibre, "
+                    "front view", [("case10", 1.17), ("case06", 1.17)]))
     panels = [("U = 1.0 m/s", 1.0, False, False), ("U = U_mf", None, True, False),
               ("U = 1.7 m/s", 1.7, False, False), ("U = 1.7 m/s, over F_mf", 1.7, False, True)]
     add("10a-d", "pdf of F_gf/G_f at 1.0 m/s, U_mf, 1.7 m/s; F/F_mf at 1.7 (AR 1-6)",
@@ -459,6 +506,25 @@ def porosity_for_umf(target: float) -> float:
     return 0.5 * (lo + hi)
 
 
+def _lower_upper_force(groups, case: str, multiple: float):
+    """(mean F_gf/G_f of the fibres below the median fibre height over that of those above,
+    number of snapshots) from the fibre maps of ``case`` held at ``multiple`` U_mf (the
+    snapshots' means averaged), or None."""
+    found = _held_at(groups, case, multiple)
+    snaps = (found[0][1].get("snapshots") or []) if found else []
+    ratios = []
+    for snap in snaps:
+        y = np.asarray(snap["y_mm"], float)
+        f = np.asarray(snap["fgf_over_gf"], float)
+        low = y < np.median(y)
+        if low.any() and (~low).any():
+            ratios.append((f[low].mean(), f[~low].mean()))
+    if not ratios:
+        return None
+    low, high = np.mean(ratios, axis=0)
+    return float(low / high), len(ratios)
+
+
 def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     """(figure, case(s), the paper says, fibrejax gives, agreement, likely reason)."""
     rows = []
@@ -525,6 +591,19 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
         else:
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17", "-",
                          "not run yet", ""))
+    # fig 9's text: larger gas-fibre forces in the lower part of the bed than in the upper
+    lower_upper = _lower_upper_force(groups, "case10", 1.17)
+    if lower_upper:
+        ratio, n = lower_upper
+        rows.append(("9", "case 10", "at U/U_mf = 1.172 the gas-fibre force per fibre is larger "
+                     "in the lower part of the bed than in the upper",
+                     f"mean F_gf/G_f of the lower half of the fibres over the upper half: "
+                     f"{ratio:.3g} ({n} snapshots) [fast]", "yes" if ratio > 1 else "no",
+                     "" if ratio > 1 else "three snapshots of one hold: a bubble near the "
+                     "bottom can turn it"))
+    else:
+        rows.append(("9", "case 10", "at U/U_mf = 1.172 the gas-fibre force per fibre is larger "
+                     "in the lower part of the bed than in the upper", "-", "not run yet", ""))
     # fig 12: AR 6 bed height unchanged before fluidization; spheres expand before it
     why = {"case10": "H_mf is the mean bed height at U_mf, interpolated between sweep points",
            "case06": "fibrejax's spheres stay packed up to their U_mf, which is where Ergun puts "
@@ -687,11 +766,12 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "",
         "## Figures",
         "",
-        "Figure 9 shows fields of single snapshots: they are in each run's results.h5 and",
-        "results.xdmf (ParaView), not in the summaries, and are not redrawn here. Figures 8b, 11",
-        "and 13 are drawn from the time series that the runs held at multiples of U_mf keep in",
-        "their summaries; fig 8b shows the one range of theta the runs record (0-45 deg), not",
-        "the paper's several.",
+        "Figures 8b, 9, 11 and 13 are drawn from what the runs held at multiples of U_mf keep",
+        "in their summaries: each hold's time series and, for fig 9, its last three particle",
+        "snapshots as fibre maps (each fibre's centre seen from the front and its gas force",
+        "over its weight; the full fields are in each run's results.h5 and results.xdmf, for",
+        "ParaView). Fig 9 shows AR 1 beside the paper's AR 6; fig 8b shows the one range of",
+        "theta the runs record (0-45 deg), not the paper's several.",
         "",
         *[f"- fig {fid}: {what}: [{os.path.basename(p)}](reproduction/{os.path.basename(p)})"
           for fid, what, p in figs],

@@ -22,7 +22,12 @@ partial, and returns a plain dict:
   series at the run's own sampling, for the figures of time evolutions (8b, 11, 13): time
   from the hold's start (s), the fibres' kinetic and potential energy (J), the plenum
   pressure drop (Pa), the bed height (m), the fraction of fibres within 45 deg of the flow
-  and the mixing rate of eq 4.2 between consecutive samples (% per s), 5 significant digits.
+  and the mixing rate of eq 4.2 between consecutive samples (% per s), 5 significant digits;
+  and the hold's last ``SNAPSHOTS_PER_HOLD`` particle snapshots as fibre maps for fig 9
+  (:func:`fibre_maps`: each fibre's centre seen from the front and its gas force over its
+  weight).
+
+The JSON is indented, with each list of numbers on one line (a few hundred kB at most).
 
 Figures are made from these dicts alone (fibrejax.studies.report).
 """
@@ -30,6 +35,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 
@@ -96,13 +102,59 @@ def hold_series(timeseries: dict, t_end) -> list[dict]:
     return out
 
 
+SNAPSHOTS_PER_HOLD = 3
+
+
+def fibre_map(snapshot: dict, gravity: float, box) -> dict:
+    """One particle snapshot as the fibre map of fig 9: each fibre's centre seen from the
+    front and |F_res| / G_f, eq 2.13's gas force summed over the fibre (fig 2b) over its
+    weight G_f = g sum m_j, as analysis.sampling does for the pdfs of figs 10 and 17.
+
+    The front view projects along the shallower horizontal axis of the box (Lx, Ly, Lz)
+    (m): ``h_mm`` along the other one, the centre put back into the periodic box (the
+    snapshot's positions are unwrapped), ``y_mm`` the height (mm).
+    """
+    from ..analysis.forces import fibre_resultant
+    fid = np.asarray(snapshot["fibre_id"])
+    order = np.argsort(fid, kind="stable")
+    F = int(fid.max()) + 1
+    n = fid.size // F
+    if n * F != fid.size or not np.array_equal(np.bincount(fid, minlength=F), np.full(F, n)):
+        raise ValueError("fibre_map: fibres of unequal sphere counts in a snapshot")
+    x = np.asarray(snapshot["position"], float)[order].reshape(F, n, 3)
+    f = np.asarray(snapshot["gas_force"], float)[order].reshape(F, n, 3)
+    m = np.asarray(snapshot["mass"], float)[order].reshape(F, n).sum(axis=1)
+    F_res, _ = fibre_resultant(f, x)
+    ratio = np.linalg.norm(np.asarray(F_res), axis=-1) / (gravity * m)
+    c = x.mean(axis=1)
+    axis = 0 if box[0] >= box[2] else 2
+    return dict(axis="xz"[axis // 2], h_mm=_rounded(1e3 * np.mod(c[:, axis], box[axis]), 4),
+                y_mm=_rounded(1e3 * c[:, 1], 4), fgf_over_gf=_rounded(ratio, 3))
+
+
+def fibre_maps(particles: list, t_end, gravity: float, box,
+               per_hold: int = SNAPSHOTS_PER_HOLD):
+    """Per hold (as :func:`hold_series` splits them), the fibre maps of its last
+    ``per_hold`` fluidization snapshots, each with ``time`` from the hold's start (s)."""
+    snaps = [p for p in particles if p["attrs"].get("phase") == "fluidization"]
+    times = np.array([float(p["attrs"]["time"]) for p in snaps])
+    out, start = [], -np.inf
+    for end in np.atleast_1d(np.asarray(t_end, dtype=float)):
+        k = np.flatnonzero((times > start) & (times <= end))[-per_hold:]
+        t0 = start if np.isfinite(start) else 0.0
+        out.append([dict(time=_plain(float(f"{times[i] - t0:.5g}")),
+                         **fibre_map(snaps[i], gravity, box)) for i in k])
+        start = end
+    return out
+
+
 def summarize(results_path: str, unit: dict, n_velocities: int,
               peak_memory_gb: float | None = None, series: bool = False) -> dict:
     """The summary dict of one run's results.h5 (module docstring). ``n_velocities``: the
     sweep's length (to tell a finished run from a partial one); ``series``: keep each
     hold's time series too (a few hundred kB a hold at most: for short runs)."""
     from ..io.results import read_results
-    res = read_results(results_path, snapshots=False)
+    res = read_results(results_path, snapshots=series)
     attrs = res.get("attrs", {})
     summ = {k: v for k, v in (res.get("summary") or {}).items() if k != "attrs"}
     n_done = len(np.atleast_1d(summ.get("U", [])))
@@ -150,13 +202,28 @@ def summarize(results_path: str, unit: dict, n_velocities: int,
     ts = res.get("timeseries") or {}
     if series and n_done and "time" in ts and "t_end" in summ:
         out["series"] = hold_series(ts, summ["t_end"])
+        if res.get("particles") and "config" in attrs:
+            from ..config import loads
+            domain = loads(attrs["config"]).domain
+            maps = fibre_maps(res["particles"], summ["t_end"], domain.gravity, domain.size)
+            # hold_series skips a hold of fewer than two samples: pair them by U
+            for rec in out["series"]:
+                k = int(np.argmin(np.abs(np.atleast_1d(summ["U"]) - rec["U"])))
+                rec["snapshots"] = maps[k] if k < len(maps) else []
     return out
+
+
+# a JSON list of numbers and nulls only (json.dumps writes one per line: put them on one)
+_ITEM = r"\s*(?:-?[0-9][0-9.eE+-]*|null)\s*"
+_NUMBER_LIST = re.compile(rf"\[(?:{_ITEM},)*{_ITEM}\]")
 
 
 def write_summary(path: str, summary: dict) -> None:
     """Write ``summary`` as indented JSON, atomically (a reader never sees half a file)."""
     from ..io.atomic import atomic_path
-    text = json.dumps(summary, indent=1, sort_keys=False, allow_nan=False) + "\n"
+    text = _NUMBER_LIST.sub(lambda m: " ".join(m.group(0).split()),
+                            json.dumps(summary, indent=1, sort_keys=False, allow_nan=False))
+    text += "\n"
     with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
             f.write(text)
