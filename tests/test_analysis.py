@@ -77,6 +77,23 @@ def test_orientation_pdf_and_vertical_fraction():
     np.testing.assert_allclose(np.asarray(fa.vertical_fraction(series)), [0.5, 0.75])
 
 
+def test_orientation_fractions_count_fibres_in_each_range():
+    # by hand: ranges 0-15, 15-30, ..., 75-90 (the last closed); 45 deg falls in 45-60,
+    # so 0-45 adds up to vertical_fraction except for fibres at exactly 45 deg
+    theta = np.array([[0.0, 10.0, 15.0, 44.0, 50.0, 90.0, 89.9, 30.0],
+                      [45.0, 45.0, 60.0, 61.0, 75.0, 1.0, 2.0, 3.0]])
+    f = np.asarray(fa.orientation_fractions(theta))
+    np.testing.assert_allclose(f, [[2, 1, 2, 1, 0, 2], [3, 0, 0, 2, 2, 1]] / np.float64(8),
+                               atol=1e-15)
+    np.testing.assert_allclose(f.sum(axis=-1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(f[0, :3].sum(), fa.vertical_fraction(theta[0]), atol=1e-15)
+    assert f[1, :3].sum() == pytest.approx(float(fa.vertical_fraction(theta[1])) - 2 / 8)
+    assert np.asarray(fa.orientation_fractions(theta[0], edges=(0, 45, 90))) == \
+        pytest.approx([5 / 8, 3 / 8])
+    with pytest.raises(ValueError, match="edges"):
+        fa.orientation_fractions(theta, edges=(0, 50, 40))
+
+
 def test_isotropic_orientations_follow_sin_theta():
     # Isotropic axes: p(theta) = sin(theta) on [0, 90] deg, vertical fraction 1 - cos 45.
     rng = np.random.default_rng(0)
@@ -93,6 +110,11 @@ def test_isotropic_orientations_follow_sin_theta():
     expected = (np.cos(a) - np.cos(b)) / np.degrees(b - a)   # bin-averaged sin, per degree
     counts_sigma = np.sqrt(expected * np.diff(edges) * m) / (m * np.diff(edges))
     assert np.all(np.abs(dens - expected) < 4 * counts_sigma + 1e-12)
+    # the fractions of fig 8b: cos a - cos b per range, within 4 binomial standard errors
+    e = np.radians(np.array([0, 15, 30, 45, 60, 75, 90.0]))
+    q = np.cos(e[:-1]) - np.cos(e[1:])
+    got = np.asarray(fa.orientation_fractions(theta))
+    assert np.all(np.abs(got - q) < 4 * np.sqrt(q * (1 - q) / m))
 
 
 # ------------------------------------------------------------ height, porosity

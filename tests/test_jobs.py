@@ -80,3 +80,26 @@ def test_registries_are_the_configs_choices():
             check_names(unknown)
     assert config.replace(config.Config(), "scene.job", "fluidization").scene.job == "fluidization"
     assert set(JOBS.names()) >= {"deposition", "fluidization"}
+
+
+def test_a_sweep_resumed_from_a_record_without_theta_fractions_goes_on_without_them():
+    # a checkpoint of a run made before fig 8b's fractions were recorded: its samples get
+    # NaN fractions (so that old and new samples stack) and its /timeseries keeps the names
+    # it had (add_timeseries refuses new names midway)
+    from fibrejax.analysis.sampling import Sample
+    from fibrejax.io.results import ResultsRecorder
+    from fibrejax.jobs.fluidization import (FluidizationJob, _samples_from_meta,
+                                            _samples_meta)
+    s = Sample(time=0.1, U=0.5, pressure_drop=1.0, bed_height=0.01, kinetic_energy=0.0,
+               potential_energy=0.0, vertical_fraction=0.3, S_mean=0.0,
+               fibre_height=np.zeros(4), fgf_over_gf=np.ones(4), theta=np.zeros(4),
+               theta_fraction=np.full(6, 1 / 6))
+    old = {k: v for k, v in _samples_meta([s, s]).items() if k != "theta_fraction"}
+    back = _samples_from_meta(old)
+    assert np.isnan(back[0].theta_fraction).all() and back[0].theta_fraction.shape == (6,)
+    assert _samples_meta(back + [s])["theta_fraction"].shape == (3, 6)
+    job = FluidizationJob.__new__(FluidizationJob)
+    fresh, before = ResultsRecorder(), ResultsRecorder()
+    before.add_timeseries({"time": np.ones(1), "fibre_height": np.ones((1, 4))})
+    job.recorders = [fresh, before]
+    assert job._records_theta_fraction(0) and not job._records_theta_fraction(1)

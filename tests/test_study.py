@@ -349,8 +349,13 @@ def test_a_held_run_keeps_each_hold_s_time_series_split_at_its_end():
     y[150:, [0, 3]] = y[150:, [3, 0]]          # fibre 0 (lowest) swaps with fibre 3 at t = 1.51
     ts = dict(time=t, U=np.where(t <= 1.0, 0.5, 0.9), kinetic_energy=t ** 2,
               potential_energy=np.ones_like(t), fibre_height=y)
-    holds = hold_series(ts, [1.0, 2.0])
+    frac = np.tile([0.1, 0.2, 0.3, 0.2, 0.1, 0.1], (t.size, 1))
+    holds = hold_series(dict(ts, theta_fraction=frac), [1.0, 2.0])
     assert [h["U"] for h in holds] == [0.5, 0.9]
+    assert len(holds[1]["theta_fraction"]) == 100 and holds[1]["theta_fraction"][0] == \
+        [0.1, 0.2, 0.3, 0.2, 0.1, 0.1]
+    assert holds[1]["theta_fraction_labels"][0] == "0-15 deg"
+    assert len(holds[1]["theta_fraction_labels"]) == 6
     assert len(holds[0]["time"]) == len(holds[1]["time"]) == 100
     assert holds[1]["time"][0] == pytest.approx(0.01) and holds[1]["time"][-1] == pytest.approx(1.0)
     assert holds[1]["kinetic_energy"][0] == pytest.approx(1.01 ** 2, rel=1e-5)  # 5 digits kept

@@ -8,7 +8,8 @@ numpy arrays. See docs/analysis.md for definitions and equation numbers.
 from .geometry import (fibre_centres, bond_vectors, end_to_end_vectors,  # noqa: F401
                        unwrap_fibres)
 from .bed import bed_height, bed_porosity  # noqa: F401
-from .orientation import orientation_angles, orientation_pdf, vertical_fraction  # noqa: F401
+from .orientation import (orientation_angles, orientation_fractions, orientation_pdf,  # noqa: F401
+                          vertical_fraction)
 from .mixing import (upper_lower_regions, mixing_rate, mixing_rate_series,  # noqa: F401
                      mean_mixing_rate)
 from .deformation import (PHI_MAX, bond_angles, deformation_parameter,  # noqa: F401

@@ -8,6 +8,7 @@ theta = 90 a horizontal one.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from ._checks import check_positions, check_range
 from .geometry import end_to_end_vectors, safe_norm
@@ -68,3 +69,31 @@ def vertical_fraction(theta, theta_max=45.0):
     check_range("theta_max", theta_max, 0.0, 90.0, closed=True)
     theta = jnp.asarray(theta)
     return jnp.mean((theta <= theta_max).astype(theta.dtype), axis=-1)
+
+
+THETA_RANGES = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0)   # deg: fig 8b's ranges, chosen here
+
+
+def orientation_fractions(theta, edges=THETA_RANGES):
+    """Fraction of fibres with theta in each range [e_k, e_k+1) of ``edges`` (the last range
+    closed), fig 8(b): the time evolution of the fractions in "specified ranges" (the paper
+    does not list its ranges; fibrejax takes 15 deg steps). Over the last axis: theta [T, F]
+    gives [T, len(edges) - 1]; the fractions of ranges that tile [0, 90] sum to 1, and
+    those of 0-15, 15-30 and 30-45 sum to vertical_fraction(theta) (but for fibres at
+    exactly 45 deg).
+
+    Args:
+      theta: angles [..., F] (deg), in [0, 90].
+      edges: increasing range bounds (deg), in [0, 90].
+    Returns:
+      fractions [..., len(edges) - 1] (dimensionless).
+    """
+    e = np.asarray(edges, dtype=float)
+    if e.ndim != 1 or e.size < 2 or np.any(np.diff(e) <= 0) or e[0] < 0 or e[-1] > 90:
+        raise ValueError(f"edges must increase within [0, 90] deg, got {list(edges)}")
+    theta = jnp.asarray(theta)
+    k = jnp.searchsorted(jnp.asarray(e), theta, side="right") - 1
+    k = jnp.where(theta == e[-1], e.size - 2, k)          # the last range is closed
+    one_hot = (k[..., None] == jnp.arange(e.size - 1)).astype(theta.dtype)
+    return jnp.mean(one_hot, axis=-2)
+

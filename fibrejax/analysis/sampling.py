@@ -20,7 +20,8 @@ from .energy import gravitational_potential_energy, kinetic_energy
 from .forces import fibre_resultant
 from .geometry import fibre_centres
 from .mixing import mean_mixing_rate
-from .orientation import orientation_angles, orientation_pdf, vertical_fraction
+from .orientation import (THETA_RANGES, orientation_angles, orientation_fractions,
+                          orientation_pdf, vertical_fraction)
 from .timeseries import dominant_period
 
 # A sphere whose centre is within this many radii of the top of the box touches the top
@@ -54,6 +55,7 @@ class Sample:
     bottom_wall_force: float = math.nan     # N, y force of the spheres on the bottom wall
     top_wall_force: float = math.nan        # N, y force of the spheres on the top wall
     bed_momentum: float = math.nan          # kg m/s, sum of m v_y at the chunk end
+    theta_fraction: np.ndarray | None = None  # [6] fractions of fibres in THETA_RANGES (fig 8b)
 
 # the chunk means a job hands to sample_bed (``budget``)
 BUDGET_KEYS = ("pressure_drop_plenum", "inlet_momentum_flux", "bottom_wall_force",
@@ -80,10 +82,12 @@ def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre,
     if n_per_fibre > 1:
         theta = np.asarray(orientation_angles(x))
         vf = float(vertical_fraction(theta))
+        fractions = np.asarray(orientation_fractions(theta))
         S = float(mean_deformation_parameter(x))
     else:
         theta = np.full(x.shape[0], np.nan)
         vf, S = math.nan, 0.0
+        fractions = np.full(len(THETA_RANGES) - 1, np.nan)
     F_res, _ = fibre_resultant(np.asarray(gas_force), x)
     G_f = n_per_fibre * m_s * g
     ratio = np.linalg.norm(np.asarray(F_res), axis=-1) / G_f
@@ -91,7 +95,7 @@ def sample_bed(time, U, dp_bed, x, v, w, gas_force, m_s, J_s, g, n_per_fibre,
     return Sample(time=float(time), U=float(U), pressure_drop=float(dp_bed),
                   bed_height=float(bed_height(x)), kinetic_energy=ke, potential_energy=pe,
                   vertical_fraction=vf, S_mean=S, fibre_height=centres[:, 1], fgf_over_gf=ratio,
-                  theta=theta, at_outlet=top,
+                  theta=theta, at_outlet=top, theta_fraction=fractions,
                   bed_momentum=float(m_s * np.sum(np.asarray(v)[..., 1])), **budget)
 
 

@@ -240,6 +240,11 @@ class ResultsRecorder:
             self._series.setdefault(k, []).append(a)
 
     @property
+    def series_names(self) -> set:
+        """The names of /timeseries so far (empty before the first add_timeseries)."""
+        return set(self._series)
+
+    @property
     def timeseries(self) -> dict:
         """The time series so far, each concatenated along axis 0."""
         return {k: np.concatenate(chunks, axis=0) for k, chunks in self._series.items()}

@@ -43,7 +43,7 @@ DATASET_UNITS = {
         time="s", U="m/s", pressure_drop="Pa", bed_height="m", kinetic_energy="J",
         potential_energy="J", vertical_fraction="1", S_mean="1", fibre_height="m",
         at_outlet="1", pressure_drop_plenum="Pa", inlet_momentum_flux="Pa",
-        bottom_wall_force="N", top_wall_force="N", bed_momentum="kg m/s"),
+        bottom_wall_force="N", top_wall_force="N", bed_momentum="kg m/s", theta_fraction="1"),
     "deposition": dict(
         time="s", kinetic_energy="J", potential_energy="J", bond_elastic_energy="J",
         bed_height="m", rms_speed="m/s"),

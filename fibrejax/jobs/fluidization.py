@@ -29,6 +29,7 @@ import numpy as np
 from .. import analysis
 from ..analysis.fluidization import (find_umf, momentum_budget_columns, outlet_warnings,
                                      packed_bed_ergun, sweep_columns)
+from ..analysis.orientation import THETA_RANGES
 from ..analysis.sampling import THETA_BINS, Sample, sample_bed, summarize_window
 from ..cfd import pressure_drop as gas_pressure_drop
 from ..dem import system as dem
@@ -121,8 +122,12 @@ def _samples_meta(samples: list) -> dict:
 
 def _samples_from_meta(arrs: dict) -> list:
     n = len(arrs["time"]) if arrs else 0
-    return [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i])) for k in arrs})
-            for i in range(n)]
+    samples = [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i]))
+                         for k in arrs}) for i in range(n)]
+    if n and "theta_fraction" not in arrs:     # a checkpoint of a run made before fig 8b's
+        nan = np.full(len(THETA_RANGES) - 1, np.nan)
+        samples = [dataclasses.replace(s, theta_fraction=nan) for s in samples]
+    return samples
 
 
 @dataclasses.dataclass
@@ -330,6 +335,8 @@ class FluidizationJob(Job):
                         prog.samples[m].append(s)
                         data = {k: np.array([getattr(s, k)]) for k in SERIES}
                         data["fibre_height"] = np.asarray(s.fibre_height)[None, :]
+                        if self._records_theta_fraction(m):
+                            data["theta_fraction"] = np.asarray(s.theta_fraction)[None, :]
                         self.recorders[m].add_timeseries(data)
                         if s.time >= prog.next_snapshot - 1e-12:
                             self._snapshot(m, st, U[m])
@@ -368,6 +375,12 @@ class FluidizationJob(Job):
                 self.write_results(self.recorders)    # a stop loses no finished U
                 self._save_sweep(deposited, states, prog)
         return states, prog
+
+    def _records_theta_fraction(self, m: int) -> bool:
+        """Whether member ``m``'s /timeseries has theta_fraction (fig 8b): every new run;
+        not a run resumed from a results record made before it was recorded."""
+        names = self.recorders[m].series_names
+        return not names or "theta_fraction" in names
 
     def _end_hold(self, prog: SweepProgress, U: list) -> None:
         """Each member's summary row of the hold just finished (NaN for a failed member)."""

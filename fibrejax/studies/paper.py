@@ -234,10 +234,18 @@ def _series_figure(groups, out, name, title, panels, ylabel):
             for key, label, window, on_twin in lines:
                 if key not in h:
                     continue
+                tag = f"seed {s['unit']['seed']}, U = {h['U']:.3g} m/s"
+                if h.get(f"{key}_labels"):      # a table: one line per column
+                    cols = np.asarray([[math.nan if v is None else v for v in row]
+                                       for row in h[key]], float)
+                    for j, name in enumerate(h[f"{key}_labels"]):
+                        ax.plot(h["time"], cols[:, j], lw=0.8, label=f"{name}, {tag}")
+                    ax.set_ylabel(label)
+                    continue
                 y = _running_mean(h["time"], h[key], window) if window else h[key]
                 a = (twin or (twin := ax.twinx())) if on_twin else ax
-                a.plot(h["time"], y, lw=0.8, color="C1" if on_twin else "C0",
-                       label=f"{label}, seed {s['unit']['seed']}, U = {h['U']:.3g} m/s")
+                a.plot(h["time"], y, lw=0.8, color="C1" if on_twin else None,
+                       label=f"{label}, {tag}")
                 a.set_ylabel(label)
         handles = [ln for a in (ax, twin) if a for ln in a.get_lines()]
         if handles:
@@ -329,9 +337,11 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
                                               ("porosity_initial", "initial porosity")]))
     add("7c", "dP* against U/U_mf, AR 1-6",
         _curve_figure(groups, out, "fig07c", "fig 7c", ELONGATION, "dP_star", "dP*", "U/Umf"))
-    add("8b", "fraction of fibres with theta in 0-45 deg against time, AR 3 at 1.22 U_mf",
+    add("8b", "fractions of fibres with theta in 15 deg ranges against time, AR 3 at 1.22 "
+        "U_mf (0-45 deg only, from runs made before the ranges were recorded)",
         _series_figure(groups, out, "fig08b", "fig 8b",
-                       [("case08", 1.22, [("vertical_fraction", "fraction with theta 0-45 deg",
+                       [("case08", 1.22, [("theta_fraction", "fraction of fibres", 0.0, False),
+                                          ("vertical_fraction", "fraction with theta 0-45 deg",
                                            0.0, False)])], "fraction"))
     add("8d", "fraction of fibres with theta in 0-45 deg against U (AR 2-6)",
         _curve_figure(groups, out, "fig08d", "fig 8d", ELONGATION[1:], "vertical_fraction",
@@ -770,8 +780,8 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "in their summaries: each hold's time series and, for fig 9, its last three particle",
         "snapshots as fibre maps (each fibre's centre seen from the front and its gas force",
         "over its weight; the full fields are in each run's results.h5 and results.xdmf, for",
-        "ParaView). Fig 9 shows AR 1 beside the paper's AR 6; fig 8b shows the one range of",
-        "theta the runs record (0-45 deg), not the paper's several.",
+        "ParaView). Fig 9 shows AR 1 beside the paper's AR 6; fig 8b, the fractions of fibres",
+        "in 15 deg ranges of theta (the paper does not list its ranges), and 0-45 deg.",
         "",
         *[f"- fig {fid}: {what}: [{os.path.basename(p)}](reproduction/{os.path.basename(p)})"
           for fid, what, p in figs],

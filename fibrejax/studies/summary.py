@@ -22,7 +22,8 @@ partial, and returns a plain dict:
   series at the run's own sampling, for the figures of time evolutions (8b, 11, 13): time
   from the hold's start (s), the fibres' kinetic and potential energy (J), the plenum
   pressure drop (Pa), the bed height (m), the fraction of fibres within 45 deg of the flow
-  and the mixing rate of eq 4.2 between consecutive samples (% per s), 5 significant digits;
+  the mixing rate of eq 4.2 between consecutive samples (% per s), 5 significant digits, and
+  the fractions of fibres in each 15 deg range of theta (fig 8b, 4 digits, where recorded);
   and the hold's last ``SNAPSHOTS_PER_HOLD`` particle snapshots as fibre maps for fig 9
   (:func:`fibre_maps`: each fibre's centre seen from the front and its gas force over its
   weight).
@@ -81,6 +82,7 @@ def hold_series(timeseries: dict, t_end) -> list[dict]:
     samples (:func:`fibrejax.analysis.mixing.mixing_rate_series`, lag 1), at the earlier one.
     """
     from ..analysis.mixing import mixing_rate_series
+    from ..analysis.orientation import THETA_RANGES
     t = np.asarray(timeseries["time"], dtype=float)
     U = np.asarray(timeseries["U"], dtype=float)
     heights = timeseries.get("fibre_height")
@@ -94,6 +96,12 @@ def hold_series(timeseries: dict, t_end) -> list[dict]:
         rec = dict(U=_plain(float(np.median(U[k]))), time=_rounded(t[k] - t0))
         rec.update({name: _rounded(np.asarray(timeseries[name])[k]) for name in SERIES
                     if name in timeseries})
+        if "theta_fraction" in timeseries:
+            # fig 8b: the fractions of fibres in each range of THETA_RANGES, one row a sample
+            rec["theta_fraction"] = [_rounded(row, 4) for row in
+                                     np.asarray(timeseries["theta_fraction"])[k]]
+            rec["theta_fraction_labels"] = [f"{a:g}-{b:g} deg" for a, b in
+                                            zip(THETA_RANGES[:-1], THETA_RANGES[1:])]
         if heights is not None:
             _, _, r = mixing_rate_series(t[k], np.asarray(heights)[k])
             rec["mixing_rate"] = _rounded(r)
