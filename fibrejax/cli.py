@@ -175,8 +175,9 @@ def cmd_study(args) -> int:
         for path in write_report(study, args.summaries or study.summaries, args.report_dir):
             print(path)
         return 0
-    return run_study(study, only=",".join(args.only) if args.only else None, runs=args.runs, summaries=args.summaries,
-                     status_only=args.status, jobs=args.jobs)
+    return run_study(study, only=",".join(args.only) if args.only else None, runs=args.runs,
+                     summaries=args.summaries, status_only=args.status, jobs=args.jobs,
+                     batch_seeds=args.batch_seeds)
 
 
 def _one_line(error: BaseException) -> str:
@@ -258,7 +259,10 @@ def main(argv=None) -> int:
                          "them); repeat it or separate them by commas")
     st.add_argument("--status", action="store_true", help="print the status and cost table only")
     st.add_argument("--jobs", type=int, default=1,
-                    help="units run at a time, each its own process (default 1)")
+                    help="runs at a time, each its own process (default 1)")
+    st.add_argument("--batch-seeds", choices=("auto", "yes", "no"), default=None,
+                    help="run the missing seeds of an entry as one batched sweep (default: "
+                         "the study's batch_seeds, itself 'auto': yes on a GPU or TPU)")
     st.add_argument("--runs", default=None, help="folder of the runs (default: the study's)")
     st.add_argument("--summaries", default=None,
                     help="folder of the summaries (default: the study's)")

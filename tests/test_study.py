@@ -404,3 +404,90 @@ def test_a_summary_is_written_with_its_number_lists_on_one_line(tmp_path):
     assert read_summary(path) == summ
     assert '"U": [ 0.2, 1e-05, -3.5, null ]' in text and "[ 3, null ]" in text
     assert '"a=[1, 2]",\n' in text      # strings stay one per line
+
+
+def test_the_missing_seeds_of_an_entry_batch_into_one_sweep(tmp_path, monkeypatch, capsys):
+    # seeds 1-3 of entry a, seed 3 done: batched, seeds 1 and 2 are one `fibrejax sweep
+    # --vary scene.seed=1,2` into a-paper-s1+2 (members 0 and 1), entry b runs alone
+    from fibrejax.studies import runner
+    path = _study(tmp_path, _entry("a", seeds="[1, 2, 3]") +
+                  _entry("b", extra=["fibres.n_fibres=41"]), head='batch_seeds = "yes"')
+    study = load_study(path)
+    assert study.batch_seeds == "yes"
+    runs, summ = str(tmp_path / "runs"), str(tmp_path / "summ")
+    os.makedirs(summ)
+    with open(os.path.join(summ, "a-paper-s3.json"), "w") as f:
+        json.dump({"format": "fibrejax-study-summary/1", "status": "complete", "cost": {}}, f)
+    plans = plan(study, list(study.units), runs, summ)
+    every = {p.unit.id: p for p in plans}
+    todo = [p for p in plans if p.state in ("missing", "partial")]
+    launches = runner.batch_launches(todo, every, runs, batch=True)
+    assert [[p.unit.id for p in group] for group in launches] == \
+        [["a-paper-s1", "a-paper-s2"], ["b-paper-s1"]]
+    assert [p.member for p in launches[0]] == [0, 1] and launches[1][0].member is None
+    assert launches[0][0].run_dir == os.path.join(runs, "a-paper-s1+2")
+    alone = runner.batch_launches([p for p in plan(study, list(study.units), runs, summ)
+                                   if p.state == "missing"], every, runs, batch=False)
+    assert [len(group) for group in alone] == [1, 1, 1]
+    # the command of the batch: a sweep over the seeds, without the seed's own --set
+    cmds = []
+
+    class FakePopen:
+        def __init__(self, cmd, **kw):
+            cmds.append(cmd)
+            self.pid = 0
+    monkeypatch.setattr(runner.subprocess, "Popen", FakePopen)
+    runner._Running(launches[0], runs, summ)
+    cmd = cmds[0]
+    assert cmd[3:8] == ["sweep", QUICK, "--vary", "scene.seed=1,2", "--out"]
+    assert cmd[8] == os.path.join(runs, "a-paper-s1+2") and "scene.seed=1" not in cmd
+    assert "fidelity.preset=paper" in cmd and "--resume" not in cmd
+    # once started (its checkpoint there), the batch is found again, resumed as one even
+    # with batching off and --only naming one of its seeds
+    os.makedirs(os.path.join(runs, "a-paper-s1+2"))
+    open(os.path.join(runs, "a-paper-s1+2", "checkpoint.h5"), "w").close()
+    plans = plan(study, list(study.units), runs, summ)
+    every = {p.unit.id: p for p in plans}
+    assert (every["a-paper-s2"].state, every["a-paper-s2"].member) == ("partial", 1)
+    again = runner.batch_launches([every["a-paper-s2"]], every, runs, batch=False)
+    assert [[p.unit.id for p in group] for group in again] == [["a-paper-s1", "a-paper-s2"]]
+    runner._Running(again[0], runs, summ)
+    assert "--resume" in cmds[-1] and "scene.seed=1,2" in cmds[-1]
+    assert main(["study", path, "--status"]) == 0
+    assert "partial (in a-paper-s1+2)" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="batch_seeds"):
+        load_study(_study(tmp_path, _entry("a"), head='batch_seeds = "maybe"'))
+
+
+@pytest.mark.slow   # a batched sweep of two seeds and one seed's serial run: ~2-3 min
+def test_a_batched_seed_s_summary_is_its_serial_run_s(tmp_path):
+    # reference: the serial run of seed 2 (its own unit, batching off); float64, so the
+    # batched program's member does the serial arithmetic lane by lane (tests/test_ensemble.py:
+    # 1e-14 Pa over such a horizon): asked to 1e-9 of the bed weight per area. Seeds 1 and
+    # 2 differ by ~10 % here, so a member read for the wrong seed fails
+    f64 = ['fidelity.precision="float64"']
+    path = _study(tmp_path, _entry("a", seeds="[1, 2]", extra=f64), head='batch_seeds = "yes"')
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    done = subprocess.run([sys.executable, "-m", "fibrejax", "study", path], env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "scene.seed=1,2" in done.stdout
+    summ = tmp_path / "summ"
+    batched = [json.loads((summ / f"a-paper-s{k}.json").read_text()) for k in (1, 2)]
+    assert [b["status"] for b in batched] == ["complete", "complete"]
+    assert [b["cost"]["members_in_run"] for b in batched] == [2, 2]
+    (tmp_path / "serial").mkdir()
+    serial_path = _study(tmp_path / "serial", _entry("a", seeds="[2]", extra=f64),
+                         head='batch_seeds = "no"')
+    serial_run = subprocess.run([sys.executable, "-m", "fibrejax", "study", serial_path],
+                                env=env, capture_output=True, text=True, timeout=900)
+    assert serial_run.returncode == 0, serial_run.stdout + serial_run.stderr
+    serial = json.loads((tmp_path / "serial" / "summ" / "a-paper-s2.json").read_text())
+    W = serial["scalars"]["bed_weight_per_area"]
+    for key in ("pressure_drop_plenum", "bed_height", "vertical_fraction"):
+        np.testing.assert_allclose(batched[1]["per_U"][key], serial["per_U"][key], rtol=0,
+                                   atol=1e-9 * (W if "pressure" in key else 1.0))
+    assert batched[1]["scalars"]["porosity_initial"] == \
+        pytest.approx(serial["scalars"]["porosity_initial"], abs=1e-12)
+    assert abs(batched[0]["per_U"]["pressure_drop_plenum"][0] /
+               batched[1]["per_U"]["pressure_drop_plenum"][0] - 1) > 1e-3

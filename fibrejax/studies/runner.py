@@ -21,6 +21,13 @@
 ``--only`` picks units by index, id or case, so a scheduler's job array runs the same
 study one unit per node (each writes only its own folder and summary); ``--jobs N`` runs N
 units at a time on one machine.
+
+Seeds batched (``[study] batch_seeds`` or ``--batch-seeds``: "yes", "no", or "auto", yes
+where JAX's default backend is a GPU or TPU): the missing seeds of one entry run as one
+``fibrejax sweep --vary scene.seed=...`` (one batched program: on a GPU the members cost
+little more than one; on a CPU each process takes a core, so ``--jobs`` uses the cores as
+well) into ``<runs>/<entry>-s<a>+<b>...``; each seed keeps its own summary (its member of
+the file). A batch once started is always resumed as that batch, whatever the setting.
 """
 from __future__ import annotations
 
@@ -49,6 +56,8 @@ class UnitPlan:
     summary: dict | None = None
     estimate_s: float = 0.0       # modelled wall seconds still to run
     overrides: tuple = ()         # the --set keys of its run (the unit's, and at_umf's)
+    run_dir: str = ""             # the folder its run writes: its own, or its batch's
+    member: int | None = None     # its member in a batched run's file (None: a run of its own)
 
 
 def _unit_dict(u: Unit, overrides=None) -> dict:
@@ -79,15 +88,18 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
         key = model_key(cfg)
         summ = read_summary(u.summary_path(summaries))
         p = UnitPlan(unit=u, cfg=cfg, key=key, size=run_size(cfg), state="missing",
-                     summary=summ, overrides=tuple(overrides))
+                     summary=summ, overrides=tuple(overrides), run_dir=u.run_dir(runs))
         if waiting:
             p.state, p.shared_with = "waiting", waiting
         elif key in first:
             p.state, p.shared_with = "shared", first[key].id
         else:
             first[key] = u
+            batch = _batch_of(u, runs)
             if summ and summ.get("status") == "complete":
                 p.state = "done"
+            elif batch:
+                p.state, p.run_dir, p.member = "partial", batch[0], batch[1]
             elif os.path.exists(os.path.join(u.run_dir(runs), "checkpoint.h5")):
                 p.state = "partial"
         plans.append(p)
@@ -99,6 +111,69 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
             p.estimate_s = total * (1.0 - done)
     by_id = {p.unit.id: p for p in plans}
     return [by_id[u.id] for u in units]          # in the order asked for
+
+
+def batch_dir(runs: str, entry_id: str, seeds) -> str:
+    """The folder of a batched run of ``seeds`` of one entry: ``<entry>-s<a>+<b>...``."""
+    return os.path.join(runs, f"{entry_id}-s{'+'.join(str(s) for s in seeds)}")
+
+
+def _batch_of(u: Unit, runs: str):
+    """(folder, member) of the started batched run (a checkpoint in it) holding ``u``'s
+    seed, or None."""
+    head = f"{u.entry_id}-s"
+    try:
+        names = sorted(os.listdir(runs))
+    except OSError:
+        return None
+    for name in names:
+        tail = name[len(head):] if name.startswith(head) else ""
+        seeds = tail.split("+")
+        if "+" in tail and all(t.isdigit() for t in seeds) and str(u.seed) in seeds \
+                and os.path.exists(os.path.join(runs, name, "checkpoint.h5")):
+            return os.path.join(runs, name), seeds.index(str(u.seed))
+    return None
+
+
+def batch_launches(todo: list[UnitPlan], every: dict, runs: str, batch: bool):
+    """``todo`` as the runs to launch, in order: lists of plans, one list a process. A
+    started batch is one launch (with all its members, also those ``--only`` left out);
+    with ``batch``, the missing seeds of one entry (no at_umf) are one more; the rest run
+    alone. A batch's plans get its folder and their member index."""
+    groups, order = {}, []
+    for p in todo:
+        if p.member is not None:
+            key = ("batch", p.run_dir)
+        elif batch and p.state == "missing" and not p.unit.at_umf:
+            key = ("entry", p.unit.entry_id)
+        else:
+            key = ("alone", p.unit.id)
+        if key not in groups:
+            groups[key] = []
+            order.append(key)
+        groups[key].append(p)
+    launches = []
+    for key in order:
+        plans = groups[key]
+        if key[0] == "batch":
+            plans = sorted([q for q in every.values() if q.run_dir == key[1]],
+                           key=lambda q: q.member)
+        elif key[0] == "entry" and len(plans) > 1:
+            folder = batch_dir(runs, key[1], [q.unit.seed for q in plans])
+            for k, q in enumerate(plans):
+                q.run_dir, q.member = folder, k
+        launches.append(plans)
+    return launches
+
+
+def batching_on(mode: str) -> bool:
+    """Whether the seeds of an entry are batched: ``mode`` "yes", "no", or "auto" (yes where
+    JAX's default backend is not the CPU: there one batched program costs little more than
+    one member; on a CPU, side-by-side processes use the cores as well)."""
+    if mode == "auto":
+        import jax
+        return jax.default_backend() != "cpu"
+    return mode == "yes"
 
 
 def _velocities_at_umf(u: Unit, summaries: str) -> tuple[str, str]:
@@ -120,7 +195,9 @@ def _timed_holds(plans):
     """(measured, modelled) wall seconds of every timed hold of the study's summaries."""
     out = []
     for p in plans:
-        walls = ((p.summary or {}).get("cost") or {}).get("hold_wall_s") or []
+        cost = (p.summary or {}).get("cost") or {}
+        share = 1.0 / max(1, int(cost.get("members_in_run") or 1))   # a batch's members
+        walls = [w * share for w in cost.get("hold_wall_s") or [] if w]
         hold = p.cfg.protocol.hold_time
         s = p.size
         model = (DEFAULT_RATES["c_dem"] * s.n_spheres * hold / s.dt_dem
@@ -144,6 +221,8 @@ def status_table(plans: list[UnitPlan]) -> str:
         dep = (summ.get("cost") or {}).get("deposition_wall_s") or 0.0
         umf = (summ.get("scalars") or {}).get("U_mf")
         state = p.state + (f" ({p.shared_with})" if p.shared_with else "")
+        if p.member is not None and p.state == "partial":
+            state += f" (in {os.path.basename(p.run_dir)})"
         n_u = len(p.cfg.protocol.velocities)
         rows.append(f"| {p.unit.index} | {p.unit.id} | {state} | {s.fibre_model} | {s.n_spheres} "
                     f"| {s.n_cells} | {s.dt_dem:.3g} | {s.dem_steps:.3g} | {s.gas_steps:.3g} "
@@ -170,7 +249,7 @@ def warnings(plans: list[UnitPlan]) -> list[str]:
 
 
 def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) -> dict | None:
-    results = os.path.join(p.unit.run_dir(runs), "results.h5")
+    results = os.path.join(p.run_dir or p.unit.run_dir(runs), "results.h5")
     if not os.path.exists(results):
         return None
     old = p.summary or {}
@@ -178,7 +257,8 @@ def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) ->
         peak_gb = (old.get("cost") or {}).get("peak_memory_gb")
     try:
         summ = summarize(results, _unit_dict(p.unit, p.overrides),
-                         len(p.cfg.protocol.velocities), peak_gb, series=bool(p.unit.at_umf))
+                         len(p.cfg.protocol.velocities), peak_gb, series=bool(p.unit.at_umf),
+                         member=p.member)
     except (OSError, ValueError, KeyError):
         return None          # a file being replaced, or one without a sweep yet
     write_summary(p.unit.summary_path(summaries), summ)
@@ -210,31 +290,49 @@ class _Forward:
 
 
 class _Running:
-    """One unit's ``fibrejax run`` in its own process, and its summary kept up to date."""
+    """One process of the study: a unit's ``fibrejax run``, or a batch of seeds' ``fibrejax
+    sweep --vary scene.seed=...``; the summaries of its units kept up to date."""
 
-    def __init__(self, p: UnitPlan, runs: str, summaries: str):
-        self.p, self.runs, self.summaries = p, runs, summaries
-        out = p.unit.run_dir(runs)
-        cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
-        for s in p.overrides:
+    def __init__(self, plans: list[UnitPlan], runs: str, summaries: str):
+        self.plans, self.runs, self.summaries = plans, runs, summaries
+        p = plans[0]
+        out = p.run_dir or p.unit.run_dir(runs)
+        if p.member is None:
+            cmd = [sys.executable, "-m", "fibrejax", "run", p.unit.config, "--out", out]
+            keys = p.overrides
+        else:
+            seeds = ",".join(str(q.unit.seed) for q in plans)
+            cmd = [sys.executable, "-m", "fibrejax", "sweep", p.unit.config, "--vary",
+                   f"scene.seed={seeds}", "--out", out]
+            keys = [k for k in p.overrides if not k.startswith("scene.seed=")]
+        for s in keys:
             cmd += ["--set", s]
-        if p.state == "partial":
+        if os.path.exists(os.path.join(out, "checkpoint.h5")):
             cmd.append("--resume")
         elif os.path.exists(os.path.join(out, "results.h5")):
             cmd.append("--overwrite")      # a results.h5 with no checkpoint: nothing to resume
-        print(f"study: {p.unit.id}: {' '.join(cmd[2:])}", flush=True)
+        ids = ", ".join(q.unit.id for q in plans)
+        print(f"study: {ids}: {' '.join(cmd[2:])}", flush=True)
         # its own process group: a Ctrl-C at the terminal reaches the study, which forwards it
         self.proc = subprocess.Popen(cmd, start_new_session=True)
         self.results = os.path.join(out, "results.h5")
         self.seen = None
 
+    @property
+    def name(self) -> str:
+        return ", ".join(p.unit.id for p in self.plans)
+
+    def _summaries(self, peak=None) -> None:
+        for p in self.plans:
+            _write_unit_summary(p, self.runs, self.summaries, peak_gb=peak)
+
     def poll(self) -> int | None:
-        """The run's exit status once it has ended (its summary then written), else None."""
+        """The run's exit status once it has ended (its summaries then written), else None."""
         pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
         if pid:
             self.proc.returncode = os.waitstatus_to_exitcode(status)
             peak = usage.ru_maxrss / 1024 ** 2 if usage.ru_maxrss else None
-            _write_unit_summary(self.p, self.runs, self.summaries, peak_gb=peak)
+            self._summaries(peak)
             code = self.proc.returncode
             return 128 - code if code < 0 else code
         try:
@@ -243,18 +341,25 @@ class _Running:
             mtime = None
         if mtime and mtime != self.seen:
             self.seen = mtime
-            _write_unit_summary(self.p, self.runs, self.summaries)
+            self._summaries()
         return None
 
 
 def run_study(study: Study, only: str | None = None, runs: str | None = None,
-              summaries: str | None = None, status_only: bool = False, jobs: int = 1) -> int:
+              summaries: str | None = None, status_only: bool = False, jobs: int = 1,
+              batch_seeds: str | None = None) -> int:
     """Print the status and cost, then run what is missing or partial (module docstring),
-    ``jobs`` units at a time (each its own process: on a CPU, one per core uses the
-    machine without the cost of splitting one run). Returns 0 when every selected unit is
-    done, the stopping run's status otherwise."""
+    ``jobs`` processes at a time (a unit, or a batch of seeds: on a CPU, one per core uses
+    the machine without the cost of splitting one run); ``batch_seeds`` overrides the
+    study's. Returns 0 when every selected unit is done, the stopping run's status
+    otherwise."""
+    from .spec import BATCH_SEEDS
     if not isinstance(jobs, int) or jobs < 1:
         raise ConfigError("--jobs", f"must be an integer >= 1, got {jobs!r}")
+    mode = batch_seeds or study.batch_seeds
+    if mode not in BATCH_SEEDS:
+        raise ConfigError("--batch-seeds", f"must be one of {', '.join(BATCH_SEEDS)}, "
+                                           f"got {mode!r}")
     runs = runs or study.runs
     summaries = summaries or study.summaries
     units = study.select(only)
@@ -268,6 +373,8 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
         return 0
     all_plans = {p.unit.id: p for p in plan(study, list(study.units), runs, summaries)}
     todo = [p for p in plans if p.state in ("missing", "partial")]
+    batch = batching_on(mode) if todo else False
+    todo = batch_launches(todo, all_plans, runs, batch)
     waiting = [p.unit for p in plans if p.state == "waiting"]
     forward = _Forward()
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -281,15 +388,14 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
                 if not ready:
                     break
                 waiting = [u for u in waiting if u.id not in {p.unit.id for p in ready}]
-                todo = ready
+                todo = batch_launches(ready, all_plans, runs, batch)
             while todo and len(running) < jobs and not forward.signum:
-                p = todo.pop(0)
-                now = read_summary(p.unit.summary_path(summaries))
-                if now and now.get("status") == "complete":
-                    continue                  # finished meanwhile (another node of the study)
-                if os.path.exists(os.path.join(p.unit.run_dir(runs), "checkpoint.h5")):
-                    p.state = "partial"       # started meanwhile: resume, never restart
-                running.append(_Running(p, runs, summaries))
+                launch = [p for p in todo.pop(0)
+                          if (read_summary(p.unit.summary_path(summaries)) or {}).get("status")
+                          != "complete"]      # finished meanwhile (another node of the study)
+                if not launch:
+                    continue
+                running.append(_Running(launch, runs, summaries))
                 forward.procs.append(running[-1].proc)
             if forward.signum:
                 todo = []
@@ -300,14 +406,15 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
                     continue
                 running.remove(r)
                 forward.procs.remove(r.proc)
-                all_plans[r.p.unit.id].summary = r.p.summary
+                for p in r.plans:
+                    all_plans[p.unit.id].summary = p.summary
                 if code in (130, 143) or forward.signum:
                     stopped = code or 128 + int(forward.signum)
-                    print(f"study: stopped in {r.p.unit.id} (status {code}); its checkpoint is "
+                    print(f"study: stopped in {r.name} (status {code}); its checkpoint is "
                           "kept: run the study again to resume", file=sys.stderr)
                 elif code != 0:
                     failed = code
-                    print(f"study: {r.p.unit.id} ended with status {code}; the study goes on",
+                    print(f"study: {r.name} ended with status {code}; the study goes on",
                           file=sys.stderr)
         if stopped:
             return stopped

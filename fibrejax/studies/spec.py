@@ -6,6 +6,9 @@
                                      # the working directory; --runs overrides it
     summaries = "studies/paper"      # small JSON summaries (versioned); --summaries overrides
     report = "paper"                 # the report that reads the summaries (studies.REPORTS)
+    batch_seeds = "auto"             # seeds of one entry as one batched run: "yes", "no",
+                                     # or "auto" (yes where JAX runs on a GPU or TPU);
+                                     # --batch-seeds overrides it
 
     [[run]]
     case = "case10"                  # names the run's files: <case>-<preset>[-<label>]-s<seed>
@@ -18,7 +21,9 @@
     umf_from = "fast"                # ... that this case's run at this preset (same seed) found
 
 A *unit* is one (entry, seed): one ``fibrejax run`` into ``<runs>/<id>`` and one summary
-``<summaries>/<id>.json``. Every unit's config is built (and validated) when the study
+``<summaries>/<id>.json``; with ``batch_seeds``, the missing seeds of one entry are instead
+one ``fibrejax sweep --vary scene.seed=...`` (one batched program) into
+``<runs>/<case>-<preset>[-<label>]-s<seed>+<seed>...``, each still its own summary. Every unit's config is built (and validated) when the study
 file is read, so a bad entry is refused before anything runs.
 """
 from __future__ import annotations
@@ -32,6 +37,7 @@ from ..errors import ConfigError
 
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+$")
 ENTRY_KEYS = ("case", "config", "preset", "seeds", "set", "label", "at_umf", "umf_from")
+BATCH_SEEDS = ("auto", "yes", "no")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +60,11 @@ class Unit:
         """The id of the unit whose U_mf sets this one's velocities ("" for none)."""
         return f"{self.case}-{self.umf_from}-s{self.seed}" if self.at_umf else ""
 
+    @property
+    def entry_id(self) -> str:
+        """The unit's id without its seed: the seeds of one entry share it."""
+        return self.id.rsplit("-s", 1)[0]
+
     def summary_path(self, summaries: str) -> str:
         return os.path.join(summaries, f"{self.id}.json")
 
@@ -71,6 +82,7 @@ class Study:
     summaries: str
     report: str
     units: tuple[Unit, ...]
+    batch_seeds: str = "auto"    # BATCH_SEEDS: seeds of one entry as one batched run
 
     def select(self, only: str | None) -> list[Unit]:
         """The units ``--only`` names: a unit index, a unit id, or a case (all its units);
@@ -128,10 +140,14 @@ def load_study(path: str) -> Study:
     head = raw.get("study", {})
     if not isinstance(head, dict):
         raise ConfigError("study", "must be a table [study]")
-    bad = set(head) - {"name", "runs", "summaries", "report"}
+    bad = set(head) - {"name", "runs", "summaries", "report", "batch_seeds"}
     if bad:
         raise ConfigError(f"study.{sorted(bad)[0]}", "unknown key; allowed: name, runs, "
-                                                     "summaries, report")
+                                                     "summaries, report, batch_seeds")
+    batch = _need(head, "batch_seeds", str, "study", "auto")
+    if batch not in BATCH_SEEDS:
+        raise ConfigError("study.batch_seeds", f"must be one of {', '.join(BATCH_SEEDS)}, "
+                                               f"got {batch!r}")
     name = _need(head, "name", str, "study")
     if not _ID.match(name):
         raise ConfigError("study.name", f"must be a plain name (letters, digits, _.+-), got {name!r}")
@@ -190,4 +206,5 @@ def load_study(path: str) -> Study:
     return Study(path=path, name=name,
                  runs=_need(head, "runs", str, "study", os.path.join("runs", "studies", name)),
                  summaries=_need(head, "summaries", str, "study", os.path.join("studies", name)),
-                 report=_need(head, "report", str, "study", ""), units=tuple(units))
+                 report=_need(head, "report", str, "study", ""), units=tuple(units),
+                 batch_seeds=batch)

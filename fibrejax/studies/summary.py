@@ -17,7 +17,9 @@ partial, and returns a plain dict:
   the pdf per U of each fibre's gas force over its weight (/forces/Fgf_over_Gf, figs 10
   and 17), 0-4 in 80 bins;
 - ``cost``: wall seconds of the deposition and of each finished hold, simulated seconds,
-  wall seconds per simulated second of the sweep, and the peak memory when known;
+  wall seconds per simulated second of the sweep, and the peak memory when known; for a
+  member of a batched run (``members_in_run`` > 1), these are the whole run's, shared by
+  its members;
 - ``series`` (only when asked: the short runs held at multiples of U_mf): each hold's time
   series at the run's own sampling, for the figures of time evolutions (8b, 11, 13): time
   from the hold's start (s), the fibres' kinetic and potential energy (J), the plenum
@@ -157,12 +159,20 @@ def fibre_maps(particles: list, t_end, gravity: float, box,
 
 
 def summarize(results_path: str, unit: dict, n_velocities: int,
-              peak_memory_gb: float | None = None, series: bool = False) -> dict:
+              peak_memory_gb: float | None = None, series: bool = False,
+              member: int | None = None) -> dict:
     """The summary dict of one run's results.h5 (module docstring). ``n_velocities``: the
     sweep's length (to tell a finished run from a partial one); ``series``: keep each
-    hold's time series too (a few hundred kB a hold at most: for short runs)."""
+    hold's time series too (a few hundred kB a hold at most: for short runs); ``member``:
+    the member of an ensemble's file (a batched run of several seeds) to summarize."""
     from ..io.results import read_results
     res = read_results(results_path, snapshots=series)
+    n_members = 1
+    if member is not None:
+        members = res.get("members") or []
+        if not 0 <= member < len(members):
+            raise KeyError(f"{results_path} has no member {member}")
+        res, n_members = members[member], len(members)
     attrs = res.get("attrs", {})
     summ = {k: v for k, v in (res.get("summary") or {}).items() if k != "attrs"}
     n_done = len(np.atleast_1d(summ.get("U", [])))
@@ -198,7 +208,7 @@ def summarize(results_path: str, unit: dict, n_velocities: int,
     cost = dict(deposition_wall_s=scalars.get("deposition_wall_seconds"),
                 hold_wall_s=hold_walls, holds_done=n_done,
                 sweep_simulated_s=None, sweep_wall_per_simulated_s=None,
-                peak_memory_gb=peak_memory_gb)
+                peak_memory_gb=peak_memory_gb, members_in_run=n_members)
     if measured and "dt_gas" in attrs:
         # each hold lasts its chunks: the simulated seconds of a hold are hold_time
         from ..config import loads
