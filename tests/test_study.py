@@ -256,7 +256,8 @@ def test_the_paper_study_names_every_case_at_fast_with_two_seeds():
     study = load_study(os.path.join(PAPER, "study.toml"))
     fast = {u.case for u in study.units if u.preset == "fast" and not u.label and u.seed in (1, 2)}
     assert fast == {f"case{c:02d}" for c in range(1, 17)}
-    assert sum(u.preset == "fast" and u.label not in ("umf", "tension") for u in study.units) \
+    assert sum(u.preset == "fast" and u.label not in ("umf", "tension", "density")
+               for u in study.units) \
         == 2 * 17  # + 13 bonded
     umf = {u.case: u.at_umf for u in study.units if u.label == "umf"}
     assert set(umf) == {f"case{c:02d}" for c in (6, 7, 8, 9, 10, 14, 15, 16)}
@@ -337,6 +338,40 @@ def test_the_tension_run_shifts_the_porosity_the_drag_sees_by_the_stated_offset(
     line = next(x for x in page.splitlines() if "checks the porosity reading" in x)
     assert f"{paper.ergun_umf(0.393 + paper.TENSION_OFFSET):.2f} m/s" in line
     assert "against 0.680 m/s" in line and "value is reached" in line
+
+
+def test_what_gives_the_paper_s_umf_is_ergun_solved_for_each_property(tmp_path):
+    # reference: ergun_umf itself (tested against analysis.pressure's Ergun above) at the
+    # property found: 1.15 m/s to 1e-9; the gas viscosity cannot reach it (inviscid limit
+    # below); the density run's override is that density, rounded to 10 kg/m^3
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import write_report
+    need = paper.what_gives_umf(1.15, 0.393)
+    assert paper.ergun_umf(0.393, rho_p=need["rho_p"]) == pytest.approx(1.15, rel=1e-9)
+    assert paper.ergun_umf(0.393, d=need["d"]) == pytest.approx(1.15, rel=1e-9)
+    assert paper.ergun_umf(0.393, rho_g=need["rho_g"]) == pytest.approx(1.15, rel=1e-9)
+    assert need["mu_g"] is None and need["inviscid"] < 1.15
+    low = paper.what_gives_umf(0.6, 0.393)       # below the default's 0.66: a viscosity does
+    assert paper.ergun_umf(0.393, mu=low["mu_g"]) == pytest.approx(0.6, rel=1e-9)
+    assert low["mu_g"] > paper.MU_G
+    assert paper.TENSION_DENSITY == pytest.approx(need["rho_p"], abs=5.0)
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    unit = next(u for u in study.units if u.label == "density")
+    assert f"material.rho={paper.TENSION_DENSITY}" in unit.overrides
+    summ = tmp_path / "summ"
+    summ.mkdir()
+    for uid, label, umf in (("case06-fast-s1", "", 0.68), ("case06-fast-density-s1", "density",
+                                                           1.12)):
+        s = _fake_summary(uid, "case06", umf, 0.393)
+        s["unit"]["label"] = label
+        (summ / f"{uid}.json").write_text(json.dumps(s))
+    write_report(study, str(summ), str(tmp_path / "docs"))
+    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    line = next(x for x in page.splitlines() if "checks the density reading" in x)
+    assert "U_mf = 1.12 m/s (1 seed) at porosity 0.393, against 0.680 m/s" in line
+    assert f"Ergun's {paper.ergun_umf(0.393, rho_p=paper.TENSION_DENSITY):.2f} m/s" in line
+    assert "value is reached" in line
+    assert "spheres of 1,382 kg/m^3" in page and "no gas viscosity does" in page
 
 
 def test_a_held_run_keeps_each_hold_s_time_series_split_at_its_end():

@@ -468,9 +468,60 @@ def _order_claim(groups, cases, test, describe):
         "" if ok else describe(vals)
 
 
+EPS_PACKED = 0.393
+"""The packed porosity of fibrejax's case 6 (seeds 1 and 2: 0.392, 0.394), where the what-ifs
+of the tension start."""
+
 TENSION_OFFSET = 0.152
 """The porosity offset of the tension run (``case06 fast tension``, configs/paper/study.toml):
 the drag sees the packed spheres' porosity 0.393 as 0.545, Ergun's porosity for 1.15 m/s."""
+
+
+TENSION_DENSITY = 1380.0
+"""The sphere density (kg/m^3) of the density run (``case06 fast density``,
+configs/paper/study.toml): Ergun's U_mf of the spheres at their packed porosity 0.393 is
+1.15 m/s at 1,382 kg/m^3 (:func:`what_gives_umf`); the paper states 500."""
+
+
+def _solve_increasing(f, target: float, lo: float, hi: float) -> float:
+    """x in [lo, hi] with f(x) = target for an increasing f (bisection in log x)."""
+    for _ in range(100):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if f(mid) < target else (lo, mid)
+    return math.sqrt(lo * hi)
+
+
+def what_gives_umf(target: float, eps: float) -> dict:
+    """What one of the spheres' or the gas's properties would have to be, the others as the
+    paper states them, for Ergun's U_mf at porosity ``eps`` to be ``target`` (m/s): the
+    sphere density rho_p and diameter d rise with it, the gas density rho_g falls; the gas
+    viscosity: None where even an inviscid gas stays below the target."""
+    out = dict(rho_p=_solve_increasing(lambda r: ergun_umf(eps, rho_p=r), target, 10.0, 1e6),
+               d=_solve_increasing(lambda d: ergun_umf(eps, d=d), target, 1e-5, 1.0),
+               rho_g=1.0 / _solve_increasing(lambda q: ergun_umf(eps, rho_g=1.0 / q), target,
+                                             1e-3, 1e4))
+    inviscid = ergun_umf(eps, mu=0.0)
+    out["mu_g"] = None if inviscid <= target else 1.0 / _solve_increasing(
+        lambda q: ergun_umf(eps, mu=1.0 / q), target, 1.0, 1e12)
+    out["inviscid"] = inviscid
+    return out
+
+
+def _density_run_lines(groups) -> list[str]:
+    """The run that checks the density reading of the tension: case 6 with spheres of
+    TENSION_DENSITY, against the same case as it is and against Ergun's U_mf for them."""
+    g, base = groups.get(("case06", "fast", "density")), _best(groups, "case06", "fast")
+    head = (f"The run that checks the density reading (case 6 at `fast` with spheres of "
+            f"{TENSION_DENSITY:.0f} kg/m^3, `material.rho`: the study's `case06-fast-density` "
+            "unit): ")
+    if not (g and g.complete and base and base.complete):
+        return [head + "not run yet."]
+    (m, s, n), (m0, _, _) = g.scalar("U_mf"), base.scalar("U_mf")
+    eps = g.scalar("porosity_initial")[0]
+    erg = ergun_umf(eps, rho_p=TENSION_DENSITY)
+    return [head + f"U_mf = {_fmt(m, s, n, ' m/s')} at porosity {eps:.3f}, against {m0:.3f} "
+            f"m/s at 500 kg/m^3 and Ergun's {erg:.2f} m/s for these spheres; the paper's value "
+            f"{'is' if 1.15 * 0.95 <= m <= 1.3 else 'is not'} reached."]
 
 
 def _tension_run_lines(groups) -> list[str]:
@@ -718,6 +769,7 @@ def write_report(study, groups: dict, out: str) -> list[str]:
     rows = claims(groups)
     counts = {k: sum(r[4] == k for r in rows) for k in ("yes", "no", "not run yet")}
     eps = [0.40, 0.45, 0.50]
+    need = what_gives_umf(1.15, EPS_PACKED)
     lines = [
         "# The seed paper's study at its own scale",
         "",
@@ -750,7 +802,15 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "porosity_for_umf); fibrejax's own U_mf for case 6 is in the table above, and its",
         "defaults are not changed to match the paper.",
         "",
+        f"At the packed porosity {EPS_PACKED} itself, Ergun gives 1.15 m/s only with spheres of "
+        f"{need['rho_p']:,.0f} kg/m^3 (the paper states 500), or of {1e3 * need['d']:.1f} mm "
+        f"(3.969), or a gas of {need['rho_g']:.2f} kg/m^3 (1.204); no gas viscosity does "
+        f"(an inviscid gas gives {need['inviscid']:.2f} m/s): fibrejax.studies.paper."
+        "what_gives_umf.",
+        "",
         *_tension_run_lines(groups),
+        "",
+        *_density_run_lines(groups),
         "",
         "## The plateau",
         "",
