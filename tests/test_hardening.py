@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from _beds import TINY_DRY
+
 from fibrejax import config, set_precision
 from fibrejax.cli import main
 from fibrejax.errors import ConfigError
@@ -355,28 +357,6 @@ def test_a_run_onto_a_full_filesystem_stops_in_one_line(tmp_path):
         assert not [n for n in os.listdir(mnt / "run") if n.startswith(".tmp-")]
     finally:
         subprocess.run(["umount", str(mnt)])
-
-
-TINY_DRY = """
-[fibres]
-n_fibres = 8
-spheres_per_fibre = 3
-[material]
-E_c = 4.4e5
-E_b = 4.4e5
-[domain]
-size = [0.03, 0.03, 0.03]
-[dem]
-chunk_steps = 200
-[deposition]
-time = 0.004
-[gas]
-enabled = false
-[output]
-snapshots = 2
-[fidelity]
-precision = "float64"
-"""
 
 
 # ------------------------------------------------------------------ #7, #12 calibration data files

@@ -7,6 +7,8 @@ import io
 
 import pytest
 
+from _beds import TINY_DRY
+
 from fibrejax import set_precision
 from fibrejax.cli import main
 from fibrejax.progress import LineMeter, TqdmMeter, console_meter
@@ -57,27 +59,6 @@ def test_console_meter_follows_the_stream():
     assert isinstance(console_meter(Terminal()), TqdmMeter)
 
 
-TINY = """
-[scene]
-name = "tiny"
-[fibres]
-n_fibres = 8
-spheres_per_fibre = 3
-d_eq = 3.969e-3
-[material]
-E_c = 4.4e5
-E_b = 4.4e5
-[domain]
-size = [0.03, 0.03, 0.03]
-[dem]
-chunk_steps = 50
-[deposition]
-time = 0.004
-[gas]
-enabled = false
-[fidelity]
-precision = "float64"
-"""
 
 
 def test_the_command_line_gives_a_log_the_line_meter(tmp_path, capsys, monkeypatch):
@@ -92,7 +73,7 @@ def test_the_command_line_gives_a_log_the_line_meter(tmp_path, capsys, monkeypat
 
     monkeypatch.setattr(jobs, "run_job", fake_run_job)
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text(TINY)
+    cfg.write_text(TINY_DRY)
     try:
         assert main(["run", str(cfg), "--out", str(tmp_path / "run")]) == 0
     finally:
@@ -105,7 +86,7 @@ def test_the_command_line_gives_a_log_the_line_meter(tmp_path, capsys, monkeypat
 @pytest.mark.slow
 def test_a_run_into_a_log_writes_lines_not_bars(tmp_path, capsys):
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text(TINY)
+    cfg.write_text(TINY_DRY)
     try:
         assert main(["run", str(cfg), "--out", str(tmp_path / "run")]) == 0
     finally:

@@ -317,27 +317,31 @@ def test_a_run_says_its_steps_and_cost_before_it_starts():
     assert f"about {hours:.2g} h" in line
 
 
+def _what_if_page(tmp_path, study, label: str, umf: float) -> str:
+    """The report of case 6 (U_mf 0.68 m/s) and its what-if run ``label`` (U_mf ``umf``)."""
+    from fibrejax.studies.report import write_report
+    summ = tmp_path / "summ"
+    summ.mkdir()
+    for uid, lab, u in (("case06-fast-s1", "", 0.68), (f"case06-fast-{label}-s1", label, umf)):
+        s = _fake_summary(uid, "case06", u, 0.393)
+        s["unit"]["label"] = lab
+        (summ / f"{uid}.json").write_text(json.dumps(s))
+    write_report(study, str(summ), str(tmp_path / "docs"))
+    return (tmp_path / "docs" / "reproduction.md").read_text()
+
+
 def test_the_tension_run_shifts_the_porosity_the_drag_sees_by_the_stated_offset(tmp_path):
     # the unit's override is paper.TENSION_OFFSET, the offset Ergun needs for 1.15 m/s at the
     # packed porosity (to the rounding of the offset); the report compares its U_mf with both
     from fibrejax.studies import paper
-    from fibrejax.studies.report import write_report
     study = load_study(os.path.join(PAPER, "study.toml"))
     unit = next(u for u in study.units if u.label == "tension")
     assert f"gas.porosity_offset={paper.TENSION_OFFSET}" in unit.overrides
     assert paper.porosity_for_umf(1.15) - 0.393 == pytest.approx(paper.TENSION_OFFSET, abs=1e-3)
-    summ = tmp_path / "summ"
-    summ.mkdir()
-    for uid, label, umf in (("case06-fast-s1", "", 0.68), ("case06-fast-tension-s1", "tension",
-                                                           1.17)):
-        s = _fake_summary(uid, "case06", umf, 0.393)
-        s["unit"]["label"] = label
-        (summ / f"{uid}.json").write_text(json.dumps(s))
-    write_report(study, str(summ), str(tmp_path / "docs"))
-    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    page = _what_if_page(tmp_path, study, "tension", 1.17)
     line = next(x for x in page.splitlines() if "checks the porosity reading" in x)
     assert f"{paper.ergun_umf(0.393 + paper.TENSION_OFFSET):.2f} m/s" in line
-    assert "against 0.680 m/s" in line and "value is reached" in line
+    assert "against 0.680 m/s as the case is" in line and "value is reached" in line
 
 
 def test_what_gives_the_paper_s_umf_is_ergun_solved_for_each_property(tmp_path):
@@ -345,7 +349,6 @@ def test_what_gives_the_paper_s_umf_is_ergun_solved_for_each_property(tmp_path):
     # property found: 1.15 m/s to 1e-9; the gas viscosity cannot reach it (inviscid limit
     # below); the density run's override is that density, rounded to 10 kg/m^3
     from fibrejax.studies import paper
-    from fibrejax.studies.report import write_report
     need = paper.what_gives_umf(1.15, 0.393)
     assert paper.ergun_umf(0.393, rho_p=need["rho_p"]) == pytest.approx(1.15, rel=1e-9)
     assert paper.ergun_umf(0.393, d=need["d"]) == pytest.approx(1.15, rel=1e-9)
@@ -358,17 +361,9 @@ def test_what_gives_the_paper_s_umf_is_ergun_solved_for_each_property(tmp_path):
     study = load_study(os.path.join(PAPER, "study.toml"))
     unit = next(u for u in study.units if u.label == "density")
     assert f"material.rho={paper.TENSION_DENSITY}" in unit.overrides
-    summ = tmp_path / "summ"
-    summ.mkdir()
-    for uid, label, umf in (("case06-fast-s1", "", 0.68), ("case06-fast-density-s1", "density",
-                                                           1.12)):
-        s = _fake_summary(uid, "case06", umf, 0.393)
-        s["unit"]["label"] = label
-        (summ / f"{uid}.json").write_text(json.dumps(s))
-    write_report(study, str(summ), str(tmp_path / "docs"))
-    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    page = _what_if_page(tmp_path, study, "density", 1.12)
     line = next(x for x in page.splitlines() if "checks the density reading" in x)
-    assert "U_mf = 1.12 m/s (1 seed) at porosity 0.393, against 0.680 m/s" in line
+    assert "U_mf = 1.12 m/s (1 seed) against 0.680 m/s as the case is" in line
     assert f"Ergun's {paper.ergun_umf(0.393, rho_p=paper.TENSION_DENSITY):.2f} m/s" in line
     assert "value is reached" in line
     assert "spheres of 1,382 kg/m^3" in page and "no gas viscosity does" in page

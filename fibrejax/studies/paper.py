@@ -507,40 +507,36 @@ def what_gives_umf(target: float, eps: float) -> dict:
     return out
 
 
-def _density_run_lines(groups) -> list[str]:
-    """The run that checks the density reading of the tension: case 6 with spheres of
-    TENSION_DENSITY, against the same case as it is and against Ergun's U_mf for them."""
-    g, base = groups.get(("case06", "fast", "density")), _best(groups, "case06", "fast")
-    head = (f"The run that checks the density reading (case 6 at `fast` with spheres of "
-            f"{TENSION_DENSITY:.0f} kg/m^3, `material.rho`: the study's `case06-fast-density` "
-            "unit): ")
+def _what_if_lines(groups, label: str, reading: str, what: str, ergun) -> list[str]:
+    """The run of case 6 at `fast` that checks the ``reading`` of the tension (the study's
+    ``case06-fast-<label>`` unit, ``what`` it changes), against the case as it is and against
+    Ergun's U_mf for the changed bed: ``ergun(porosity of the run, of the case as it is)`` ->
+    (U_mf m/s, where)."""
+    g, base = groups.get(("case06", "fast", label)), _best(groups, "case06", "fast")
+    head = (f"The run that checks the {reading} reading (case 6 at `fast` with {what}: the "
+            f"study's `case06-fast-{label}` unit): ")
     if not (g and g.complete and base and base.complete):
         return [head + "not run yet."]
     (m, s, n), (m0, _, _) = g.scalar("U_mf"), base.scalar("U_mf")
-    eps = g.scalar("porosity_initial")[0]
-    erg = ergun_umf(eps, rho_p=TENSION_DENSITY)
-    return [head + f"U_mf = {_fmt(m, s, n, ' m/s')} at porosity {eps:.3f}, against {m0:.3f} "
-            f"m/s at 500 kg/m^3 and Ergun's {erg:.2f} m/s for these spheres; the paper's value "
-            f"{'is' if 1.15 * 0.95 <= m <= 1.3 else 'is not'} reached."]
+    erg, where = ergun(g.scalar("porosity_initial")[0], base.scalar("porosity_initial")[0])
+    return [head + f"U_mf = {_fmt(m, s, n, ' m/s')} against {m0:.3f} m/s as the case is and "
+            f"Ergun's {erg:.2f} m/s {where}; the paper's value "
+            f"{'is' if 0.95 * 1.15 <= m <= 1.3 else 'is not'} reached so."]
 
 
 def _tension_run_lines(groups) -> list[str]:
-    """The run that checks the porosity reading of the tension: case 6 with the drag seeing a
-    porosity larger by TENSION_OFFSET (``gas.porosity_offset``), against the same case as
-    it is and against Ergun's U_mf at the shifted porosity."""
-    g, base = groups.get(("case06", "fast", "tension")), _best(groups, "case06", "fast")
-    head = (f"The run that checks the porosity reading (case 6 at `fast` with the drag seeing "
-            f"a porosity larger by {TENSION_OFFSET}, `gas.porosity_offset`: the study's "
-            "`case06-fast-tension` unit): ")
-    if not (g and g.complete and base and base.complete):
-        return [head + "not run yet."]
-    (m, s, n), (m0, _, _) = g.scalar("U_mf"), base.scalar("U_mf")
-    eps0 = base.scalar("porosity_initial")[0]
-    erg = ergun_umf(eps0 + TENSION_OFFSET)
-    return [head + f"U_mf = {_fmt(m, s, n, ' m/s')} against {m0:.3f} m/s without the offset "
-            f"and Ergun's {erg:.2f} m/s at porosity {eps0 + TENSION_OFFSET:.3f}; the paper's "
-            f"value {'is' if 1.15 <= m <= 1.3 else 'is not'} reached by the porosity the "
-            "drag sees alone."]
+    """The porosity and density readings of the tension, each checked by a run: the drag
+    seeing a porosity larger by TENSION_OFFSET (``gas.porosity_offset``), spheres of
+    TENSION_DENSITY (``material.rho``)."""
+    return [*_what_if_lines(groups, "tension", "porosity", f"the drag seeing a porosity larger by "
+                            f"{TENSION_OFFSET}, `gas.porosity_offset`",
+                            lambda eps, eps0: (ergun_umf(eps0 + TENSION_OFFSET),
+                                               f"at porosity {eps0 + TENSION_OFFSET:.3f}")),
+            "",
+            *_what_if_lines(groups, "density", "density", f"spheres of {TENSION_DENSITY:.0f} kg/m^3, "
+                            "`material.rho`",
+                            lambda eps, eps0: (ergun_umf(eps, rho_p=TENSION_DENSITY),
+                                               f"for these spheres at their porosity {eps:.3f}"))]
 
 
 def ergun_umf(eps: float, d=D_SPHERE, rho_p=RHO_P, rho_g=RHO_G, mu=MU_G) -> float:
@@ -809,8 +805,6 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "what_gives_umf.",
         "",
         *_tension_run_lines(groups),
-        "",
-        *_density_run_lines(groups),
         "",
         "## The plateau",
         "",
