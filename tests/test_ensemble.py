@@ -152,6 +152,7 @@ def test_bad_vary_is_refused_in_one_line(tmp_path, capsys, vary, key):
     assert "--vary" in capsys.readouterr().err
 
 
+@pytest.mark.slow   # three batched and serial depositions: ~65 s of the default suite's ~10 min
 def test_a_failing_member_is_masked_and_the_others_are_bit_identical():
     # Member 1 falls under 10^4 g: within the first chunk its kinetic energy passes the
     # runaway limit. It is reported and masked; the others go on, bit for bit what the
@@ -242,6 +243,7 @@ def test_a_member_that_fails_in_a_sweep_leaves_nan_rows(sweep, tmp_path, monkeyp
         assert texts[1].startswith("E_b = 4.4e+04"), texts
 
 
+@pytest.mark.slow   # a batched frozen sweep and its serial runs: ~60 s
 def test_a_frozen_bed_over_velocities_equals_the_serial_frozen_beds(tmp_path):
     # protocol.velocities as the varied key: one U per member, i.e. independent runs; the
     # frozen bed solves only the gas through the deposited bed.
