@@ -521,3 +521,24 @@ def test_a_batched_seed_s_summary_is_its_serial_run_s(tmp_path):
         pytest.approx(serial["scalars"]["porosity_initial"], abs=1e-12)
     assert abs(batched[0]["per_U"]["pressure_drop_plenum"][0] /
                batched[1]["per_U"]["pressure_drop_plenum"][0] - 1) > 1e-3
+
+
+def test_each_case_s_umf_is_set_beside_ergun_for_its_spheres_and_its_volume(tmp_path):
+    # reference: ergun_umf at the run's own porosity, sphere diameter and properties (the
+    # diameter of the fibre's volume: d_s n^(1/3)); the paper's 1.15 m/s beside AR 3
+    from fibrejax.studies import paper
+    study = load_study(os.path.join(PAPER, "study.toml"))
+    summ = tmp_path / "summ"
+    summ.mkdir()
+    s = _fake_summary("case08-fast-s1", "case08", 0.875, 0.49)
+    s["scalars"].update(spheres_per_fibre=3, sphere_diameter=2.752e-3, rho_f=500.0,
+                        rho_g=1.204, mu_g=1.81e-5)
+    (summ / "case08-fast-s1.json").write_text(json.dumps(s))
+    from fibrejax.studies.report import write_report
+    write_report(study, str(summ), str(tmp_path / "docs"))
+    page = (tmp_path / "docs" / "reproduction.md").read_text()
+    row = next(x for x in page.splitlines() if x.startswith("| case08 (AR 3) | 0.490"))
+    e_s = paper.ergun_umf(0.49, d=2.752e-3)
+    e_v = paper.ergun_umf(0.49, d=2.752e-3 * 3 ** (1 / 3))
+    assert row == f"| case08 (AR 3) | 0.490 | 0.875 (1 seed) | {e_s:.3f} | {e_v:.3f} | 1.15 |"
+    assert 0.7 < e_s < e_v < 1.0

@@ -524,6 +524,37 @@ def _what_if_lines(groups, label: str, reading: str, what: str, ergun) -> list[s
             f"{'is' if 0.95 * 1.15 <= m <= 1.3 else 'is not'} reached so."]
 
 
+PAPER_UMF = {"case08": 1.15, "case10": 1.45}
+"""The U_mf (m/s) the paper states: AR 3 from "U = 1.4 m/s (U/U_mf = 1.22)", AR 6 from
+"U = 1.7 m/s (U/U_mf = 1.172)"."""
+
+
+def _ergun_rows(groups) -> list[str]:
+    """Per case of the AR series with a complete run: fibrejax's U_mf beside Ergun's at its
+    packed porosity, for its spheres (d_s) and for spheres of the fibre's volume (d_eq = d_s
+    n^(1/3)), with the run's own densities and viscosity, and the paper's where it states one."""
+    rows = []
+    for case in ELONGATION:
+        g = _best(groups, case, "fast")
+        if not (g and g.complete):
+            continue
+        sc = g.complete[0]["scalars"]
+        n, d = int(sc.get("spheres_per_fibre") or 1), float(sc.get("sphere_diameter") or D_SPHERE)
+        gas = dict(rho_p=float(sc.get("rho_f") or RHO_P), rho_g=float(sc.get("rho_g") or RHO_G),
+                   mu=float(sc.get("mu_g") or MU_G))
+        (m, s, k), eps = g.scalar("U_mf"), g.scalar("porosity_initial")[0]
+        paper = PAPER_UMF.get(case)
+        rows.append(f"| {case} ({ar_name(case)}) | {eps:.3f} | {_fmt(m, s, k)} | "
+                    f"{ergun_umf(eps, d=d, **gas):.3f} | {ergun_umf(eps, d=d * n ** (1 / 3), **gas):.3f}"
+                    f" | {'-' if paper is None else f'{paper:g}'} |")
+    if not rows:
+        return []
+    return ["The same balance for every case of the AR series that has run (m/s; Ergun at the "
+            "case's packed porosity, fibrejax.studies.paper.ergun_umf):", "",
+            "| case | porosity | fibrejax U_mf | Ergun, spheres d_s | Ergun, d_eq | the paper |",
+            "|---|---|---|---|---|---|", *rows, ""]
+
+
 def _tension_run_lines(groups) -> list[str]:
     """The porosity and density readings of the tension, each checked by a run: the drag
     seeing a porosity larger by TENSION_OFFSET (``gas.porosity_offset``), spheres of
@@ -585,12 +616,14 @@ def _lower_upper_force(groups, case: str, multiple: float):
 def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     """(figure, case(s), the paper says, fibrejax gives, agreement, likely reason)."""
     rows = []
+    ergun_reason = ("fibrejax's U_mf sits where Ergun puts its bed (between Ergun for its "
+                    "spheres and for volume-equivalent spheres at its packed porosity: the table "
+                    "under the known tension); the paper's lies above both, as for the spheres")
     v, a, r = _value_claim(groups, "case10", 1.45, 0.05,
-                           "fast's bias on AR 6 is -1.3 % (docs/accuracy.md); beyond it the stand-in"
-                           " beds' gas/grid choices or the U_mf definition")
+                           "fast's bias on AR 6 is -1.3 % (docs/accuracy.md); " + ergun_reason)
     rows.append(("7b, 9, 13", "case 10", "U_mf = 1.45 m/s for AR 6 (U = 1.7 m/s is U/U_mf = 1.172)",
                  v, a, r))
-    v, a, r = _value_claim(groups, "case08", 1.15, 0.05, "see case 10")
+    v, a, r = _value_claim(groups, "case08", 1.15, 0.05, ergun_reason)
     rows.append(("8", "case 8", "U_mf = 1.15 m/s for AR 3 (U = 1.4 m/s is U/U_mf = 1.22)", v, a, r))
     (m6, s6, n6), g6 = _umf(groups, "case06")
     eps6 = g6.scalar("porosity_initial")[0] if g6 else math.nan
@@ -804,6 +837,7 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         f"(an inviscid gas gives {need['inviscid']:.2f} m/s): fibrejax.studies.paper."
         "what_gives_umf.",
         "",
+        *_ergun_rows(groups),
         *_tension_run_lines(groups),
         "",
         "## The plateau",
