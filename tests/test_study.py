@@ -542,3 +542,30 @@ def test_each_case_s_umf_is_set_beside_ergun_for_its_spheres_and_its_volume(tmp_
     e_v = paper.ergun_umf(0.49, d=2.752e-3 * 3 ** (1 / 3))
     assert row == f"| case08 (AR 3) | 0.490 | 0.875 (1 seed) | {e_s:.3f} | {e_v:.3f} | 1.15 |"
     assert 0.7 < e_s < e_v < 1.0
+
+
+def test_fig_8b_claim_weighs_the_fractions_drift_against_their_fluctuation():
+    # references by hand: a fraction that only drifts linearly has std a W / sqrt(12) over a
+    # window W, so its drift a W over its std is sqrt(12) = 3.46 (> 2: "no"); one that only
+    # oscillates, A sin, over N whole periods has a fitted slope of at most 6 A / (pi N W)
+    # and std A / sqrt(2): a ratio of at most 6 sqrt(2) / (pi N), 0.34 for N = 8 ("yes")
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+    t = np.round(np.arange(1, 301) * 0.01, 10)                 # a 3 s hold, 0.01 s samples
+    wave = 0.2 + 0.01 * np.sin(2 * np.pi * t / 0.25)
+    line = 0.2 + 0.02 * t
+
+    def groups(column):
+        frac = np.tile(wave[:, None], (1, 6))
+        frac[:, 5] = column
+        held = {"unit": {"case": "case08", "seed": 1}, "status": "complete",
+                "series": [{"U": 1.22, "time": list(t), "theta_fraction": frac.tolist(),
+                            "theta_fraction_labels": [f"r{j}" for j in range(6)]}]}
+        sweep = {"unit": {"case": "case08", "seed": 1}, "status": "complete",
+                 "scalars": {"U_mf": 1.0}}
+        return {("case08", "fast", "umf"): Group("case08", "fast", "umf", [held]),
+                ("case08", "fast", ""): Group("case08", "fast", "", [sweep])}
+    ratio, worst, U = paper._orientation_drift(groups(line), "case08", 1.22)
+    assert worst == "r5" and U == 1.22 and ratio == pytest.approx(12 ** 0.5, rel=1e-3)
+    ratio, _, _ = paper._orientation_drift(groups(wave), "case08", 1.22)
+    assert ratio <= 6 * 2 ** 0.5 / (np.pi * 8) * (1 + 1e-3)

@@ -238,8 +238,8 @@ def _series_figure(groups, out, name, title, panels, ylabel):
                 if h.get(f"{key}_labels"):      # a table: one line per column
                     cols = np.asarray([[math.nan if v is None else v for v in row]
                                        for row in h[key]], float)
-                    for j, name in enumerate(h[f"{key}_labels"]):
-                        ax.plot(h["time"], cols[:, j], lw=0.8, label=f"{name}, {tag}")
+                    for j, column in enumerate(h[f"{key}_labels"]):
+                        ax.plot(h["time"], cols[:, j], lw=0.8, label=f"{column}, {tag}")
                     ax.set_ylabel(label)
                     continue
                 y = _running_mean(h["time"], h[key], window) if window else h[key]
@@ -247,6 +247,8 @@ def _series_figure(groups, out, name, title, panels, ylabel):
                 a.plot(h["time"], y, lw=0.8, color="C1" if on_twin else None,
                        label=f"{label}, {tag}")
                 a.set_ylabel(label)
+        if twin is None and len(ax.get_lines()) > 1:
+            ax.set_ylabel(ylabel)
         handles = [ln for a in (ax, twin) if a for ln in a.get_lines()]
         if handles:
             ax.legend(handles=handles, labels=[ln.get_label() for ln in handles], fontsize=7)
@@ -594,6 +596,34 @@ def porosity_for_umf(target: float) -> float:
     return 0.5 * (lo + hi)
 
 
+WINDOW_S = 2.0   # s: the averaging window of a 3 s hold (the last 2 s)
+
+
+def _orientation_drift(groups, case: str, multiple: float):
+    """(largest |linear trend x window| / standard deviation of a fraction over the last
+    WINDOW_S of the hold, its range, the hold's U) from the theta fractions of ``case`` held
+    at ``multiple`` U_mf (fig 8b), or None: how far the fractions drift against how much they
+    fluctuate."""
+    found = _held_at(groups, case, multiple)
+    h = found[0][1] if found else {}
+    if not h.get("theta_fraction"):
+        return None
+    t = np.asarray(h["time"], float)
+    F = np.asarray([[math.nan if v is None else v for v in row] for row in h["theta_fraction"]],
+                   float)
+    k = t > t[-1] - WINDOW_S
+    ratios = []
+    for j, label in enumerate(h["theta_fraction_labels"]):
+        y = F[k, j]
+        sd = float(np.std(y))
+        if np.isfinite(y).all() and sd > 0:
+            ratios.append((abs(np.polyfit(t[k], y, 1)[0]) * WINDOW_S / sd, label))
+    if not ratios:
+        return None
+    ratio, label = max(ratios)
+    return ratio, label, float(h["U"])
+
+
 def _lower_upper_force(groups, case: str, multiple: float):
     """(mean F_gf/G_f of the fibres below the median fibre height over that of those above,
     number of snapshots) from the fibre maps of ``case`` held at ``multiple`` U_mf (the
@@ -681,6 +711,20 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
         else:
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17", "-",
                          "not run yet", ""))
+    # fig 8b: the fraction in each range of theta fluctuates around its mean at 1.22 U_mf
+    drift = _orientation_drift(groups, "case08", 1.22)
+    claim8b = ("at U/U_mf = 1.22 the fraction of fibres in each range of theta fluctuates "
+               "around its mean")
+    if drift:
+        ratio, worst, U = drift
+        ok = ratio <= 2.0
+        rows.append(("8b", "case 8", claim8b, f"largest drift over the last {WINDOW_S:g} s, "
+                     f"over the fraction's standard deviation: {ratio:.2f} ({worst}), U = "
+                     f"{U:.3g} m/s [fast]", "yes" if ok else "no", "" if ok else
+                     "the held run starts from the packed bed at U_mf (mostly horizontal "
+                     "fibres) and the fractions are still relaxing in its 3 s hold"))
+    else:
+        rows.append(("8b", "case 8", claim8b, "-", "not run yet", ""))
     # fig 9's text: larger gas-fibre forces in the lower part of the bed than in the upper
     lower_upper = _lower_upper_force(groups, "case10", 1.17)
     if lower_upper:
