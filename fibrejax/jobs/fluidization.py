@@ -122,12 +122,10 @@ def _samples_meta(samples: list) -> dict:
 
 def _samples_from_meta(arrs: dict) -> list:
     n = len(arrs["time"]) if arrs else 0
-    samples = [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i]))
-                         for k in arrs}) for i in range(n)]
     if n and "theta_fraction" not in arrs:     # a checkpoint of a run made before fig 8b's
-        nan = np.full(len(THETA_RANGES) - 1, np.nan)
-        samples = [dataclasses.replace(s, theta_fraction=nan) for s in samples]
-    return samples
+        arrs = dict(arrs, theta_fraction=np.full((n, len(THETA_RANGES) - 1), np.nan))
+    return [Sample(**{k: (arrs[k][i] if arrs[k].ndim > 1 else float(arrs[k][i])) for k in arrs})
+            for i in range(n)]
 
 
 @dataclasses.dataclass

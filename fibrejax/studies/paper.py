@@ -589,11 +589,7 @@ def wen_yu_umf(d=D_SPHERE, rho_p=RHO_P, rho_g=RHO_G, mu=MU_G) -> float:
 
 def porosity_for_umf(target: float) -> float:
     """The porosity at which Ergun's U_mf of these spheres is ``target`` (bisection)."""
-    lo, hi = 0.30, 0.70
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ergun_umf(mid) < target else (lo, mid)
-    return 0.5 * (lo + hi)
+    return _solve_increasing(ergun_umf, target, 0.30, 0.70)
 
 
 WINDOW_S = 2.0   # s: the averaging window of a 3 s hold (the last 2 s)

@@ -71,6 +71,10 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
     and the modelled cost of what is left; ``units`` are returned, in their order."""
     from .. import config
     plans, first = [], {}
+    try:
+        run_names = sorted(os.listdir(runs))
+    except OSError:
+        run_names = []
     for u in study.units:
         overrides, waiting = list(u.overrides), ""
         if u.at_umf:
@@ -95,7 +99,7 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
             p.state, p.shared_with = "shared", first[key].id
         else:
             first[key] = u
-            batch = _batch_of(u, runs)
+            batch = _batch_of(u, runs, run_names)
             if summ and summ.get("status") == "complete":
                 p.state = "done"
             elif batch:
@@ -118,14 +122,10 @@ def batch_dir(runs: str, entry_id: str, seeds) -> str:
     return os.path.join(runs, f"{entry_id}-s{'+'.join(str(s) for s in seeds)}")
 
 
-def _batch_of(u: Unit, runs: str):
+def _batch_of(u: Unit, runs: str, names: list[str]):
     """(folder, member) of the started batched run (a checkpoint in it) holding ``u``'s
-    seed, or None."""
+    seed, or None; ``names``: the folders in ``runs``."""
     head = f"{u.entry_id}-s"
-    try:
-        names = sorted(os.listdir(runs))
-    except OSError:
-        return None
     for name in names:
         tail = name[len(head):] if name.startswith(head) else ""
         seeds = tail.split("+")

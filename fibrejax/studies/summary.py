@@ -124,7 +124,7 @@ def fibre_map(snapshot: dict, gravity: float, box) -> dict:
     (m): ``h_mm`` along the other one, the centre put back into the periodic box (the
     snapshot's positions are unwrapped), ``y_mm`` the height (mm).
     """
-    from ..analysis.forces import fibre_resultant
+    from ..analysis.forces import fibre_resultant, normalized_gas_fibre_force
     fid = np.asarray(snapshot["fibre_id"])
     order = np.argsort(fid, kind="stable")
     F = int(fid.max()) + 1
@@ -135,7 +135,7 @@ def fibre_map(snapshot: dict, gravity: float, box) -> dict:
     f = np.asarray(snapshot["gas_force"], float)[order].reshape(F, n, 3)
     m = np.asarray(snapshot["mass"], float)[order].reshape(F, n).sum(axis=1)
     F_res, _ = fibre_resultant(f, x)
-    ratio = np.linalg.norm(np.asarray(F_res), axis=-1) / (gravity * m)
+    ratio = np.asarray(normalized_gas_fibre_force(F_res, gravity * m))
     c = x.mean(axis=1)
     axis = 0 if box[0] >= box[2] else 2
     return dict(axis="xz"[axis // 2], h_mm=_rounded(1e3 * np.mod(c[:, axis], box[axis]), 4),
