@@ -569,3 +569,37 @@ def test_fig_8b_claim_weighs_the_fractions_drift_against_their_fluctuation():
     assert worst == "r5" and U == 1.22 and ratio == pytest.approx(12 ** 0.5, rel=1e-3)
     ratio, _, _ = paper._orientation_drift(groups(wave), "case08", 1.22)
     assert ratio <= 6 * 2 ** 0.5 / (np.pi * 8) * (1 + 1e-3)
+
+
+def test_fig_5_and_6_claims_are_the_domains_u_mf_and_the_packed_beds_over_ergun():
+    # references by hand: a packed branch at 0.88 / 0.94 of the Ergun line it is compared
+    # with reads ratio 0.88 / 0.94 (points at and above 0.9 U_mf left out, they sit on the
+    # plateau); 1 - ratio times H_mf is the layer, 0.12 x 30 mm = 3.6 mm and 0.06 x 60 mm =
+    # 3.6 mm; U_mf 0.70 and 0.72 differ by 2.9 % (<= 5 %: yes), 0.80 and 1.00 by 25 % (no)
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+
+    def sweep(case, U_mf, ratio=None, H=None):
+        U = [0.2, 0.4, 0.6, 0.7, 1.0]
+        erg = [10.0 * u for u in U]
+        s = {"unit": {"case": case, "seed": 1}, "status": "complete",
+             "scalars": {"U_mf": U_mf, "H_mf": H, "porosity_initial": 0.39},
+             "per_U": {"U": U, "ergun_pressure_drop": erg,
+                       "pressure_drop_plenum": [(ratio or 1) * e if u < 0.63 else 1.0
+                                                for u, e in zip(U, erg)]}}
+        return Group(case, "fast", "", [s])
+    groups = {(c, "fast", ""): g for c, g in (
+        ("case01", sweep("case01", 0.70, 0.88, 0.030)),
+        ("case04", sweep("case04", 0.70, 0.94, 0.060)),
+        ("case06", sweep("case06", 0.72)), ("case02", sweep("case02", 1.00)),
+        ("case08", sweep("case08", 0.80)))}
+    rows = {r[1]: r for r in paper._ergun_claims(groups) + paper._domain_claims(groups)}
+    assert "dP / Ergun = 0.880" in rows["case01"][3] and rows["case01"][4] == "no"
+    assert "3.6 mm (case01) and 3.6 mm (case04)" in rows["case01"][5]
+    assert "dP / Ergun = 0.940" in rows["case04"][3] and rows["case04"][4] == "yes"
+    assert rows["case 1, case 6"][4] == "yes" and "2.9%" in rows["case 1, case 6"][3]
+    assert rows["case 2, case 8"][4] == "no" and "25.0%" in rows["case 2, case 8"][3]
+    assert rows["case 3, case 5, case 9"][4] == "not run yet"
+    # the drag law of the reason, against Ergun at the packed porosity: within 2 % (Di
+    # Felice's chi fits packed-bed data near Ergun at 0.39; the printed difference above)
+    assert abs(paper._drag_over_ergun(0.39, 0.4) - 1) < 0.02

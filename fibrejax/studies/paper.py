@@ -595,6 +595,95 @@ def porosity_for_umf(target: float) -> float:
 WINDOW_S = 2.0   # s: the averaging window of a 3 s hold (the last 2 s)
 
 
+ERGUN_TOL = 0.10
+"""Fig 6's "good agreement" with Ergun, read as within 10 %: half the 20 % by which Ergun's
+viscous constant (150) differs from Macdonald et al.'s refit (180), the correlation's own
+uncertainty; chosen before the runs, like the 5 % of the U_mf claims."""
+
+DOMAIN_SETS = (("AR 1", ("case01", "case06")), ("AR 3", ("case02", "case08")),
+               ("AR 4", ("case03", "case05", "case09")))
+"""Fig 5's pairs: one bed depth, periodic boxes of 60 x 24, 120 x 24 and 60 x 48 mm (Table 1)."""
+
+
+def _packed_ergun_ratio(g: Group):
+    """(dP over Ergun's dP, mean over seeds and over the packed points U < 0.9 U_mf; the bed
+    height H_mf (m)) of a group, or None: both from each seed's own porosity and height."""
+    ratios, heights = [], []
+    for s in g.complete:
+        U_mf = float(s["scalars"].get("U_mf") or math.nan)
+        p = s["per_U"]
+        dp = p.get("pressure_drop_plenum") or p.get("pressure_drop") or []
+        pts = [(a, b) for u, a, b in zip(p.get("U", []), dp, p.get("ergun_pressure_drop", []))
+               if a is not None and b and u < 0.9 * U_mf]
+        if pts:
+            ratios.append(float(np.mean([a / b for a, b in pts])))
+            heights.append(float(s["scalars"].get("H_mf") or math.nan))
+    return (float(np.mean(ratios)), float(np.mean(heights))) if ratios else None
+
+
+def _drag_over_ergun(eps: float, U: float) -> float:
+    """The paper cases' drag law (Di Felice, configs/paper) over Ergun for a uniform bed of
+    the spheres at porosity ``eps`` and superficial velocity ``U`` (m/s)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..analysis.pressure import ergun_pressure_gradient
+    from ..coupling.drag import DRAG_LAWS
+    from ..coupling.drag.base import uniform_bed_pressure_gradient
+    law = DRAG_LAWS.get("di_felice")
+    with jax.enable_x64(True):        # the same digits whatever precision the caller runs
+        drag = uniform_bed_pressure_gradient(law, law.default_params(), jnp.asarray(U),
+                                             jnp.asarray(eps), D_SPHERE, RHO_G, MU_G)
+        return float(drag) / float(ergun_pressure_gradient(U, eps, D_SPHERE, RHO_G, MU_G))
+
+
+def _ergun_claims(groups) -> list[tuple]:
+    """Fig 6: the packed shallow (case 1) and deep (case 4) sphere beds against Ergun. Where
+    both ran, a shortfall is read as a layer of fixed thickness (1 - ratio) H: the same in
+    both beds if it is the bed's boundary, not the drag law (compared at the same porosity)."""
+    got = {c: (_packed_ergun_ratio(g), g) for c in ("case01", "case04")
+           if (g := _best(groups, c)) and g.complete}
+    rows = []
+    for case, depth in (("case01", "shallow"), ("case04", "deep")):
+        claim = f"the {depth} packed bed's pressure drop agrees with Ergun's"
+        if case not in got or got[case][0] is None:
+            rows.append(("6", case, claim, "-", "not run yet", ""))
+            continue
+        (ratio, H), g = got[case]
+        ok = abs(ratio - 1) <= ERGUN_TOL
+        why = ""
+        if not ok:
+            eps = g.scalar("porosity_initial")[0]
+            why = (f"outside {ERGUN_TOL:.0%}; not the drag law: Di Felice is "
+                   f"{_drag_over_ergun(eps, 0.4) - 1:+.1%} of Ergun for a uniform bed at "
+                   f"porosity {eps:.3f}")
+            layers = {c: (1 - r) * h for c, ((r, h), _g) in got.items() if math.isfinite(h)}
+            if len(layers) == 2:
+                why += ("; a shortfall of fixed thickness: (1 - ratio) H = " + " and ".join(
+                    f"{1e3 * v:.1f} mm ({c})" for c, v in layers.items()) +
+                    f" (sphere {1e3 * D_SPHERE:.2f} mm): the bed's top and bottom layers, "
+                    "which eq 4.1's height counts as bed, carry less drag")
+        rows.append(("6", case, claim, f"dP / Ergun = {ratio:.3f} over U < 0.9 U_mf, at the "
+                     f"bed's own porosity and height ({g.seeds_text()}) [{g.preset}]",
+                     "yes" if ok else "no", why))
+    return rows
+
+
+def _domain_claims(groups) -> list[tuple]:
+    """Fig 5: dP* against U does not depend on the periodic box: each AR's U_mf in its boxes
+    within 5 % (max over min - 1) of each other."""
+    rows = []
+    for ar, cases in DOMAIN_SETS:
+        v, a, r = _order_claim(groups, cases, lambda d: max(d.values()) / min(d.values()) - 1
+                               <= 0.05, lambda d: "the boxes' U_mf differ by more than 5 %")
+        if a != "not run yet":
+            vals = [_umf(groups, c)[0][0] for c in cases]
+            v += f" (max / min - 1 = {max(vals) / min(vals) - 1:.1%})"
+        rows.append(("5", ", ".join(f"case {int(c[4:])}" for c in cases),
+                     f"{ar}: the curve (its U_mf) does not depend on the domain size", v, a, r))
+    return rows
+
+
 def _orientation_drift(groups, case: str, multiple: float):
     """(largest |linear trend x window| / standard deviation of a fraction over the last
     WINDOW_S of the hold, its range, the hold's U) from the theta fractions of ``case`` held
@@ -782,6 +871,7 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
                            lambda d: max(d["case14"], d["case15"], d["case16"]) < d["case10"],
                            lambda d: "a flexible case fluidizes no earlier than the stiff one")
     rows.append(("16b", "cases 10, 14-16", "U_mf is lower for E_b < 4.4e6 Pa", v, a, r))
+    rows += _ergun_claims(groups) + _domain_claims(groups)
     # the plateau: dP* = 1 by definition; the plateau against the bed weight
     for case in ("case06", "case10"):
         g = _best(groups, case)
