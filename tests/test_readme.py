@@ -49,7 +49,7 @@ def test_readme_example_runs_and_falls_freely(monkeypatch):
 def test_readme_shows_the_commands_ci_runs():
     text = _read("README.md")
     ci = _read(".ci", "run")
-    for command in (".venv/bin/python -m pytest -q", ".venv/bin/python -m pytest -q -m slow"):
+    for command in (".venv/bin/python -m pytest -q -n auto", ".venv/bin/python -m pytest -q -m slow"):
         assert command in ci
         assert f"`{command}`" in text or f"\n{command}\n" in text
     assert ("bash scripts/setup.sh && .venv/bin/fibrejax run configs/quickstart.toml "
