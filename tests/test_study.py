@@ -603,3 +603,27 @@ def test_fig_5_and_6_claims_are_the_domains_u_mf_and_the_packed_beds_over_ergun(
     # the drag law of the reason, against Ergun at the packed porosity: within 2 % (Di
     # Felice's chi fits packed-bed data near Ergun at 0.39; the printed difference above)
     assert abs(paper._drag_over_ergun(0.39, 0.4) - 1) < 0.02
+
+
+def test_the_orientation_claims_read_the_fluidized_points_of_fig_8d():
+    # references by hand: AR 3 at 30 % at every fluidized point (the 0.9 U_mf point at 10 %
+    # and the 1.05 U_mf overshoot at 45 % are left out) has mean 30 % and no change; AR 6
+    # rising linearly from 20 % at 1.2 U_mf to 40 % at 2.2 U_mf: mean 30 %, change +20 points
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+
+    def sweep(case, fractions):
+        U = [0.9, 1.05, 1.2, 1.45, 1.7, 1.95, 2.2]
+        s = {"unit": {"case": case, "seed": 1}, "status": "complete", "scalars": {"U_mf": 1.0},
+             "per_U": {"U": U, "vertical_fraction": fractions}}
+        return Group(case, "fast", "", [s])
+    groups = {("case08", "fast", ""): sweep("case08", [0.1, 0.45] + [0.3] * 5),
+              ("case10", "fast", ""): sweep("case10", [0.1, 0.45, 0.2, 0.25, 0.3, 0.35, 0.4])}
+    rows = paper._orientation_claims(groups)
+    share = {r[1]: r for r in rows if "~30 %" in r[2]}
+    assert share["case08"][3].startswith("30.0% (mean over U/U_mf = 1.20-2.20")
+    assert share["case08"][4] == "yes" and share["case10"][3].startswith("30.0%")
+    assert "+0.0 points" in next(r[3] for r in rows if r[1] == "case08" and "slightly" in r[2])
+    rise = next(r for r in rows if r[1] == "case10" and "rises" in r[2])
+    assert "+20.0 points" in rise[3] and rise[4] == "yes"
+    assert next(r for r in rows if r[1] == "case09")[4] == "not run yet"

@@ -684,6 +684,61 @@ def _domain_claims(groups) -> list[tuple]:
     return rows
 
 
+VERTICAL_BAND = 0.05
+"""The paper's "~30 %" of vertical fibres (its conclusions), read as 30 +- 5 points; the same
+5 points are the "slight" change of fig 8d's AR 3 fraction above U_mf (over the sweep)."""
+
+FLUIDIZED_FROM = 1.2
+"""U/U_mf from which a sweep point counts as fluidized for the orientation claims: above the
+transition's overshoot at 1.0-1.1 U_mf (fig 8d)."""
+
+
+def _vertical_fractions(g: Group):
+    """(U/U_mf, fraction of fibres with theta in 0-45 deg), seeds averaged, of the fluidized
+    points (U/U_mf >= FLUIDIZED_FROM) of a group's complete sweeps."""
+    X, M, _ = g.curve("vertical_fraction", "U/Umf", complete_only=True)
+    keep = [(x, m) for x, m in zip(X, M) if math.isfinite(x) and math.isfinite(m)
+            and x >= FLUIDIZED_FROM]
+    return [x for x, _ in keep], [m for _, m in keep]
+
+
+def _orientation_claims(groups) -> list[tuple]:
+    """The conclusions' ~30 % of vertical fibres in fluidized beds of 3 <= AR <= 6, and fig
+    8d: above U_mf the AR 3 fraction changes slightly (its fitted change over the fluidized
+    sweep within VERTICAL_BAND), the AR 6 one still rises (by more than VERTICAL_BAND)."""
+    rows = []
+    fits = {}
+    for case in ("case08", "case09", "case10"):
+        g = _best(groups, case)
+        X, M = _vertical_fractions(g) if g and g.complete else ([], [])
+        claim = (f"AR {AR[case]} fluidized: ~30 % of the fibres are vertical (theta in 0-45 deg)")
+        if len(X) < 3:
+            rows.append(("8d, conclusions", case, claim, "-", "not run yet", ""))
+            continue
+        m = float(np.mean(M))
+        slope = float(np.polyfit(X, M, 1)[0])
+        fits[case] = (slope * (max(X) - min(X)), min(X), max(X), g)
+        ok = abs(m - 0.30) <= VERTICAL_BAND
+        rows.append(("8d, conclusions", case, claim, f"{m:.1%} (mean over U/U_mf = "
+                     f"{min(X):.2f}-{max(X):.2f}, {g.seeds_text()}) [{g.preset}]",
+                     "yes" if ok else "no", "" if ok else
+                     f"outside 30 +- {VERTICAL_BAND:.0%}"))
+    for case, claim, test, why in (
+            ("case08", "AR 3: above U_mf the fraction of vertical fibres changes slightly",
+             lambda d: abs(d) <= VERTICAL_BAND, "the fraction still moves with U"),
+            ("case10", "AR 6: the fraction of vertical fibres still rises above U_mf",
+             lambda d: d > VERTICAL_BAND, "flat above U_mf, like AR 3's; not checked by a "
+             "run yet")):
+        if case not in fits:
+            rows.append(("8d", case, claim, "-", "not run yet", ""))
+            continue
+        d, lo, hi, g = fits[case]
+        rows.append(("8d", case, claim, f"fitted change {100 * d:+.1f} points of % over U/U_mf = "
+                     f"{lo:.2f}-{hi:.2f} "
+                     f"[{g.preset}]", "yes" if test(d) else "no", "" if test(d) else why))
+    return rows
+
+
 def _orientation_drift(groups, case: str, multiple: float):
     """(largest |linear trend x window| / standard deviation of a fraction over the last
     WINDOW_S of the hold, its range, the hold's U) from the theta fractions of ``case`` held
@@ -871,7 +926,7 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
                            lambda d: max(d["case14"], d["case15"], d["case16"]) < d["case10"],
                            lambda d: "a flexible case fluidizes no earlier than the stiff one")
     rows.append(("16b", "cases 10, 14-16", "U_mf is lower for E_b < 4.4e6 Pa", v, a, r))
-    rows += _ergun_claims(groups) + _domain_claims(groups)
+    rows += _ergun_claims(groups) + _domain_claims(groups) + _orientation_claims(groups)
     # the plateau: dP* = 1 by definition; the plateau against the bed weight
     for case in ("case06", "case10"):
         g = _best(groups, case)
