@@ -175,7 +175,11 @@ def cmd_study(args) -> int:
         for path in write_report(study, args.summaries or study.summaries, args.report_dir):
             print(path)
         return 0
-    return run_study(study, only=",".join(args.only) if args.only else None, runs=args.runs,
+    only = ",".join(args.only) if args.only else None
+    if args.resummarize:
+        from .studies.runner import resummarize
+        return resummarize(study, only=only, runs=args.runs, summaries=args.summaries)
+    return run_study(study, only=only, runs=args.runs,
                      summaries=args.summaries, status_only=args.status, jobs=args.jobs,
                      batch_seeds=args.batch_seeds)
 
@@ -266,6 +270,9 @@ def main(argv=None) -> int:
     st.add_argument("--runs", default=None, help="folder of the runs (default: the study's)")
     st.add_argument("--summaries", default=None,
                     help="folder of the summaries (default: the study's)")
+    st.add_argument("--resummarize", action="store_true",
+                    help="write the summaries of the finished and partial runs again from "
+                         "their results.h5 with this version (runs still going are left)")
     st.add_argument("--report", action="store_true",
                     help="make the figures and the report from the summaries alone")
     st.add_argument("--report-dir", default="docs", help="where --report writes (default docs)")

@@ -120,7 +120,7 @@ def test_status_tells_done_partial_missing_and_shared(tmp_path, capsys):
 
 
 @pytest.mark.slow   # two tiny coupled runs in subprocesses: ~60-90 s
-def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path):
+def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path, capsys):
     path = _study(tmp_path, _entry("a") + _entry("b") + _entry("c", seeds="[2]"))
     runs, summ = tmp_path / "runs", tmp_path / "summ"
     env = dict(os.environ, PYTHONPATH=ROOT)
@@ -153,11 +153,35 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
                                       f["summary/pressure_drop_plenum"][()])
         np.testing.assert_array_equal(a["pdfs"]["theta_pdf"], f["orientation/theta_pdf"][()])
         assert json.loads(f.attrs["fidelity_sources"])["fidelity.preset"]["source"] == "--set"
+        # the last hold's pressure profile: the plane means of its snapshots in the window
+        prof, per = a["profiles"], a["per_U"]
+        inside = [f["gas"][k] for k in sorted(f["gas"])
+                  if f["gas"][k].attrs["U"] == prof["U"][-1]
+                  and per["t_start"][-1] <= f["gas"][k].attrs["time"] <= per["t_end"][-1]]
+        assert inside and len(prof["y_m"]) == f["gas"][sorted(f["gas"])[0]]["pressure"].shape[1]
+        np.testing.assert_allclose(      # 5 significant digits kept: 5e-5 relative
+            prof["pressure"][-1], np.mean([s["pressure"][()].mean(axis=(0, 2)) for s in inside],
+                                          axis=0), rtol=1e-4)
     assert len(a["cost"]["hold_wall_s"]) == 2 and all(w > 0 for w in a["cost"]["hold_wall_s"])
     assert a["cost"]["peak_memory_gb"] > 0
     # a third time: nothing left to run
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "study: a-paper-s1" not in again.stdout
+    # --resummarize: a's summary, its profiles dropped, is written again from its results.h5
+    # as it was; b again from a's; c, whose folder a run holds (locked here), is left alone
+    from fibrejax.io.runlock import lock_folder
+    (summ / "a-paper-s1.json").write_text(json.dumps({k: v for k, v in a.items()
+                                                      if k != "profiles"}))
+    c_before = (summ / "c-paper-s2.json").read_text()
+    held = lock_folder(str(runs / "c-paper-s2"))
+    try:
+        assert main(["study", path, "--resummarize"]) == 0
+    finally:
+        held.release()
+    out = capsys.readouterr().out
+    assert json.loads((summ / "a-paper-s1.json").read_text()) == a
+    assert (summ / "c-paper-s2.json").read_text() == c_before and "c-paper-s2 is running" in out
+    assert "b-paper-s1: summary written again (= a-paper-s1)" in out
 
 
 # -- the report: figures and claims from summaries alone ------------------------------------
@@ -627,3 +651,31 @@ def test_the_orientation_claims_read_the_fluidized_points_of_fig_8d():
     rise = next(r for r in rows if r[1] == "case10" and "rises" in r[2])
     assert "+20.0 points" in rise[3] and rise[4] == "yes"
     assert next(r for r in rows if r[1] == "case09")[4] == "not run yet"
+
+
+def test_the_inside_of_a_packed_bed_is_read_against_ergun_cell_by_cell():
+    # reference: a pressure profile built from Ergun's gradient at each face's porosity plus
+    # the gas's weight reads 1; one at 0.8 of it reads 0.8. The first plane (at the
+    # distributor, porosity 0.5 here) and the bed's top (0.6, 0.95, 1) are left out: were
+    # either read, the ratio would differ from 1 (their gradient is 3 x Ergun's here)
+    from fibrejax.analysis.pressure import ergun_pressure_gradient
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+    d, rho, mu, dy, U = 4e-3, 1.2, 1.8e-5, 0.008, 0.3
+    eps = np.array([0.5, 0.38, 0.39, 0.40, 0.38, 0.6, 0.95, 1.0])
+
+    def group(scale):
+        p = [500.0]
+        for j in range(len(eps) - 1):
+            e = 0.5 * (eps[j] + eps[j + 1])
+            inner = 1 <= j and max(eps[j], eps[j + 1]) <= 0.39 + 0.03
+            grad = (scale if inner else 3.0) * ergun_pressure_gradient(U, e, d, rho, mu)
+            p.append(p[-1] - dy * (grad + rho * paper.G))
+        s = {"status": "complete", "unit": {"case": "case01", "seed": 1},
+             "scalars": {"U_mf": 0.7, "porosity_initial": 0.39, "spheres_per_fibre": 1,
+                         "sphere_diameter": d, "rho_g": rho, "mu_g": mu},
+             "profiles": {"y_m": list(dy * (0.5 + np.arange(len(eps)))), "U": [U, 0.7],
+                          "pressure": [p, p], "porosity": [list(eps), list(eps)]}}
+        return Group("case01", "fast", "", [s])
+    assert paper._interior_ergun_ratio(group(1.0)) == pytest.approx(1.0, rel=1e-9)
+    assert paper._interior_ergun_ratio(group(0.8)) == pytest.approx(0.8, rel=1e-9)

@@ -548,7 +548,7 @@ def _verify(f, path: str) -> None:
 
 
 # --------------------------------------------------------------------------- reader
-def read_results(path: str, snapshots: bool = True) -> dict:
+def read_results(path: str, snapshots: bool | tuple = True) -> dict:
     """Read a results.h5 (of any job, finished or partial) into plain Python containers.
 
     Returns a dict with
@@ -558,6 +558,7 @@ def read_results(path: str, snapshots: bool = True) -> dict:
       "particles", "gas": lists of snapshots in index order, each
         {dataset: array, "attrs": {...}} (empty lists with ``snapshots=False``); the gas
         arrays as the file holds them, [nz, ny, nx(, 3)] (:func:`gas_file_layout`);
+        ``snapshots=False`` reads neither, a tuple such as ``("gas",)`` only those named;
       "units": {"group/dataset": unit} for every dataset read (snapshots as
         "particles/00000/position");
       "members" (an ensemble's file only): one such dict per member, in member order
@@ -579,7 +580,7 @@ def read_results(path: str, snapshots: bool = True) -> dict:
     return out
 
 
-def _read_run(f, snapshots: bool) -> dict:
+def _read_run(f, snapshots: bool | tuple) -> dict:
     """One run's content from an open file or group (the root, or a member's group)."""
     out: dict = {"units": {}, "particles": [], "gas": []}
     out["attrs"] = {k: _attr(v) for k, v in f.attrs.items()}
@@ -589,7 +590,7 @@ def _read_run(f, snapshots: bool) -> dict:
         if not isinstance(g, h5py.Group):
             raise ValueError(f"{f.file.filename}: unexpected dataset {g.name!r}")
         if gname in ("particles", "gas"):
-            if snapshots:
+            if snapshots is True or (snapshots and gname in snapshots):
                 out[gname] = [_read_group(g[s], f"{gname}/{s}", out["units"]) for s in sorted(g)]
         else:
             out[gname] = _read_group(g, gname, out["units"])

@@ -621,6 +621,42 @@ def _packed_ergun_ratio(g: Group):
     return (float(np.mean(ratios)), float(np.mean(heights))) if ratios else None
 
 
+INTERIOR_EXCESS = 0.03
+"""A cell counts as inside the packed bed when its plane's porosity is within 0.03 of the
+packed bed's mean: below the bed's top, where the planes' porosity climbs to 1."""
+
+
+def _interior_ergun_ratio(g: Group):
+    """The packed bed's inside against Ergun cell by cell, or None: over the packed points
+    (U < 0.9 U_mf) and the faces between two planes of cells inside the bed (above the
+    first plane, at the distributor; :data:`INTERIOR_EXCESS`), the mean of
+    (-dp/dy - rho_g g) over Ergun's gradient at the two planes' mean porosity, from each
+    seed's ``profiles`` (fibrejax.studies.summary.gas_profiles)."""
+    from ..analysis.pressure import chain_sphericity, ergun_pressure_gradient
+    ratios = []
+    for s in g.complete:
+        prof, sc = s.get("profiles"), s["scalars"]
+        if not prof:
+            continue
+        U_mf, eps0 = float(sc.get("U_mf") or math.nan), float(sc["porosity_initial"])
+        n = int(sc.get("spheres_per_fibre", 1))
+        d_v = float(sc.get("sphere_diameter", D_SPHERE)) * n ** (1.0 / 3.0)
+        rho_g, mu_g = float(sc.get("rho_g", RHO_G)), float(sc.get("mu_g", MU_G))
+        dy = float(np.diff(prof["y_m"][:2])[0])
+        for u, p, e in zip(prof["U"], prof["pressure"], prof["porosity"]):
+            if not u < 0.9 * U_mf:
+                continue
+            p, e = np.asarray(p, float), np.asarray(e, float)
+            inside = e <= eps0 + INTERIOR_EXCESS
+            for j in range(1, len(p) - 1):
+                if inside[j] and inside[j + 1]:
+                    eps = 0.5 * (e[j] + e[j + 1])
+                    grad = -(p[j + 1] - p[j]) / dy - rho_g * G
+                    ratios.append(grad / float(ergun_pressure_gradient(
+                        u, eps, d_v, rho_g, mu_g, chain_sphericity(n))))
+    return float(np.mean(ratios)) if ratios else None
+
+
 def _drag_over_ergun(eps: float, U: float) -> float:
     """The paper cases' drag law (Di Felice, configs/paper) over Ergun for a uniform bed of
     the spheres at porosity ``eps`` and superficial velocity ``U`` (m/s)."""
@@ -640,7 +676,8 @@ def _drag_over_ergun(eps: float, U: float) -> float:
 def _ergun_claims(groups) -> list[tuple]:
     """Fig 6: the packed shallow (case 1) and deep (case 4) sphere beds against Ergun. Where
     both ran, a shortfall is read as a layer of fixed thickness (1 - ratio) H: the same in
-    both beds if it is the bed's boundary, not the drag law (compared at the same porosity)."""
+    both beds if it is the bed's boundary, not the drag law (compared at the same porosity);
+    the gas profiles say where: the inside of the bed cell by cell against Ergun."""
     got = {c: (_packed_ergun_ratio(g), g) for c in ("case01", "case04")
            if (g := _best(groups, c)) and g.complete}
     rows = []
@@ -651,6 +688,9 @@ def _ergun_claims(groups) -> list[tuple]:
             continue
         (ratio, H), g = got[case]
         ok = abs(ratio - 1) <= ERGUN_TOL
+        inner = _interior_ergun_ratio(g)
+        inside = ("" if inner is None else f"; inside the bed, -dp/dy over Ergun at the cells' "
+                  f"own porosity: {inner:.3f}")
         why = ""
         if not ok:
             eps = g.scalar("porosity_initial")[0]
@@ -661,10 +701,12 @@ def _ergun_claims(groups) -> list[tuple]:
             if len(layers) == 2:
                 why += ("; a shortfall of fixed thickness: (1 - ratio) H = " + " and ".join(
                     f"{1e3 * v:.1f} mm ({c})" for c, v in layers.items()) +
-                    f" (sphere {1e3 * D_SPHERE:.2f} mm): the bed's top and bottom layers, "
-                    "which eq 4.1's height counts as bed, carry less drag")
+                    f" (sphere {1e3 * D_SPHERE:.2f} mm)")
+            if inner is not None and abs(inner - 1) <= ERGUN_TOL / 2:
+                why += ("; the inside follows Ergun, so the shortfall is the bed's rough top, "
+                        "which eq 4.1's height counts as bed at the mean porosity")
         rows.append(("6", case, claim, f"dP / Ergun = {ratio:.3f} over U < 0.9 U_mf, at the "
-                     f"bed's own porosity and height ({g.seeds_text()}) [{g.preset}]",
+                     f"bed's own porosity and height{inside} ({g.seeds_text()}) [{g.preset}]",
                      "yes" if ok else "no", why))
     return rows
 
@@ -989,9 +1031,11 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "",
         "Made by `fibrejax study configs/paper/study.toml --report` from the summaries in",
         "`studies/paper/` alone (one JSON per run: `fibrejax/studies/summary.py`); rerun it after",
-        "more runs land. The runs: `configs/paper/study.toml`, one `fibrejax run` each, at the",
-        "paper's size (Table 1, section 3) and protocol (17-19 velocities, 3 s holds, the last 2 s",
-        "averaged: five periods of the slowest bed). Presets: docs/accuracy.md.",
+        "more runs land (`--resummarize` writes the summaries again from the runs' results.h5,",
+        "where a newer fibrejax keeps more in them). The runs: `configs/paper/study.toml`, one",
+        "`fibrejax run` each, at the paper's size (Table 1, section 3) and protocol (17-19",
+        "velocities, 3 s holds, the last 2 s averaged: five periods of the slowest bed).",
+        "Presets: docs/accuracy.md.",
         "",
         f"Claims checked: {counts['yes']} agree, {counts['no']} disagree, "
         f"{counts['not run yet']} wait for runs.",

@@ -28,6 +28,9 @@ where JAX's default backend is a GPU or TPU): the missing seeds of one entry run
 little more than one; on a CPU each process takes a core, so ``--jobs`` uses the cores as
 well) into ``<runs>/<entry>-s<a>+<b>...``; each seed keeps its own summary (its member of
 the file). A batch once started is always resumed as that batch, whatever the setting.
+
+``--resummarize`` runs nothing: it writes the summaries again from the runs' results.h5
+with the installed version (:func:`resummarize`), for summaries written by an older one.
 """
 from __future__ import annotations
 
@@ -273,6 +276,19 @@ def _write_shared(p: UnitPlan, source: dict, summaries: str) -> None:
     write_summary(p.unit.summary_path(summaries), summ)
 
 
+def _write_shared_units(plans: list[UnitPlan], summaries: str) -> list[UnitPlan]:
+    """Write the summary of each shared unit of ``plans`` from its source's (where that has
+    one); returns those written."""
+    written = []
+    for p in plans:
+        if p.state == "shared":
+            source = read_summary(os.path.join(summaries, f"{p.shared_with}.json"))
+            if source:
+                _write_shared(p, source, summaries)
+                written.append(p)
+    return written
+
+
 class _Forward:
     """SIGTERM (and SIGINT) while units run: passed to every running unit, which checkpoints."""
 
@@ -343,6 +359,44 @@ class _Running:
             self.seen = mtime
             self._summaries()
         return None
+
+
+def resummarize(study: Study, only: str | None = None, runs: str | None = None,
+                summaries: str | None = None) -> int:
+    """Write again, with this version's code, the summary of every selected run that has a
+    results.h5 (a summary that grew, e.g. the gas ``profiles``), from the run's files alone;
+    a run still going (its folder locked: fibrejax.io.runlock) is left to write its own.
+    The units sharing a run are then written again from their source. Returns 0."""
+    from ..io.runlock import FolderInUse, lock_folder
+    runs = runs or study.runs
+    summaries = summaries or study.summaries
+    plans = plan(study, study.select(only), runs, summaries)
+    try:
+        names = sorted(os.listdir(runs))
+    except OSError:
+        names = []
+    for p in plans:
+        if p.state in ("shared", "waiting"):
+            continue
+        batch = _batch_of(p.unit, runs, names)
+        if batch:
+            p.run_dir, p.member = batch
+        if not os.path.exists(os.path.join(p.run_dir, "results.h5")):
+            continue
+        try:
+            lock = lock_folder(p.run_dir)
+        except FolderInUse:
+            print(f"study: {p.unit.id} is running: it writes its own summary")
+            continue
+        try:
+            s = _write_unit_summary(p, runs, summaries)
+        finally:
+            lock.release()
+        print(f"study: {p.unit.id}: " + (f"summary written again ({s['status']})" if s else
+                                         "its results.h5 is unreadable: summary kept"))
+    for p in _write_shared_units(plans, summaries):
+        print(f"study: {p.unit.id}: summary written again (= {p.shared_with})")
+    return 0
 
 
 def run_study(study: Study, only: str | None = None, runs: str | None = None,
@@ -418,11 +472,7 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
                           file=sys.stderr)
         if stopped:
             return stopped
-        for p in plans:
-            if p.state == "shared":
-                source = read_summary(all_plans[p.shared_with].unit.summary_path(summaries))
-                if source:
-                    _write_shared(p, source, summaries)
+        _write_shared_units(plans, summaries)
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -20,6 +20,9 @@ partial, and returns a plain dict:
   wall seconds per simulated second of the sweep, and the peak memory when known; for a
   member of a batched run (``members_in_run`` > 1), these are the whole run's, shared by
   its members;
+- ``profiles``: per U, the gas pressure (Pa) and porosity averaged over each horizontal
+  plane of cells and over the gas snapshots of the hold's averaging window, with the cell
+  centres' heights ``y_m`` (m): the pressure's path through the bed (:func:`gas_profiles`);
 - ``series`` (only when asked: the short runs held at multiples of U_mf): each hold's time
   series at the run's own sampling, for the figures of time evolutions (8b, 11, 13): time
   from the hold's start (s), the fibres' kinetic and potential energy (J), the plenum
@@ -112,6 +115,37 @@ def hold_series(timeseries: dict, t_end) -> list[dict]:
     return out
 
 
+def gas_profiles(gas: list, per_U: dict) -> dict | None:
+    """The summary's ``profiles``: for each finished U, the x-z plane means of the gas
+    pressure p (Pa) and porosity eps of the gas snapshots inside its averaging window
+    [t_start, t_end] (its last snapshot where none is), 5 significant digits; ``y_m`` the
+    cell centres' heights (m). None without gas snapshots."""
+    if not gas or "U" not in per_U:
+        return None
+    y_axis = 1                            # arrays [nz, ny, nx]; origin, spacing (x, y, z)
+    a = gas[0]["attrs"]
+    ny = np.shape(gas[0]["pressure"])[y_axis]
+    y = float(np.asarray(a["origin"])[1]) + float(np.asarray(a["spacing"])[1]) * np.arange(ny)
+    U_s = np.array([float(s["attrs"]["U"]) for s in gas])
+    t_s = np.array([float(s["attrs"]["time"]) for s in gas])
+    t0 = per_U.get("t_start") or [None] * len(per_U["U"])
+    t1 = per_U.get("t_end") or [None] * len(per_U["U"])
+    out = dict(y_m=_rounded(y), U=[], pressure=[], porosity=[])
+    for u, lo, hi in zip(per_U["U"], t0, t1):
+        mine = np.flatnonzero(np.isclose(U_s, u, rtol=1e-9, atol=1e-12))
+        if not mine.size:
+            continue
+        inside = mine[(t_s[mine] >= (lo if lo is not None else -np.inf))
+                      & (t_s[mine] <= (hi if hi is not None else np.inf))]
+        use = inside if inside.size else mine[-1:]
+        plane = lambda name: np.mean([np.asarray(gas[i][name], float).mean(axis=(0, 2))
+                                      for i in use], axis=0)
+        out["U"].append(_plain(u))
+        out["pressure"].append(_rounded(plane("pressure")))
+        out["porosity"].append(_rounded(plane("porosity")))
+    return out if out["U"] else None
+
+
 SNAPSHOTS_PER_HOLD = 3
 
 
@@ -166,7 +200,7 @@ def summarize(results_path: str, unit: dict, n_velocities: int,
     hold's time series too (a few hundred kB a hold at most: for short runs); ``member``:
     the member of an ensemble's file (a batched run of several seeds) to summarize."""
     from ..io.results import read_results
-    res = read_results(results_path, snapshots=series)
+    res = read_results(results_path, snapshots=True if series else ("gas",))
     n_members = 1
     if member is not None:
         members = res.get("members") or []
@@ -217,6 +251,9 @@ def summarize(results_path: str, unit: dict, n_velocities: int,
         cost["sweep_wall_per_simulated_s"] = sum(measured) / (hold * len(measured))
     out = dict(format=FORMAT, status="complete" if complete else "partial", unit=unit,
                scalars=scalars, per_U=per_U, pdfs=pdfs, cost=cost)
+    profiles = gas_profiles(res.get("gas") or [], per_U)
+    if profiles:
+        out["profiles"] = profiles
     ts = res.get("timeseries") or {}
     if series and n_done and "time" in ts and "t_end" in summ:
         out["series"] = hold_series(ts, summ["t_end"])
