@@ -177,7 +177,14 @@ def coupling_weights(x_flat, grid, kernel: str = defaults.MAPPING_KERNEL) -> Cou
 # elementary transfer operators (transposes of each other)
 # ---------------------------------------------------------------------------
 def interpolate(field, w: NodeWeights):
-    """Value at every sphere: q_s = sum_f W_sf field_f; field has shape ``w.shape``."""
+    """Value at every sphere: q_s = sum_f W_sf field_f; field has shape ``w.shape``.
+
+    The field is computed once, on the lattice, before it is read at the spheres (an
+    optimization barrier): XLA would otherwise fuse the field's own expression (a
+    gradient, a viscous stress divergence) into the gather and evaluate it again for each
+    of a sphere's stencil nodes, 8-27 times per sphere instead of once per node.
+    """
+    field = jax.lax.optimization_barrier(field)
     return jnp.sum(field.reshape(-1)[w.index] * w.weight, axis=-1)
 
 
