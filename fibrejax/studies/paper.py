@@ -632,15 +632,14 @@ def _interior_ergun_ratio(g: Group):
     first plane, at the distributor; :data:`INTERIOR_EXCESS`), the mean of
     (-dp/dy - rho_g g) over Ergun's gradient at the two planes' mean porosity, from each
     seed's ``profiles`` (fibrejax.studies.summary.gas_profiles)."""
-    from ..analysis.pressure import chain_sphericity, ergun_pressure_gradient
+    from ..analysis.fluidization import packed_bed_ergun
     ratios = []
     for s in g.complete:
         prof, sc = s.get("profiles"), s["scalars"]
         if not prof:
             continue
         U_mf, eps0 = float(sc.get("U_mf") or math.nan), float(sc["porosity_initial"])
-        n = int(sc.get("spheres_per_fibre", 1))
-        d_v = float(sc.get("sphere_diameter", D_SPHERE)) * n ** (1.0 / 3.0)
+        n, d_s = int(sc.get("spheres_per_fibre", 1)), float(sc.get("sphere_diameter", D_SPHERE))
         rho_g, mu_g = float(sc.get("rho_g", RHO_G)), float(sc.get("mu_g", MU_G))
         dy = float(np.diff(prof["y_m"][:2])[0])
         for u, p, e in zip(prof["U"], prof["pressure"], prof["porosity"]):
@@ -652,8 +651,9 @@ def _interior_ergun_ratio(g: Group):
                 if inside[j] and inside[j + 1]:
                     eps = 0.5 * (e[j] + e[j + 1])
                     grad = -(p[j + 1] - p[j]) / dy - rho_g * G
-                    ratios.append(grad / float(ergun_pressure_gradient(
-                        u, eps, d_v, rho_g, mu_g, chain_sphericity(n))))
+                    # Ergun's gradient for the fibre (d_v, sphericity): over a height of 1 m
+                    ratios.append(grad / float(packed_bed_ergun(u, eps, 1.0, d_s, n, rho_g,
+                                                                mu_g)))
     return float(np.mean(ratios)) if ratios else None
 
 
