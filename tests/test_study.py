@@ -315,6 +315,39 @@ def test_runs_at_a_multiple_of_u_mf_wait_for_the_sweep_that_finds_it(tmp_path):
         load_study(_study(tmp_path, entry.replace('label = "umf"\n', "")))
 
 
+
+def test_a_unit_held_at_u_mf_runs_as_soon_as_its_sweep_is_done(tmp_path, monkeypatch):
+    # the study's order: a's seeds 1 and 2, then a held at a-paper-s1's U_mf; the held run
+    # is launched right after seed 1 (before seed 2), at 1.0 and 1.17 x the U_mf seed 1's
+    # summary gives (0.8 m/s here, by construction of the fake run)
+    from fibrejax.studies import runner
+    entry = _entry("a", seeds="[1, 2]") + (
+        f'[[run]]\ncase = "a"\nconfig = "{QUICK}"\npreset = "paper"\nlabel = "umf"\n'
+        f'seeds = [1]\nat_umf = [1.0, 1.17]\numf_from = "paper"\n'
+        f'set = [{", ".join(json.dumps(s) for s in TINY)}]\n')
+    study = load_study(_study(tmp_path, entry))
+    runs, summ = str(tmp_path / "runs"), str(tmp_path / "summ")
+    launched = []
+
+    class FakeRun:
+        def __init__(self, plans, runs, summaries):
+            self.plans, self.proc, self.name = plans, object(), plans[0].unit.id
+            launched.append((self.name, plans[0].overrides[-1]))
+
+        def poll(self):
+            for p in self.plans:
+                p.summary = {"format": "fibrejax-study-summary/1", "status": "complete",
+                             "scalars": {"U_mf": 0.8}, "cost": {}}
+                os.makedirs(summ, exist_ok=True)
+                with open(p.unit.summary_path(summ), "w") as f:
+                    json.dump(p.summary, f)
+            return 0
+    monkeypatch.setattr(runner, "_Running", FakeRun)
+    monkeypatch.setattr(runner.time, "sleep", lambda s: None)
+    assert runner.run_study(study) == 0
+    assert [name for name, _ in launched] == ["a-paper-s1", "a-paper-umf-s1", "a-paper-s2"]
+    assert launched[1][1] == "protocol.velocities=[0.8, 0.936]"
+
 def test_docs_reproduction_is_what_the_committed_summaries_make(tmp_path):
     # docs/reproduction.md is generated: remade from studies/paper/ it must come out the same
     # (rerun `fibrejax study configs/paper/study.toml --report` after summaries land)
@@ -679,3 +712,22 @@ def test_the_inside_of_a_packed_bed_is_read_against_ergun_cell_by_cell():
         return Group("case01", "fast", "", [s])
     assert paper._interior_ergun_ratio(group(1.0)) == pytest.approx(1.0, rel=1e-9)
     assert paper._interior_ergun_ratio(group(0.8)) == pytest.approx(0.8, rel=1e-9)
+
+
+def test_the_plateau_table_averages_the_plateau_s_points_and_says_when_there_are_none():
+    # references by hand: wall support 0.04 and 0.06 on the two plateau points (0.5 off it
+    # is left out) average to +5.0 %; plateau / W is 1 + (-0.05); a run held only at U_mf
+    # (no point on the plateau: plateau_deviation None) says so instead of printing nan
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+
+    def run(name, dev, on):
+        s = {"unit": {"case": name, "seed": 1}, "status": "complete",
+             "scalars": {"plateau_deviation": dev},
+             "per_U": {"on_plateau": on, "wall_support_fraction": [0.5, 0.04, 0.06][:len(on)],
+                       "budget_closure_storage": [0.5, 0.001, -0.001][:len(on)]}}
+        return Group(name, "fast", "", [s])
+    rows = paper._plateau_rows({"a": run("case06", -0.05, [0, 1, 1]),
+                                "b": run("case07", None, [0])})
+    assert rows[0].split(" | ")[2:] == ["0.950", "+5.0 %", "+0.0 % |"]
+    assert "no hold on the plateau" in rows[1] and "nan" not in rows[1]

@@ -1016,7 +1016,9 @@ def _plateau_rows(groups):
                 if vals:
                     acc.append(float(np.mean(vals)))
         f = lambda x: f"{100 * np.mean(x):+.1f} %" if x else "-"
-        rows.append(f"| {g.name} | {g.seeds_text()} | {1 + dev[0]:.3f} | {f(sup)} | {f(clo)} |")
+        ratio = ("- (no hold on the plateau)" if not np.isfinite(dev[0])
+                 else f"{1 + dev[0]:.3f}")
+        rows.append(f"| {g.name} | {g.seeds_text()} | {ratio} | {f(sup)} | {f(clo)} |")
     return rows
 
 

@@ -6,7 +6,8 @@
   when its run folder holds a checkpoint (it is resumed with ``--resume``), *shared* when
   an earlier unit is the same model (fibrejax.studies.models.model_key: it is not run, and
   its summary is the other's, saying so), *waiting* when its velocities are multiples of a
-  U_mf not found yet (``at_umf``: it runs once that unit is done), else *missing*;
+  U_mf not found yet (``at_umf``: it runs as soon as that unit is done, ahead of the
+  units still to run), else *missing*;
 - before anything runs, the status table and the cost: per unit its sphere- and cell-steps
   and the wall time the measured rates make of them (the rates rescaled by the holds the
   study has already timed), and warnings for units that are the same model;
@@ -399,6 +400,15 @@ def resummarize(study: Study, only: str | None = None, runs: str | None = None,
     return 0
 
 
+def _ready_units(study: Study, waiting: list, all_plans: dict, runs: str, summaries: str,
+                 batch: bool) -> tuple[list, list]:
+    """(the launches of the waiting units whose U_mf source is done now, the units still
+    waiting)."""
+    ready = [p for p in plan(study, waiting, runs, summaries) if p.state in ("missing", "partial")]
+    ids = {p.unit.id for p in ready}
+    return batch_launches(ready, all_plans, runs, batch), [u for u in waiting if u.id not in ids]
+
+
 def run_study(study: Study, only: str | None = None, runs: str | None = None,
               summaries: str | None = None, status_only: bool = False, jobs: int = 1,
               batch_seeds: str | None = None) -> int:
@@ -436,13 +446,11 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
     try:
         while todo or running or waiting:
             if not todo and not running:
-                # the units that waited for a U_mf: those whose source has finished now run
-                ready = [p for p in plan(study, waiting, runs, summaries)
-                         if p.state in ("missing", "partial")]
+                # the units still waiting (their source may have been run by another node)
+                ready, waiting = _ready_units(study, waiting, all_plans, runs, summaries, batch)
                 if not ready:
                     break
-                waiting = [u for u in waiting if u.id not in {p.unit.id for p in ready}]
-                todo = batch_launches(ready, all_plans, runs, batch)
+                todo = ready
             while todo and len(running) < jobs and not forward.signum:
                 launch = [p for p in todo.pop(0)
                           if (read_summary(p.unit.summary_path(summaries)) or {}).get("status")
@@ -470,6 +478,12 @@ def run_study(study: Study, only: str | None = None, runs: str | None = None,
                     failed = code
                     print(f"study: {r.name} ended with status {code}; the study goes on",
                           file=sys.stderr)
+                elif waiting:
+                    # a unit held at its source's U_mf runs next, before the rest: it is
+                    # short, and the figures at U_mf wait for it
+                    ready, waiting = _ready_units(study, waiting, all_plans, runs, summaries,
+                                                  batch)
+                    todo = ready + todo
         if stopped:
             return stopped
         _write_shared_units(plans, summaries)
