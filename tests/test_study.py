@@ -229,7 +229,7 @@ def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path)
     paths = write_report(study, str(summ), str(tmp_path / "docs"))
     page = (tmp_path / "docs" / "reproduction.md").read_text()
     row = lambda text: next(line for line in page.splitlines() if text in line)
-    assert "0.14 s at U = 0.819 m/s [fast] | yes" in row("| case06 | energy period T = 0.13 s")
+    assert "0.14 s (+8%; within 25% agrees) at U = 0.819 m/s [fast] | yes" in row("| case06 | energy period T = 0.13 s")
     assert "upper half: 2 (1 snapshots) [fast] | yes" in row("lower part of the bed")
     assert "checks the porosity reading" in page and "not run yet." in row("porosity reading")
     assert "1.45 +- 0.014 m/s (2 seeds) [fast]: +0% | yes" in row("U_mf = 1.45 m/s for AR 6")
@@ -731,3 +731,34 @@ def test_the_plateau_table_averages_the_plateau_s_points_and_says_when_there_are
                                 "b": run("case07", None, [0])})
     assert rows[0].split(" | ")[2:] == ["0.950", "+5.0 %", "+0.0 % |"]
     assert "no hold on the plateau" in rows[1] and "nan" not in rows[1]
+
+
+def test_the_u_mf_reason_places_both_values_against_ergun_for_the_fibre_s_spheres():
+    # reference: Ergun's U_mf found here by bisection of its pressure gradient against the
+    # buoyant weight (not the closed form of fibrejax.studies.paper.ergun_umf), for the AR 6
+    # fibre's spheres (d_s = 3.969 mm / 6^(1/3)) and for spheres of its volume (3.969 mm) at
+    # porosity 0.55; fibrejax's U_mf put 3 % above the second is "at" it (within 5 %), the
+    # paper's 1.45 m/s lies above both (about 1.17 m/s for d_eq)
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+    mu, rho_g, rho_p, g, eps = 1.81e-5, 1.204, 500.0, 9.81, 0.55
+
+    def ergun(d):
+        lo, hi = 0.0, 10.0
+        for _ in range(100):
+            U = 0.5 * (lo + hi)
+            dp = (150 * mu * U * (1 - eps) ** 2 / (eps ** 3 * d ** 2)
+                  + 1.75 * rho_g * U ** 2 * (1 - eps) / (eps ** 3 * d))
+            lo, hi = (U, hi) if dp < (1 - eps) * (rho_p - rho_g) * g else (lo, U)
+        return U
+    d_eq = 0.003969
+    lo, hi = ergun(d_eq / 6 ** (1 / 3)), ergun(d_eq)
+    s = {"unit": {"case": "case10", "seed": 1}, "status": "complete",
+         "scalars": {"U_mf": 1.03 * hi, "porosity_initial": eps, "spheres_per_fibre": 6,
+                     "sphere_diameter": d_eq / 6 ** (1 / 3), "rho_f": rho_p, "rho_g": rho_g,
+                     "mu_g": mu}}
+    text = paper._ergun_reason({("case10", "fast", ""): Group("case10", "fast", "", [s])},
+                               "case10")
+    assert f"gives {lo:.2f} m/s for the fibre's spheres and {hi:.2f} m/s" in text
+    assert f"fibrejax's {1.03 * hi:.2f} lies at Ergun's for volume-equivalent spheres (" in text
+    assert text.endswith("the paper's 1.45 above both") and 1.45 > 1.05 * hi

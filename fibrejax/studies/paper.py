@@ -188,6 +188,12 @@ def _s_mean_at_umf(g: Group) -> float:
     return float(np.mean(vals)) if vals else math.nan
 
 
+PERIOD_TOL = 0.25
+"""Fig 11's periods read as agreeing within 25 %: the paper's T is read off its energy
+curves, and the period measured over a 2 s window holds five cycles of AR 6's 0.4 s, so one
+cycle more or less is 20 %."""
+
+
 def _energy_period(s: dict, U: float):
     """The energy period of summary ``s``'s hold at velocity ``U`` (s), or None."""
     Us = [float(u) for u in s["per_U"]["U"]]
@@ -526,9 +532,42 @@ def _what_if_lines(groups, label: str, reading: str, what: str, ergun) -> list[s
             f"{'is' if 0.95 * 1.15 <= m <= 1.3 else 'is not'} reached so."]
 
 
-PAPER_UMF = {"case08": 1.15, "case10": 1.45}
-"""The U_mf (m/s) the paper states: AR 3 from "U = 1.4 m/s (U/U_mf = 1.22)", AR 6 from
-"U = 1.7 m/s (U/U_mf = 1.172)"."""
+def _ergun_bounds(g) -> tuple[float, float, float]:
+    """(packed porosity, Ergun's U_mf for the fibre's spheres d_s, for spheres of the fibre's
+    volume d_eq = d_s n^(1/3)) (m/s) of group ``g``'s first complete run, with its own
+    densities and viscosity."""
+    sc = g.complete[0]["scalars"]
+    n, d = int(sc.get("spheres_per_fibre") or 1), float(sc.get("sphere_diameter") or D_SPHERE)
+    gas = dict(rho_p=float(sc.get("rho_f") or RHO_P), rho_g=float(sc.get("rho_g") or RHO_G),
+               mu=float(sc.get("mu_g") or MU_G))
+    eps = g.scalar("porosity_initial")[0]
+    return eps, ergun_umf(eps, d=d, **gas), ergun_umf(eps, d=d * n ** (1 / 3), **gas)
+
+
+ERGUN_MATCH = 0.05
+"""A U_mf within 5 % of an Ergun value is read as that value (the U_mf claims' own band)."""
+
+
+def _ergun_reason(groups, case: str) -> str:
+    """Where fibrejax's U_mf of ``case`` and the paper's lie against Ergun's for the fibre's
+    spheres and for its volume-equivalent spheres at the packed porosity (the table under
+    the known tension)."""
+    g = _best(groups, case, "fast")
+    if not (g and g.complete) or case not in PAPER_UMF:
+        return ""
+    eps, lo, hi = _ergun_bounds(g)
+    m, paper = g.scalar("U_mf")[0], PAPER_UMF[case]
+
+    def place(u):
+        for value, name in ((lo, "the fibre's spheres"), (hi, "volume-equivalent spheres")):
+            if abs(u / value - 1) <= ERGUN_MATCH:
+                return f"at Ergun's for {name} ({value:.2f})"
+        if lo < u < hi:
+            return "between them"
+        return "above both" if u > hi else "below both"
+    return (f"Ergun at the packed porosity {eps:.3f} gives {lo:.2f} m/s for the fibre's spheres "
+            f"and {hi:.2f} m/s for volume-equivalent spheres (the table under the known "
+            f"tension); fibrejax's {m:.2f} lies {place(m)}, the paper's {paper:g} {place(paper)}")
 
 
 def _ergun_rows(groups) -> list[str]:
@@ -540,15 +579,11 @@ def _ergun_rows(groups) -> list[str]:
         g = _best(groups, case, "fast")
         if not (g and g.complete):
             continue
-        sc = g.complete[0]["scalars"]
-        n, d = int(sc.get("spheres_per_fibre") or 1), float(sc.get("sphere_diameter") or D_SPHERE)
-        gas = dict(rho_p=float(sc.get("rho_f") or RHO_P), rho_g=float(sc.get("rho_g") or RHO_G),
-                   mu=float(sc.get("mu_g") or MU_G))
-        (m, s, k), eps = g.scalar("U_mf"), g.scalar("porosity_initial")[0]
+        eps, erg_s, erg_eq = _ergun_bounds(g)
+        (m, s, k) = g.scalar("U_mf")
         paper = PAPER_UMF.get(case)
         rows.append(f"| {case} ({ar_name(case)}) | {eps:.3f} | {_fmt(m, s, k)} | "
-                    f"{ergun_umf(eps, d=d, **gas):.3f} | {ergun_umf(eps, d=d * n ** (1 / 3), **gas):.3f}"
-                    f" | {'-' if paper is None else f'{paper:g}'} |")
+                    f"{erg_s:.3f} | {erg_eq:.3f} | {'-' if paper is None else f'{paper:g}'} |")
     if not rows:
         return []
     return ["The same balance for every case of the AR series that has run (m/s; Ergun at the "
@@ -828,14 +863,13 @@ def _lower_upper_force(groups, case: str, multiple: float):
 def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     """(figure, case(s), the paper says, fibrejax gives, agreement, likely reason)."""
     rows = []
-    ergun_reason = ("fibrejax's U_mf sits where Ergun puts its bed (between Ergun for its "
-                    "spheres and for volume-equivalent spheres at its packed porosity: the table "
-                    "under the known tension); the paper's lies above both, as for the spheres")
-    v, a, r = _value_claim(groups, "case10", 1.45, 0.05,
-                           "fast's bias on AR 6 is -1.3 % (docs/accuracy.md); " + ergun_reason)
+    v, a, r = _value_claim(groups, "case10", PAPER_UMF["case10"], 0.05,
+                           "fast's bias on AR 6 is -1.3 % (docs/accuracy.md); "
+                           + _ergun_reason(groups, "case10"))
     rows.append(("7b, 9, 13", "case 10", "U_mf = 1.45 m/s for AR 6 (U = 1.7 m/s is U/U_mf = 1.172)",
                  v, a, r))
-    v, a, r = _value_claim(groups, "case08", 1.15, 0.05, ergun_reason)
+    v, a, r = _value_claim(groups, "case08", PAPER_UMF["case08"], 0.05,
+                           _ergun_reason(groups, "case08"))
     rows.append(("8", "case 8", "U_mf = 1.15 m/s for AR 3 (U = 1.4 m/s is U/U_mf = 1.22)", v, a, r))
     (m6, s6, n6), g6 = _umf(groups, "case06")
     eps6 = g6.scalar("porosity_initial")[0] if g6 else math.nan
@@ -882,9 +916,10 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
                 got.append((U[k], p))
         if got:
             m = float(np.mean([p for _, p in got]))
-            ok = abs(m / T - 1) <= 0.25
+            ok = abs(m / T - 1) <= PERIOD_TOL
             rows.append(("11", case, f"energy period T = {T} s at U/U_mf = 1.17",
-                         f"{m:.3g} s at U = {', '.join(f'{u:g}' for u, _ in got)} m/s [{g.preset}]",
+                         f"{m:.3g} s ({m / T - 1:+.0%}; within {PERIOD_TOL:.0%} agrees) at U = "
+                         f"{', '.join(f'{u:g}' for u, _ in got)} m/s [{g.preset}]",
                          "yes" if ok else "no", "" if ok else (
                              "" if exact else "the nearest U of the sweep, not 1.17 U_mf exactly "
                              "(the extra run at 1.17 U_mf is not made yet); ")
