@@ -762,3 +762,20 @@ def test_the_u_mf_reason_places_both_values_against_ergun_for_the_fibre_s_sphere
     assert f"gives {lo:.2f} m/s for the fibre's spheres and {hi:.2f} m/s" in text
     assert f"fibrejax's {1.03 * hi:.2f} lies at Ergun's for volume-equivalent spheres (" in text
     assert text.endswith("the paper's 1.45 above both") and 1.45 > 1.05 * hi
+
+
+def test_the_figures_say_which_cases_repeat_another_s_run():
+    # cases 11 and 12 at fast are case 10's run (the summary says so): one sentence names
+    # both; a case with its own run is not named
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+    groups = {}
+    for case, shared in (("case10", ""), ("case11", "case10-fast"), ("case12", "case10-fast"),
+                         ("case08", "")):
+        g = Group(case, "fast", "", [])
+        g.shared_with = shared
+        groups[(case, "fast", "")] = g
+    lines = paper._shared_lines(groups)
+    assert len(lines) == 1 and lines[0].startswith("At `fast`, case11, case12 are the same "
+                                                   "model as case10-fast")
+    assert "case08" not in lines[0]

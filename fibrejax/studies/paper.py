@@ -1057,6 +1057,20 @@ def _plateau_rows(groups):
     return rows
 
 
+def _shared_lines(groups) -> list[str]:
+    """A sentence per run that several cases share (one model under a preset): their points
+    in the figures repeat that run's."""
+    by_source = {}
+    for g in groups.values():
+        if g.shared_with:
+            by_source.setdefault((g.shared_with, g.preset), []).append(g.case)
+    return [f"At `{preset}`, {', '.join(sorted(cases))} {'is' if len(cases) == 1 else 'are'} "
+            f"the same model as {source} (every key that reaches the simulation is equal "
+            f"under the preset: fibrejax.studies.models.model_key): their points in the "
+            f"figures repeat {source}'s run."
+            for (source, preset), cases in sorted(by_source.items())]
+
+
 def write_report(study, groups: dict, out: str) -> list[str]:
     figs = figures(groups, out)
     rows = claims(groups)
@@ -1136,6 +1150,7 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "over its weight; the full fields are in each run's results.h5 and results.xdmf, for",
         "ParaView). Fig 9 shows AR 1 beside the paper's AR 6; fig 8b, the fractions of fibres",
         "in 15 deg ranges of theta (the paper does not list its ranges), and 0-45 deg.",
+        *_shared_lines(groups),
         "",
         *[f"- fig {fid}: {what}: [{os.path.basename(p)}](reproduction/{os.path.basename(p)})"
           for fid, what, p in figs],
