@@ -223,7 +223,10 @@ def test_the_report_is_made_from_summaries_alone_and_checks_the_claims(tmp_path)
     held10["per_U"] = {"U": [1.708]}
     held10["series"] = [{"U": 1.708, "time": [0.01, 0.02], "snapshots": [
         {"time": 3.0, "axis": "x", "h_mm": [1, 2, 3, 4], "y_mm": [5, 40, 10, 30],
-         "fgf_over_gf": [2.0, 1.0, 1.5, 0.75]}]}]
+         "fgf_over_gf": [2.0, 1.0, 1.5, 0.75]}]},
+                        # fig 13's hold at 1.31 x 1.46 m/s: the mixing rate between samples
+                        # has one value fewer than the times (it is drawn, not refused)
+                        {"U": 1.913, "time": [0.01, 0.02, 0.03], "mixing_rate": [10.0, 20.0]}]
     for s in (sweep, held, held10):
         (summ / f"{s['unit']['id']}.json").write_text(json.dumps(s))
     paths = write_report(study, str(summ), str(tmp_path / "docs"))

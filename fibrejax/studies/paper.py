@@ -224,6 +224,7 @@ def _running_mean(t, y, window: float):
     """``y`` averaged over a centred window of ``window`` seconds (uniform samples)."""
     t, y = np.asarray(t, float), np.asarray([math.nan if v is None else v for v in y], float)
     n = max(1, int(round(window / np.median(np.diff(t))))) if t.size > 1 else 1
+    n = min(n, y.size)              # a window longer than the series would lengthen it
     return np.convolve(y, np.ones(n) / n, mode="same")
 
 
@@ -248,9 +249,12 @@ def _series_figure(groups, out, name, title, panels, ylabel):
                         ax.plot(h["time"], cols[:, j], lw=0.8, label=f"{column}, {tag}")
                     ax.set_ylabel(label)
                     continue
-                y = _running_mean(h["time"], h[key], window) if window else h[key]
+                # a rate between samples (the mixing rate) has one value fewer, each at the
+                # earlier sample of its pair (fibrejax.studies.summary.hold_series)
+                t = h["time"][:len(h[key])]
+                y = _running_mean(t, h[key], window) if window else h[key]
                 a = (twin or (twin := ax.twinx())) if on_twin else ax
-                a.plot(h["time"], y, lw=0.8, color="C1" if on_twin else None,
+                a.plot(t, y, lw=0.8, color="C1" if on_twin else None,
                        label=f"{label}, {tag}")
                 a.set_ylabel(label)
         if twin is None and len(ax.get_lines()) > 1:
