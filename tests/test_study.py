@@ -782,3 +782,22 @@ def test_the_figures_say_which_cases_repeat_another_s_run():
     assert len(lines) == 1 and lines[0].startswith("At `fast`, case11, case12 are the same "
                                                    "model as case10-fast")
     assert "case08" not in lines[0]
+
+
+def test_a_resumed_run_s_peak_memory_is_the_largest_of_its_processes(tmp_path, monkeypatch):
+    # a run resumed in a new process: its summary keeps the larger of the peak it had
+    # (2.0 GB) and the new process's (1.5 GB keeps 2.0, 2.5 GB gives 2.5; none keeps 2.0)
+    from types import SimpleNamespace
+    from fibrejax.studies import runner
+    (tmp_path / "results.h5").write_bytes(b"")
+    monkeypatch.setattr(runner, "summarize", lambda results, unit, n, peak, series, member:
+                        {"cost": {"peak_memory_gb": peak}})
+    monkeypatch.setattr(runner, "write_summary", lambda path, s: None)
+    monkeypatch.setattr(runner, "_unit_dict", lambda unit, overrides: {})
+    for new, kept in ((1.5, 2.0), (2.5, 2.5), (None, 2.0)):
+        p = SimpleNamespace(run_dir=str(tmp_path), summary={"cost": {"peak_memory_gb": 2.0}},
+                            unit=SimpleNamespace(at_umf=(), summary_path=lambda s: s),
+                            overrides=[], member=None,
+                            cfg=SimpleNamespace(protocol=SimpleNamespace(velocities=(1.0,))))
+        runner._write_unit_summary(p, str(tmp_path), str(tmp_path), peak_gb=new)
+        assert p.summary["cost"]["peak_memory_gb"] == kept

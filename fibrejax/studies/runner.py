@@ -257,8 +257,9 @@ def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) ->
     if not os.path.exists(results):
         return None
     old = p.summary or {}
-    if peak_gb is None:
-        peak_gb = (old.get("cost") or {}).get("peak_memory_gb")
+    before = (old.get("cost") or {}).get("peak_memory_gb")
+    # the peak over every process of the run: a resumed run's last process may use less
+    peak_gb = max((v for v in (peak_gb, before) if v is not None), default=None)
     try:
         summ = summarize(results, _unit_dict(p.unit, p.overrides),
                          len(p.cfg.protocol.velocities), peak_gb, series=bool(p.unit.at_umf),
