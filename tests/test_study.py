@@ -801,3 +801,43 @@ def test_a_resumed_run_s_peak_memory_is_the_largest_of_its_processes(tmp_path, m
                             cfg=SimpleNamespace(protocol=SimpleNamespace(velocities=(1.0,))))
         runner._write_unit_summary(p, str(tmp_path), str(tmp_path), peak_gb=new)
         assert p.summary["cost"]["peak_memory_gb"] == kept
+
+
+def test_fig_15c_claims_read_every_deposited_bed_partial_runs_included():
+    # A run's sweep never changes its deposited bed, so a partial run's packed porosity
+    # counts; a partial run still depositing (no deposition_porosity yet) does not. The
+    # references by hand: the slope is cov(log10 E_b, eps) / var(log10 E_b) written out,
+    # the spread floor 0.003 (case 10's two beds differ by 0.0027).
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+
+    def bed(case, eps, status="partial", label=""):
+        sc = {} if eps is None else {"deposition_porosity": eps}
+        return {"unit": {"case": case, "seed": 1, "label": label}, "status": status,
+                "scalars": sc, "per_U": {}}
+
+    def groups(eps13, eps15=(0.58,)):
+        G = {("case10", "fast", ""): Group("case10", "fast", "", [
+                 bed("case10", 0.6255, "complete"), bed("case10", 0.6282)]),
+             ("case13", "fast", "bonded"): Group("case13", "fast", "bonded", [
+                 bed("case13", eps13, label="bonded"), bed("case13", None, label="bonded")]),
+             ("case14", "fast", ""): Group("case14", "fast", "", [bed("case14", 0.60)]),
+             ("case15", "fast", ""): Group("case15", "fast", "", [bed("case15", e)
+                                                                  for e in eps15]),
+             ("case16", "fast", ""): Group("case16", "fast", "", [bed("case16", 0.55)])}
+        return {r[2]: r for r in paper._packed_porosity_claims(G)}
+
+    plateau = "the packed porosity is on a plateau for E_b >= 4.4e6 Pa"
+    trend = "the packed porosity generally decreases as E_b decreases (below 4.4e6 Pa)"
+    rows = groups(0.62625)
+    # case 10: mean 0.62685, sd 0.0019; case 13 bonded: one bed (its second still deposits)
+    assert rows[plateau][4] == "yes" and "(1 bed, 4.4e6 bonded" in rows[plateau][3]
+    assert "difference -0.0006" in rows[plateau][3] and "spread 0.0060" in rows[plateau][3]
+    x = np.log10([4.4e2, 4.4e3, 4.4e4, 4.4e6])
+    y = np.array([0.55, 0.58, 0.60, 0.62625])
+    slope = ((x - x.mean()) * (y - y.mean())).sum() / ((x - x.mean()) ** 2).sum()
+    assert rows[trend][4] == "yes" and f"slope {slope:+.4f} per decade" in rows[trend][3]
+    assert groups(0.615)[plateau][4] == "no"          # 0.012 apart: more than 2 x 0.003
+    assert groups(0.55)[trend][4] == "no"             # softest = stiffest: no fall
+    missing = groups(0.626, eps15=(None,))[trend]
+    assert missing[4] == "not run yet" and "case15" in missing[5]

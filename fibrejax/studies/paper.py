@@ -6,7 +6,8 @@ checked one by one, the cost of each run (``[study] report = "paper"``).
 seeds (error bars: the standard deviation over seeds, where there are two or more). Each
 claim of :data:`CLAIMS` is one statement of the paper (its numbers where it gives them)
 and a check of it on the summaries: "yes", "no" (with the likely reason), or "not run
-yet" when the cases it needs have no complete summary.
+yet" when the cases it needs have no complete summary (fig 15c's packed porosities need only
+the deposited beds, so partial runs count there).
 """
 from __future__ import annotations
 
@@ -175,6 +176,36 @@ def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=Fa
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
     return _save(fig, out, name)
+
+
+def packed_porosity(g: Group) -> tuple[float, float, int]:
+    """(mean, standard deviation over seeds, number) of the packed bed's porosity (eq 4.1's
+    bed, after the deposition) over every run of ``g`` whose deposition is done: the sweep
+    never changes the deposited bed, so a partial run's value is final (fig 15c)."""
+    return g.scalar("deposition_porosity", complete_only=False)
+
+
+def _fig15c(groups, out) -> str:
+    fig, (ax,) = _fig()
+    for preset in PRESET_ORDER:
+        for label, marker in (("", "o-"), ("bonded", "s")):
+            pts = [(E_B[c],) + packed_porosity(g)[:2] for c in FLEXIBILITY
+                   for g in [groups.get((c, preset, label))] if g]
+            pts = [p for p in pts if math.isfinite(p[1])]
+            if pts:
+                x, m, s = map(np.array, zip(*pts))
+                ax.errorbar(x, m, yerr=np.where(np.isfinite(s), s, 0), fmt=marker, capsize=2,
+                            label=preset + (f", {label} (case 13)" if label else ""))
+    if ax.containers:
+        ax.legend(fontsize=7)
+    else:
+        _empty(ax, ", ".join(FLEXIBILITY))
+    ax.set_xscale("log")
+    ax.set_xlabel("E_b (Pa)")
+    ax.set_ylabel("porosity of the packed bed")
+    ax.grid(alpha=0.3)
+    fig.suptitle("fig 15c: initial porosity vs E_b", fontsize=9)
+    return _save(fig, out, "fig15c")
 
 
 def _s_mean_at_umf(g: Group) -> float:
@@ -403,9 +434,8 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
     add("14b", "mixing rate against U/U_mf, AR 1-6",
         _curve_figure(groups, out, "fig14b", "fig 14b", ELONGATION, "mixing_rate",
                       "R_mix (%/s)", "U/Umf"))
-    add("15c", "initial porosity against E_b (cases 10-16)",
-        _scalar_figure(groups, out, "fig15c", "fig 15c: initial porosity vs E_b", FLEXIBILITY,
-                       E_B, "E_b (Pa)", [("porosity_initial", "initial porosity")], logx=True))
+    add("15c", "initial porosity against E_b (cases 10-16; case 13 bonded apart), from every "
+        "deposited bed, partial runs included", _fig15c(groups, out))
     add("16a", "dP* against U, E_b series",
         _curve_figure(groups, out, "fig16a", "fig 16a", FLEXIBILITY, "dP_star", "dP*"))
     add("16b", "U_mf against E_b",
@@ -864,6 +894,61 @@ def _lower_upper_force(groups, case: str, multiple: float):
     return float(low / high), len(ratios)
 
 
+POROSITY_SPREAD = 0.003
+"""The floor of the seed-to-seed spread of a packed porosity: case 10's two deposited beds
+differ by 0.0027 (0.6255, 0.6282); two porosities closer than twice the spread are the same."""
+
+
+def _packed_porosity_claims(groups) -> list[tuple]:
+    """Fig 15c's two statements, on the deposited beds (:func:`packed_porosity`): the packed
+    porosity is on a plateau for E_b >= 4.4e6 Pa (case 10 against case 13 with bonded fibres,
+    which the presets make rigid otherwise), and it generally falls as E_b falls (a positive
+    least-squares slope against log10 E_b over 4.4e2-4.4e6 Pa, and the softest bed below the
+    stiffest by more than twice the spread)."""
+    def value(case, label=""):
+        g = _best(groups, case, label=label)
+        return (packed_porosity(g) if g else (math.nan, math.nan, 0)), g
+
+    def _beds(n):
+        return f"{n} bed{'s' if n != 1 else ''}"
+
+    def spread(*sds):
+        return max([POROSITY_SPREAD] + [x for x in sds if math.isfinite(x)])
+
+    rows = []
+    (p10, s10, n10), g10 = value("case10")
+    (p13, s13, n13), g13 = value("case13", "bonded")
+    what = "the packed porosity is on a plateau for E_b >= 4.4e6 Pa"
+    if n10 and n13:
+        ok = abs(p13 - p10) <= 2 * spread(s10, s13)
+        rows.append(("15c", "cases 10, 13 (bonded)", what,
+                     f"{p10:.4f} ({_beds(n10)}, 4.4e9, {g10.preset}) vs {p13:.4f} "
+                     f"({_beds(n13)}, 4.4e6 bonded, {g13.preset}): difference {p13 - p10:+.4f}, twice the "
+                     f"spread {2 * spread(s10, s13):.4f}", "yes" if ok else "no",
+                     "" if ok else "case 13's bonds bend in the fall"))
+    else:
+        rows.append(("15c", "cases 10, 13 (bonded)", what, "-", "not run yet",
+                     "needs the deposited beds of case13 bonded and case10"))
+    what = "the packed porosity generally decreases as E_b decreases (below 4.4e6 Pa)"
+    branch = [("case16", ""), ("case15", ""), ("case14", ""), ("case13", "bonded")]
+    vals = [(c, l, E_B[c]) + value(c, l)[0] for c, l in branch]
+    have = [v for v in vals if v[5]]
+    text = ", ".join(f"{c}{' bonded' if l else ''} {m:.4f}" for c, l, _, m, _, _ in have) or "-"
+    if len(have) < len(branch):
+        need = [c + (" bonded" if l else "") for c, l, _, _, _, n in vals if not n]
+        rows.append(("15c", "cases 13 (bonded)-16", what, text, "not run yet",
+                     f"needs the deposited beds of {', '.join(need)}"))
+    else:
+        slope = np.polyfit(np.log10([v[2] for v in have]), [v[3] for v in have], 1)[0]
+        drop = have[-1][3] - have[0][3]
+        ok = slope > 0 and drop > 2 * spread(have[0][4], have[-1][4])
+        rows.append(("15c", "cases 13 (bonded)-16", what,
+                     f"{text} (deposited beds, {g13.preset}): slope {slope:+.4f} per decade "
+                     f"of E_b", "yes" if ok else "no",
+                     "" if ok else "the softer fibres do not pack denser in the fall"))
+    return rows
+
+
 def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     """(figure, case(s), the paper says, fibrejax gives, agreement, likely reason)."""
     rows = []
@@ -988,21 +1073,7 @@ def claims(groups: dict) -> list[tuple[str, str, str, str, str, str]]:
     else:
         rows.append(("14", "case 10", "R_mix rises with U in the bubbling bed", "-",
                      "not run yet", ""))
-    # fig 15c, 16b: the plateau for E_b >= 4.4e6, lower U_mf for flexible fibres
-    g13b = _best(groups, "case13", label="bonded")
-    g10 = _best(groups, "case10")
-    if g13b and g13b.complete and g10 and g10.complete:
-        p13, s13, _ = g13b.scalar("porosity_initial")
-        p10, s10, _ = g10.scalar("porosity_initial")
-        ok = abs(p13 - p10) <= 2 * max(s13 if math.isfinite(s13) else 0,
-                                       s10 if math.isfinite(s10) else 0, 0.003)
-        rows.append(("15c", "cases 10, 13 (bonded)", "the packed porosity is on a plateau for "
-                     "E_b >= 4.4e6 Pa", f"{p10:.4f} (4.4e9, {g10.preset}) vs {p13:.4f} "
-                     f"(4.4e6 bonded)", "yes" if ok else "no", "" if ok else
-                     "case 13's bonds bend in the fall"))
-    else:
-        rows.append(("15c", "cases 10, 13 (bonded)", "the packed porosity is on a plateau for "
-                     "E_b >= 4.4e6 Pa", "-", "not run yet", "needs case13 bonded and case10"))
+    rows += _packed_porosity_claims(groups)
     v, a, r = _order_claim(groups, ("case14", "case15", "case16", "case10"),
                            lambda d: max(d["case14"], d["case15"], d["case16"]) < d["case10"],
                            lambda d: "a flexible case fluidizes no earlier than the stiff one")
