@@ -22,3 +22,15 @@ class SignalAt(NullMeter):
                     if meter.n == meter.at:
                         os.kill(os.getpid(), meter.signum)
         yield Bar()
+
+
+def velocities_written(path) -> int:
+    """How many finished velocities the results file at ``path`` holds (0: none, or no file
+    yet). The file is written atomically (renamed once complete), so a poll never reads half
+    of one; it is first written once the bed is deposited, with no velocity."""
+    import h5py
+    try:
+        with h5py.File(path, "r") as f:
+            return len(f["summary/U"]) if "summary/U" in f else 0
+    except (OSError, KeyError):
+        return 0

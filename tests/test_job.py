@@ -205,6 +205,19 @@ def test_resumed_run_equals_uninterrupted(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):                 # in the first hold (6 chunks)
         run_job(cfg, str(b), meter=StopMidway(signal.SIGINT, 4))
     assert (b / "checkpoint.h5").exists()
+    # stopped before any velocity ended, results.h5 still holds the packed bed: the
+    # deposited porosity the checkpoint's sweep starts from, and no velocity yet
+    from fibrejax.studies.summary import summarize
+    bed = read_checkpoint_meta(str(b / "checkpoint.h5"))["bed"][0]
+    part = summarize(str(b / "results.h5"), {"id": "b"}, 2)
+    assert part["status"] == "partial" and part["per_U"].get("U", []) == []
+    assert part["scalars"]["deposition_porosity"] == bed["porosity"]
+    # a run stopped so by an older fibrejax had no results.h5: resumed, it writes one at once
+    (b / "results.h5").unlink()
+    with pytest.raises(KeyboardInterrupt):                 # the first chunk after the resume
+        run_job(cfg, str(b), resume=True, meter=StopMidway(signal.SIGINT, 1))
+    assert read_results(str(b / "results.h5"))["deposition"]["attrs"]["porosity"] == \
+        bed["porosity"]
     # without --resume (or --overwrite) the folder is refused, the checkpoint untouched
     before = (b / "checkpoint.h5").read_bytes()
     with pytest.raises(config.ConfigError, match="--resume"):

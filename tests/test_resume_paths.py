@@ -26,7 +26,7 @@ from fibrejax.io.checkpoint import checkpoint_leaves, read_checkpoint_meta
 from fibrejax.io.results import read_results
 from fibrejax.scene.build import fibre_model
 
-from _signals import SignalAt
+from _signals import SignalAt, velocities_written
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
@@ -107,7 +107,8 @@ def test_float32_job_stopped_by_sigterm_exits_143_and_resumes_bit_for_bit(tmp_pa
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.time() + 600
-    while time.time() < deadline and not (b / "results.h5").exists() and proc.poll() is None:
+    while (time.time() < deadline and not velocities_written(b / "results.h5")
+           and proc.poll() is None):
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=600)

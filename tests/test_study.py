@@ -23,6 +23,8 @@ from fibrejax.studies import load_study
 from fibrejax.studies.models import model_key, run_size
 from fibrejax.studies.runner import plan
 
+from _signals import velocities_written
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = os.path.join(ROOT, "configs", "paper")
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
@@ -128,7 +130,7 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     # stopped by SIGTERM once the first velocity is done: exit 143, a partial summary
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.time() + 300
-    while time.time() < deadline and not (runs / "a-paper-s1" / "results.h5").exists():
+    while time.time() < deadline and not velocities_written(runs / "a-paper-s1" / "results.h5"):
         time.sleep(0.2)
     proc.send_signal(signal.SIGTERM)
     out = proc.communicate(timeout=300)[0].decode()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -284,6 +285,10 @@ class FluidizationJob(Job):
                 deposited, states = tree["deposited"], tree["state"]
                 prog = SweepProgress.from_meta(meta["sweep"])
                 self.bed_info = meta["bed"]
+                if not os.path.exists(self.ctx.folder.results):
+                    # stopped before any results were written (by a fibrejax that wrote them
+                    # at the first hold's end only): the deposited bed, written now
+                    self.write_results(self.recorders)
         if prog is None:
             beds_out = self.phase.run(dep_progress)
             if n_dep < len(self.setups):
@@ -296,6 +301,7 @@ class FluidizationJob(Job):
             states = [s.start_state(d, s.velocities[0]) for s, d in zip(self.setups, deposited)]
             prog = SweepProgress.start(len(self.setups), float(states[0].time))
             self._save_sweep(deposited, states, prog)          # the first good state
+            self.write_results(self.recorders)     # a stop in the sweep keeps the packed bed
         states, prog = self._sweep(deposited, states, prog)
         summaries = [self._finish(m, prog) for m in range(len(self.setups))]
         self.write_results(self.recorders)

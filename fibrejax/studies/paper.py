@@ -936,13 +936,13 @@ def _packed_porosity_claims(groups) -> list[tuple]:
     text = ", ".join(f"{c}{' bonded' if l else ''} {m:.4f}" for c, l, _, m, _, _ in have) or "-"
     if len(have) < len(branch):
         need = [c + (" bonded" if l else "") for c, l, _, _, _, n in vals if not n]
-        rows.append(("15c", "cases 13 (bonded)-16", what, text, "not run yet",
+        rows.append(("15c", "cases 13 (bonded), 14-16", what, text, "not run yet",
                      f"needs the deposited beds of {', '.join(need)}"))
     else:
         slope = np.polyfit(np.log10([v[2] for v in have]), [v[3] for v in have], 1)[0]
         drop = have[-1][3] - have[0][3]
         ok = slope > 0 and drop > 2 * spread(have[0][4], have[-1][4])
-        rows.append(("15c", "cases 13 (bonded)-16", what,
+        rows.append(("15c", "cases 13 (bonded), 14-16", what,
                      f"{text} (deposited beds, {g13.preset}): slope {slope:+.4f} per decade "
                      f"of E_b", "yes" if ok else "no",
                      "" if ok else "the softer fibres do not pack denser in the fall"))
