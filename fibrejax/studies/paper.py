@@ -149,20 +149,28 @@ PAPER_UMF = {"case08": 1.15, "case10": 1.45, "case11": 1.45, "case12": 1.45, "ca
 U = 1.7 m/s = 1.172 U_mf (fig 9), the same for E_b >= 4.4e6 Pa (fig 16b)."""
 
 
-def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=False):
+def _scalar_figure(groups, out, name, title, cases, xval, xlabel, items, logx=False,
+                   read=lambda g, scalar: g.scalar(scalar), labels=None):
+    """One panel per (scalar, ylabel) of ``items``: each preset's mean over seeds against
+    ``xval`` of the case. ``read(group, scalar)``: (mean, std, n), by default over the
+    complete runs; ``labels``: {group label: legend suffix} to draw ("": the plain runs,
+    joined by a line; others as squares)."""
+    labels = labels or {"": ""}
     fig, axes = _fig(len(items))
     for ax, (scalar, ylabel) in zip(axes, items):
         if scalar == "U_mf":
             pts = [(xval[c], PAPER_UMF[c]) for c in cases if c in PAPER_UMF]
             ax.plot(*zip(*pts), "k*", ms=10, label="the paper (stated)")
         for preset in PRESET_ORDER:
-            pts = [(xval[c],) + g.scalar(scalar)[:2] for c in cases
-                   for g in [groups.get((c, preset, ""))] if g and g.complete]
-            pts = [p for p in pts if math.isfinite(p[1])]
-            if pts:
-                x, m, s = map(np.array, zip(*pts))
-                ax.errorbar(x, m, yerr=np.where(np.isfinite(s), s, 0), marker="o", capsize=2,
-                            label=preset)
+            for label, suffix in labels.items():
+                pts = [(xval[c],) + read(g, scalar)[:2] for c in cases
+                       for g in [groups.get((c, preset, label))] if g]
+                pts = [p for p in pts if math.isfinite(p[1])]
+                if pts:
+                    x, m, s = map(np.array, zip(*pts))
+                    ax.errorbar(x, m, yerr=np.where(np.isfinite(s), s, 0),
+                                fmt="s" if label else "o-", capsize=2,
+                                label=preset + (f", {suffix}" if suffix else ""))
         if ax.containers:
             ax.legend(fontsize=7)
         else:
@@ -183,29 +191,6 @@ def packed_porosity(g: Group) -> tuple[float, float, int]:
     bed, after the deposition) over every run of ``g`` whose deposition is done: the sweep
     never changes the deposited bed, so a partial run's value is final (fig 15c)."""
     return g.scalar("deposition_porosity", complete_only=False)
-
-
-def _fig15c(groups, out) -> str:
-    fig, (ax,) = _fig()
-    for preset in PRESET_ORDER:
-        for label, marker in (("", "o-"), ("bonded", "s")):
-            pts = [(E_B[c],) + packed_porosity(g)[:2] for c in FLEXIBILITY
-                   for g in [groups.get((c, preset, label))] if g]
-            pts = [p for p in pts if math.isfinite(p[1])]
-            if pts:
-                x, m, s = map(np.array, zip(*pts))
-                ax.errorbar(x, m, yerr=np.where(np.isfinite(s), s, 0), fmt=marker, capsize=2,
-                            label=preset + (f", {label} (case 13)" if label else ""))
-    if ax.containers:
-        ax.legend(fontsize=7)
-    else:
-        _empty(ax, ", ".join(FLEXIBILITY))
-    ax.set_xscale("log")
-    ax.set_xlabel("E_b (Pa)")
-    ax.set_ylabel("porosity of the packed bed")
-    ax.grid(alpha=0.3)
-    fig.suptitle("fig 15c: initial porosity vs E_b", fontsize=9)
-    return _save(fig, out, "fig15c")
 
 
 def _s_mean_at_umf(g: Group) -> float:
@@ -435,7 +420,11 @@ def figures(groups: dict, out: str) -> list[tuple[str, str, str]]:
         _curve_figure(groups, out, "fig14b", "fig 14b", ELONGATION, "mixing_rate",
                       "R_mix (%/s)", "U/Umf"))
     add("15c", "initial porosity against E_b (cases 10-16; case 13 bonded apart), from every "
-        "deposited bed, partial runs included", _fig15c(groups, out))
+        "deposited bed, partial runs included",
+        _scalar_figure(groups, out, "fig15c", "fig 15c: initial porosity vs E_b", FLEXIBILITY,
+                       E_B, "E_b (Pa)", [("deposition_porosity", "porosity of the packed bed")],
+                       logx=True, read=lambda g, _: packed_porosity(g),
+                       labels={"": "", "bonded": "bonded (case 13)"}))
     add("16a", "dP* against U, E_b series",
         _curve_figure(groups, out, "fig16a", "fig 16a", FLEXIBILITY, "dP_star", "dP*"))
     add("16b", "U_mf against E_b",
@@ -923,8 +912,9 @@ def _packed_porosity_claims(groups) -> list[tuple]:
         ok = abs(p13 - p10) <= 2 * spread(s10, s13)
         rows.append(("15c", "cases 10, 13 (bonded)", what,
                      f"{p10:.4f} ({_beds(n10)}, 4.4e9, {g10.preset}) vs {p13:.4f} "
-                     f"({_beds(n13)}, 4.4e6 bonded, {g13.preset}): difference {p13 - p10:+.4f}, twice the "
-                     f"spread {2 * spread(s10, s13):.4f}", "yes" if ok else "no",
+                     f"({_beds(n13)}, 4.4e6 bonded, {g13.preset}): difference "
+                     f"{p13 - p10:+.4f}, twice the spread {2 * spread(s10, s13):.4f}",
+                     "yes" if ok else "no",
                      "" if ok else "case 13's bonds bend in the fall"))
     else:
         rows.append(("15c", "cases 10, 13 (bonded)", what, "-", "not run yet",
