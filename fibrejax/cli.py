@@ -179,6 +179,9 @@ def cmd_study(args) -> int:
     if args.resummarize:
         from .studies.runner import resummarize
         return resummarize(study, only=only, runs=args.runs, summaries=args.summaries)
+    if args.pack:
+        from .studies.runner import pack_stopped
+        return pack_stopped(study, only=only, runs=args.runs, summaries=args.summaries)
     return run_study(study, only=only, runs=args.runs,
                      summaries=args.summaries, status_only=args.status, jobs=args.jobs,
                      batch_seeds=args.batch_seeds)
@@ -273,6 +276,10 @@ def main(argv=None) -> int:
     st.add_argument("--resummarize", action="store_true",
                     help="write the summaries of the finished and partial runs again from "
                          "their results.h5 with this version (runs still going are left)")
+    st.add_argument("--pack", action="store_true",
+                    help="compress the checkpoint of every stopped partial run into "
+                         "SUMMARIES/resume/ (committed with the summaries, it resumes the run "
+                         "on another machine); a stopped run is packed by the study itself")
     st.add_argument("--report", action="store_true",
                     help="make the figures and the report from the summaries alone")
     st.add_argument("--report-dir", default="docs", help="where --report writes (default docs)")

@@ -34,6 +34,19 @@ TINY = ["fibres.n_fibres=40", "domain.size=[0.03, 0.06, 0.015]", "deposition.tim
         "output.checkpoint_interval=0.5"]
 
 
+def _launches_recorded(monkeypatch) -> list:
+    """The commands the study would start, recorded instead of run."""
+    from fibrejax.studies import runner
+    cmds = []
+
+    class FakePopen:
+        def __init__(self, cmd, **kw):
+            cmds.append(cmd)
+            self.pid = 0
+    monkeypatch.setattr(runner.subprocess, "Popen", FakePopen)
+    return cmds
+
+
 def _study(tmp_path, entries: str, head: str = "") -> str:
     path = tmp_path / "study.toml"
     path.write_text(f'[study]\nname = "t"\nruns = "{tmp_path / "runs"}"\n'
@@ -137,15 +150,24 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     assert proc.returncode == 143, out
     first = json.loads((summ / "a-paper-s1.json").read_text())
     assert first["status"] == "partial" and (runs / "a-paper-s1" / "checkpoint.h5").exists()
+    # the stop packed the checkpoint beside the summaries; the run folder removed (another
+    # machine, a fresh clone holding only the summaries), the study resumes from the pack
+    pack = summ / "resume" / "a-paper-s1.ckpt.xz"
+    assert pack.exists() and "packed into" in out
+    import shutil
+    shutil.rmtree(runs / "a-paper-s1")
     # started again, two at a time: a resumed and c started together, both completed;
     # b is the same model as a, not run, and says so
     done = subprocess.run(cmd + ["--jobs", "2"], env=env, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "--resume" in done.stdout
+    assert "--resume" in done.stdout and "unpacked from" in done.stdout
+    assert not pack.exists()                       # complete: its pack deleted
     a = json.loads((summ / "a-paper-s1.json").read_text())
     b = json.loads((summ / "b-paper-s1.json").read_text())
     assert a["status"] == "complete" and b["same_model_as"] == "a-paper-s1"
+    # resumed, not run again: the hold finished before the stop keeps its measured time
+    assert a["cost"]["hold_wall_s"][0] == first["cost"]["hold_wall_s"][0]
     assert not (runs / "b-paper-s1").exists()
     assert json.loads((summ / "c-paper-s2.json").read_text())["status"] == "complete"
     # the summary holds the run's numbers (read back with h5py)
@@ -184,6 +206,64 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     assert json.loads((summ / "a-paper-s1.json").read_text()) == a
     assert (summ / "c-paper-s2.json").read_text() == c_before and "c-paper-s2 is running" in out
     assert "b-paper-s1: summary written again (= a-paper-s1)" in out
+
+
+def test_a_stopped_run_resumes_from_its_pack_where_its_folder_is_gone(tmp_path, monkeypatch,
+                                                                     capsys):
+    # reference: the checkpoint's own bytes (the pack must give them back bit for bit) and
+    # its checksum (a damaged pack is refused, never resumed from)
+    from fibrejax.io.checkpoint import save_checkpoint
+    from fibrejax.studies import runner
+    path = _study(tmp_path, _entry("a", seeds="[1, 2]"))
+    study = load_study(path)
+    runs, summ = tmp_path / "runs", tmp_path / "summ"
+    ckpt = runs / "a-paper-s1" / "checkpoint.h5"
+    os.makedirs(ckpt.parent)
+    save_checkpoint(str(ckpt), {"x": np.zeros((4000, 3)), "n": np.arange(4000)},
+                    {"stage": "sweep"})
+    original = ckpt.read_bytes()
+    os.makedirs(summ)
+    for seed in (1, 2):          # both partial, one hold each; only seed 1 has a checkpoint
+        (summ / f"a-paper-s{seed}.json").write_text(json.dumps(
+            {"format": "fibrejax-study-summary/1", "status": "partial",
+             "cost": {"holds_done": 1, "hold_wall_s": [5.0]}}))
+    assert main(["study", path, "--pack"]) == 0
+    pack = summ / "resume" / "a-paper-s1.ckpt.xz"
+    assert pack.exists() and pack.stat().st_size < len(original) / 5
+    assert not (summ / "resume" / "a-paper-s2.ckpt.xz").exists()
+    capsys.readouterr()
+    # the folder gone: seed 1 is partial from its pack; seed 2 starts again, and says so
+    import shutil
+    shutil.rmtree(runs)
+    plans = {p.unit.id: p for p in plan(study, list(study.units), str(runs), str(summ))}
+    assert (plans["a-paper-s1"].state, plans["a-paper-s1"].lost) == ("partial", 0)
+    assert (plans["a-paper-s2"].state, plans["a-paper-s2"].lost) == ("missing", 1)
+    assert plans["a-paper-s2"].estimate_s > plans["a-paper-s1"].estimate_s
+    assert main(["study", path, "--status"]) == 0
+    row = [ln for ln in capsys.readouterr().out.splitlines() if "a-paper-s2" in ln][0]
+    assert "its checkpoint is gone: starts again" in row and "0/2 (1 lost)" in row
+    cmds = _launches_recorded(monkeypatch)
+    r = runner._Running([plans["a-paper-s1"]], str(runs), str(summ))
+    assert ckpt.read_bytes() == original and "--resume" in cmds[-1]
+    # stopped again: packed again; complete: its pack deleted
+    save_checkpoint(str(ckpt), {"x": np.ones((4000, 3)), "n": np.arange(4000)},
+                    {"stage": "sweep"})                 # the run went on, then stopped
+    newer = ckpt.read_bytes()
+    r._carry(143)
+    import lzma
+    assert lzma.decompress(pack.read_bytes()) == newer != original
+    plans["a-paper-s1"].summary = {"status": "complete"}
+    r._carry(0)
+    assert not pack.exists()
+    # a damaged pack: one line naming it, nothing resumed
+    save = runner.write_pack(str(ckpt.parent), str(summ))
+    data = bytearray(pack.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    pack.write_bytes(bytes(data))
+    os.remove(ckpt)
+    with pytest.raises(ConfigError, match="resume pack .* is damaged"):
+        runner._Running([plans["a-paper-s1"]], str(runs), str(summ))
+    assert save and not ckpt.exists()
 
 
 # -- the report: figures and claims from summaries alone ------------------------------------
@@ -522,13 +602,7 @@ def test_the_missing_seeds_of_an_entry_batch_into_one_sweep(tmp_path, monkeypatc
                                    if p.state == "missing"], every, runs, batch=False)
     assert [len(group) for group in alone] == [1, 1, 1]
     # the command of the batch: a sweep over the seeds, without the seed's own --set
-    cmds = []
-
-    class FakePopen:
-        def __init__(self, cmd, **kw):
-            cmds.append(cmd)
-            self.pid = 0
-    monkeypatch.setattr(runner.subprocess, "Popen", FakePopen)
+    cmds = _launches_recorded(monkeypatch)
     runner._Running(launches[0], runs, summ)
     cmd = cmds[0]
     assert cmd[3:8] == ["sweep", QUICK, "--vary", "scene.seed=1,2", "--out"]

@@ -3,7 +3,9 @@
 ``fibrejax study FILE [--only X] [--status] [--runs DIR] [--summaries DIR]``:
 
 - each unit (fibrejax.studies.spec) is *done* when its summary says "complete", *partial*
-  when its run folder holds a checkpoint (it is resumed with ``--resume``), *shared* when
+  when its run folder holds a checkpoint, or its resume pack does (fibrejax.studies.packs:
+  the checkpoint compressed beside the summaries, so a run goes on on another machine; it
+  is resumed with ``--resume``), *shared* when
   an earlier unit is the same model (fibrejax.studies.models.model_key: it is not run, and
   its summary is the other's, saying so), *waiting* when its velocities are multiples of a
   U_mf not found yet (``at_umf``: it runs as soon as that unit is done, ahead of the
@@ -16,8 +18,10 @@
   its results.h5 changes (after every velocity) and at its end, so a stop loses at most
   the velocity under way, and that is in the checkpoint;
 - Ctrl-C or SIGTERM reaches the run, which checkpoints and exits; the study then writes
-  the partial summary and exits with the run's status (130 / 143). Started again, it
-  resumes that run.
+  the partial summary and the run's resume pack, and exits with the run's status (130 /
+  143). Started again, here or on a clone holding the summaries and packs, it resumes that
+  run; a partial summary with neither checkpoint nor pack is run again from the start, and
+  the status table says so (its holds "lost").
 
 ``--only`` picks units by index, id or case, so a scheduler's job array runs the same
 study one unit per node (each writes only its own folder and summary); ``--jobs N`` runs N
@@ -44,6 +48,7 @@ import time
 
 from ..errors import ConfigError
 from .models import DEFAULT_RATES, measured_scale, model_key, run_size
+from .packs import drop_pack, pack_path, packed_runs, resumable, unpack, write_pack
 from .spec import Study, Unit
 from .summary import read_summary, summarize, write_summary
 
@@ -62,6 +67,7 @@ class UnitPlan:
     overrides: tuple = ()         # the --set keys of its run (the unit's, and at_umf's)
     run_dir: str = ""             # the folder its run writes: its own, or its batch's
     member: int | None = None     # its member in a batched run's file (None: a run of its own)
+    lost: int = 0                 # holds its partial summary counts whose checkpoint is gone
 
 
 def _unit_dict(u: Unit, overrides=None) -> dict:
@@ -79,6 +85,7 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
         run_names = sorted(os.listdir(runs))
     except OSError:
         run_names = []
+    run_names = sorted(set(run_names) | set(packed_runs(summaries)))
     for u in study.units:
         overrides, waiting = list(u.overrides), ""
         if u.at_umf:
@@ -103,19 +110,22 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
             p.state, p.shared_with = "shared", first[key].id
         else:
             first[key] = u
-            batch = _batch_of(u, runs, run_names)
+            batch = _batch_of(u, runs, run_names, summaries)
             if summ and summ.get("status") == "complete":
                 p.state = "done"
             elif batch:
                 p.state, p.run_dir, p.member = "partial", batch[0], batch[1]
-            elif os.path.exists(os.path.join(u.run_dir(runs), "checkpoint.h5")):
+            elif resumable(summaries, u.run_dir(runs)):
                 p.state = "partial"
+            else:
+                # a partial summary whose run folder (and pack) is gone: it starts again
+                p.lost = _holds_done(summ)
         plans.append(p)
     scale = measured_scale(_timed_holds(plans))
     for p in plans:
         if p.state in ("missing", "partial"):
             total = p.size.wall_seconds(**DEFAULT_RATES) * scale
-            done = _holds_done(p.summary) / max(1, len(p.cfg.protocol.velocities))
+            done = (_holds_done(p.summary) - p.lost) / max(1, len(p.cfg.protocol.velocities))
             p.estimate_s = total * (1.0 - done)
     by_id = {p.unit.id: p for p in plans}
     return [by_id[u.id] for u in units]          # in the order asked for
@@ -126,15 +136,15 @@ def batch_dir(runs: str, entry_id: str, seeds) -> str:
     return os.path.join(runs, f"{entry_id}-s{'+'.join(str(s) for s in seeds)}")
 
 
-def _batch_of(u: Unit, runs: str, names: list[str]):
-    """(folder, member) of the started batched run (a checkpoint in it) holding ``u``'s
-    seed, or None; ``names``: the folders in ``runs``."""
+def _batch_of(u: Unit, runs: str, names: list[str], summaries: str):
+    """(folder, member) of the started batched run (a checkpoint in it, or its pack)
+    holding ``u``'s seed, or None; ``names``: the folders in ``runs`` and the packed runs."""
     head = f"{u.entry_id}-s"
     for name in names:
         tail = name[len(head):] if name.startswith(head) else ""
         seeds = tail.split("+")
         if "+" in tail and all(t.isdigit() for t in seeds) and str(u.seed) in seeds \
-                and os.path.exists(os.path.join(runs, name, "checkpoint.h5")):
+                and resumable(summaries, os.path.join(runs, name)):
             return os.path.join(runs, name), seeds.index(str(u.seed))
     return None
 
@@ -227,10 +237,13 @@ def status_table(plans: list[UnitPlan]) -> str:
         state = p.state + (f" ({p.shared_with})" if p.shared_with else "")
         if p.member is not None and p.state == "partial":
             state += f" (in {os.path.basename(p.run_dir)})"
+        if p.lost:
+            state += " (its checkpoint is gone: starts again)"
         n_u = len(p.cfg.protocol.velocities)
+        holds = f"{_holds_done(summ) - p.lost}/{n_u}" + (f" ({p.lost} lost)" if p.lost else "")
         rows.append(f"| {p.unit.index} | {p.unit.id} | {state} | {s.fibre_model} | {s.n_spheres} "
                     f"| {s.n_cells} | {s.dt_dem:.3g} | {s.dem_steps:.3g} | {s.gas_steps:.3g} "
-                    f"| {_holds_done(summ)}/{n_u} | "
+                    f"| {holds} | "
                     f"{'' if umf is None else f'{umf:.3f}'} | "
                     f"{_hours(sum(walls) + dep) if walls else ''} | "
                     f"{_hours(p.estimate_s) if p.estimate_s else ''} |")
@@ -325,6 +338,10 @@ class _Running:
             keys = [k for k in p.overrides if not k.startswith("scene.seed=")]
         for s in keys:
             cmd += ["--set", s]
+        self.out = out
+        if unpack(summaries, out):
+            print(f"study: {p.unit.id}: its checkpoint unpacked from "
+                  f"{pack_path(summaries, out)}", flush=True)
         if os.path.exists(os.path.join(out, "checkpoint.h5")):
             cmd.append("--resume")
         elif os.path.exists(os.path.join(out, "results.h5")):
@@ -344,6 +361,24 @@ class _Running:
         for p in self.plans:
             _write_unit_summary(p, self.runs, self.summaries, peak_gb=peak)
 
+    def _carry(self, code: int) -> None:
+        """The run's pack: written when it stopped with its checkpoint saved (so that
+        another machine resumes it), deleted when every unit of it is complete."""
+        if all((p.summary or {}).get("status") == "complete" for p in self.plans):
+            if drop_pack(self.summaries, self.out):
+                print(f"study: {self.name}: complete; its resume pack deleted", flush=True)
+        elif code in (130, 143):
+            try:
+                path = write_pack(self.out, self.summaries)
+            except OSError as e:
+                print(f"study: {self.name}: its resume pack was not written ({e})",
+                      file=sys.stderr)
+            else:
+                if path:
+                    print(f"study: {self.name}: checkpoint packed into {path} "
+                          f"({os.path.getsize(path) / 1e6:.1f} MB; commit it with the "
+                          "summaries to resume elsewhere)", flush=True)
+
     def poll(self) -> int | None:
         """The run's exit status once it has ended (its summaries then written), else None."""
         pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
@@ -352,7 +387,9 @@ class _Running:
             peak = usage.ru_maxrss / 1024 ** 2 if usage.ru_maxrss else None
             self._summaries(peak)
             code = self.proc.returncode
-            return 128 - code if code < 0 else code
+            code = 128 - code if code < 0 else code
+            self._carry(code)
+            return code
         try:
             mtime = os.stat(self.results).st_mtime
         except OSError:
@@ -380,7 +417,7 @@ def resummarize(study: Study, only: str | None = None, runs: str | None = None,
     for p in plans:
         if p.state in ("shared", "waiting"):
             continue
-        batch = _batch_of(p.unit, runs, names)
+        batch = _batch_of(p.unit, runs, names, summaries)
         if batch:
             p.run_dir, p.member = batch
         if not os.path.exists(os.path.join(p.run_dir, "results.h5")):
@@ -398,6 +435,34 @@ def resummarize(study: Study, only: str | None = None, runs: str | None = None,
                                          "its results.h5 is unreadable: summary kept"))
     for p in _write_shared_units(plans, summaries):
         print(f"study: {p.unit.id}: summary written again (= {p.shared_with})")
+    return 0
+
+
+def pack_stopped(study: Study, only: str | None = None, runs: str | None = None,
+                 summaries: str | None = None) -> int:
+    """Write the resume pack (fibrejax.studies.packs) of every selected partial run from its
+    last checkpoint, e.g. after a run was killed outright; a run still going (its folder
+    locked) is left alone. Returns 0."""
+    from ..io.runlock import FolderInUse, lock_folder
+    runs = runs or study.runs
+    summaries = summaries or study.summaries
+    seen = set()
+    for p in plan(study, study.select(only), runs, summaries):
+        if p.state != "partial" or p.run_dir in seen \
+                or not os.path.exists(os.path.join(p.run_dir, "checkpoint.h5")):
+            continue
+        seen.add(p.run_dir)
+        try:
+            lock = lock_folder(p.run_dir)
+        except FolderInUse:
+            print(f"study: {p.unit.id} is running: not packed (stop it first)")
+            continue
+        try:
+            path = write_pack(p.run_dir, summaries)
+        finally:
+            lock.release()
+        print(f"study: {p.unit.id}: checkpoint packed into {path} "
+              f"({os.path.getsize(path) / 1e6:.1f} MB)")
     return 0
 
 
