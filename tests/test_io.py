@@ -231,6 +231,29 @@ def test_recorder_state_dict_through_checkpoint(tmp_path):
     assert rec2.timeseries["time"].shape == (13,)
 
 
+def test_a_recorder_state_without_records_keeps_all_but_the_series_and_snapshots(tmp_path):
+    # Reference: the full recorder. Without records (what a hold checkpoint keeps) the state
+    # through a checkpoint round trip has the same attrs, summary and groups, every series
+    # name with its record shape and no records, no snapshots; appending goes on
+    rec, inp = _full_recorder(np.random.default_rng(2))
+    ck = str(tmp_path / "checkpoint.h5")
+    save_checkpoint(ck, {"t": jnp.zeros(2)}, {"recorder": rec.to_state_dict(records=False)})
+    lean = ResultsRecorder.from_state_dict(read_checkpoint_meta(ck)["recorder"])
+    assert lean.particles == [] and lean.gas == [] and rec.particles and rec.gas
+    assert lean.series_names == rec.series_names
+    for k, a in rec.timeseries.items():
+        assert lean.timeseries[k].shape == (0,) + a.shape[1:]
+    for k, a in rec.summary.items():
+        np.testing.assert_array_equal(lean.summary[k], a)
+    assert set(lean.groups) == set(rec.groups) and lean.attrs.keys() == rec.attrs.keys()
+    extra = {k: np.ones(1) for k in inp["timeseries"] if k != "fibre_height"}
+    extra["fibre_height"] = np.ones((1, F))
+    lean.add_timeseries(extra)
+    assert lean.timeseries["time"].shape == (1,) and lean.timeseries["fibre_height"].shape == (1, F)
+    lean.write(str(tmp_path / "lean.h5"), xdmf=False)
+    assert read_results(str(tmp_path / "lean.h5"))["timeseries"]["time"].shape == (1,)
+
+
 def test_gas_snapshot_centre_velocity_is_exact_for_trig_and_linear_fields():
     # Reference: the mean of a sinusoid at two faces a cell apart is, exactly,
     # cos(pi dx / L) times its value at the centre (sum-to-product identity); the mean of a
@@ -861,6 +884,8 @@ def _docs_rows(text):
 
 # the root attributes docs/output.md marks "an ensemble's file only"
 _ENSEMBLE_ONLY = {"ensemble_vary", "n_members", "dt_dem_member", "devices", "lanes", "clocks"}
+# and the one of a run resumed from another machine's hold checkpoint only
+_RESUMED_ELSEWHERE_ONLY = {"records_from_hold"}
 # attributes of the groups, as the prose of docs/output.md lists them
 _GROUP_ATTRS = {
     "deposition": {"porosity", "bed_height", "settled", "simulated_time", "steps",
@@ -931,7 +956,8 @@ def test_a_real_runs_file_is_what_docs_output_md_says(tmp_path):
                     assert g.attrs[k + "_units"] == u, (g.name, k)
         assert f["particles/00000"].attrs["phase"] == "deposition"
         # root attributes: every documented one of a run (not the ensemble's), nothing else
-        root = {k: u for k, (_, u) in docs["/"].items() if k not in _ENSEMBLE_ONLY}
+        root = {k: u for k, (_, u) in docs["/"].items()
+                if k not in _ENSEMBLE_ONLY | _RESUMED_ELSEWHERE_ONLY}
         plain = {k for k in A if not k.endswith("_units")}
         assert plain == set(root), sorted(plain ^ set(root))
         with_units = {k for k, u in root.items() if u}

@@ -166,8 +166,13 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     a = json.loads((summ / "a-paper-s1.json").read_text())
     b = json.loads((summ / "b-paper-s1.json").read_text())
     assert a["status"] == "complete" and b["same_model_as"] == "a-paper-s1"
-    # resumed, not run again: the hold finished before the stop keeps its measured time
+    # resumed at the next hold, not run again: the hold finished before the stop keeps its
+    # measured time; the new results.h5 records from that hold on, the summary keeps the
+    # earlier hold's gas profile from the summary it had
     assert a["cost"]["hold_wall_s"][0] == first["cost"]["hold_wall_s"][0]
+    assert a["scalars"]["records_from_hold"] == len(first["per_U"]["U"]) == 1
+    assert a["profiles"]["U"] == a["per_U"]["U"]
+    assert a["profiles"]["pressure"][0] == first["profiles"]["pressure"][0]
     assert not (runs / "b-paper-s1").exists()
     assert json.loads((summ / "c-paper-s2.json").read_text())["status"] == "complete"
     # the summary holds the run's numbers (read back with h5py)
@@ -191,11 +196,11 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     # a third time: nothing left to run
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "study: a-paper-s1" not in again.stdout
-    # --resummarize: a's summary, its profiles dropped, is written again from its results.h5
+    # --resummarize: a's summary, its pdfs dropped, is written again from its results.h5
     # as it was; b again from a's; c, whose folder a run holds (locked here), is left alone
     from fibrejax.io.runlock import lock_folder
     (summ / "a-paper-s1.json").write_text(json.dumps({k: v for k, v in a.items()
-                                                      if k != "profiles"}))
+                                                      if k != "pdfs"}))
     c_before = (summ / "c-paper-s2.json").read_text()
     held = lock_folder(str(runs / "c-paper-s2"))
     try:
@@ -230,6 +235,15 @@ def test_a_stopped_run_resumes_from_its_pack_where_its_folder_is_gone(tmp_path, 
     assert main(["study", path, "--pack"]) == 0
     pack = summ / "resume" / "a-paper-s1.ckpt.xz"
     assert pack.exists() and pack.stat().st_size < len(original) / 5
+    import lzma
+    assert lzma.decompress(pack.read_bytes()) == original
+    # a run's hold checkpoint (its state at its last hold's end, small) is packed before it
+    hold = ckpt.parent / "checkpoint-hold.h5"
+    save_checkpoint(str(hold), {"x": np.zeros((40, 3))}, {"stage": "sweep"})
+    assert main(["study", path, "--pack"]) == 0
+    assert lzma.decompress(pack.read_bytes()) == hold.read_bytes()
+    os.remove(hold)
+    assert main(["study", path, "--pack"]) == 0
     assert not (summ / "resume" / "a-paper-s2.ckpt.xz").exists()
     capsys.readouterr()
     # the folder gone: seed 1 is partial from its pack; seed 2 starts again, and says so
@@ -250,7 +264,6 @@ def test_a_stopped_run_resumes_from_its_pack_where_its_folder_is_gone(tmp_path, 
                     {"stage": "sweep"})                 # the run went on, then stopped
     newer = ckpt.read_bytes()
     r._carry(143)
-    import lzma
     assert lzma.decompress(pack.read_bytes()) == newer != original
     plans["a-paper-s1"].summary = {"status": "complete"}
     r._carry(0)
@@ -264,6 +277,28 @@ def test_a_stopped_run_resumes_from_its_pack_where_its_folder_is_gone(tmp_path, 
     with pytest.raises(ConfigError, match="resume pack .* is damaged"):
         runner._Running([plans["a-paper-s1"]], str(runs), str(summ))
     assert save and not ckpt.exists()
+
+
+def test_a_summary_resumed_elsewhere_keeps_the_earlier_holds_profiles_and_series():
+    # reference: the summaries themselves. A run recording from hold 2 on (records_from_hold)
+    # takes holds 0 and 1's profiles and series from the summary it had, by U, in U order;
+    # a run without the attribute (or the old summary of another run) is left as it is
+    from fibrejax.studies.runner import carry_earlier_holds
+    old = {"per_U": {"U": [0.2, 0.4, 0.6]},
+           "profiles": {"y_m": [1, 2], "U": [0.2, 0.4, 0.6], "pressure": [[1, 1], [2, 2], [9, 9]],
+                        "porosity": [[.4, .4], [.5, .5], [.9, .9]]},
+           "series": [{"U": 0.2, "time": [0]}, {"U": 0.4, "time": [1]}, {"U": 0.6, "time": [9]}]}
+    new = {"scalars": {"records_from_hold": 2}, "per_U": {"U": [0.2, 0.4, 0.6, 0.8]},
+           "profiles": {"y_m": [1, 2], "U": [0.6, 0.8], "pressure": [[3, 3], [4, 4]],
+                        "porosity": [[.6, .6], [.7, .7]]},
+           "series": [{"U": 0.6, "time": [3]}, {"U": 0.8, "time": [4]}]}
+    out = carry_earlier_holds(new, old)
+    assert out["profiles"]["U"] == [0.2, 0.4, 0.6, 0.8]
+    assert out["profiles"]["pressure"] == [[1, 1], [2, 2], [3, 3], [4, 4]]
+    assert out["profiles"]["porosity"][1] == [.5, .5]
+    assert [r["time"] for r in out["series"]] == [[0], [1], [3], [4]]
+    plain = dict(new, scalars={})
+    assert carry_earlier_holds(plain, old) is plain
 
 
 # -- the report: figures and claims from summaries alone ------------------------------------

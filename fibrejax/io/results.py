@@ -399,19 +399,26 @@ class ResultsRecorder:
                 _dataset(g, k, a, _unit_for(gname, k, self.units), compression)
 
     # ----------------------------------------------------------------- checkpoint
-    def to_state_dict(self) -> dict:
+    def to_state_dict(self, records: bool = True) -> dict:
         """The recorder's whole content as nested dicts/lists of numpy arrays and scalars.
 
         Suitable as (part of) the ``meta`` of :func:`fibrejax.io.checkpoint.save_checkpoint`;
-        :meth:`from_state_dict` rebuilds an equal recorder.
+        :meth:`from_state_dict` rebuilds an equal recorder. ``records=False`` leaves out the
+        bulk: every time series is kept with no records (its names and record shapes, so
+        that appending goes on) and the particle and gas snapshots are left out; attrs,
+        summary, groups and units are kept whole (a few MB less per hold of a 10,000-sphere
+        run: what carries a run to another machine, fibrejax.studies.packs).
         """
+        series = self.timeseries
+        if not records:
+            series = {k: a[:0] for k, a in series.items()}
         return dict(
             attrs={k: (np.array(v) if isinstance(v, np.ndarray) else _py(v))
                    for k, v in self.attrs.items()},
             summary={k: np.array(v) for k, v in self.summary.items()},
-            timeseries=self.timeseries,
-            particles=[_copy_snapshot(s) for s in self.particles],
-            gas=[_copy_snapshot(s) for s in self.gas],
+            timeseries=series,
+            particles=[_copy_snapshot(s) for s in self.particles] if records else [],
+            gas=[_copy_snapshot(s) for s in self.gas] if records else [],
             groups={n: dict(data={k: np.array(v) for k, v in c["data"].items()},
                             attrs={k: (np.array(v) if isinstance(v, np.ndarray) else _py(v))
                                    for k, v in c["attrs"].items()})

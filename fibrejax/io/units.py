@@ -63,7 +63,7 @@ ATTR_UNITS = {
         bed_weight_per_area="Pa", porosity_initial="1", sphere_diameter="m", n_fibres="1",
         spheres_per_fibre="1", rho_g="kg/m^3", mu_g="Pa s", rho_f="kg/m^3", gas_head="Pa",
         dt_dem="s", dt_gas="s", n_sub="1", grid_cells="1", n_members="1",
-        dt_dem_member="1", devices="1", lanes="1"),
+        dt_dem_member="1", devices="1", lanes="1", records_from_hold="1"),
     "deposition": dict(porosity="1", bed_height="m", settled="1", simulated_time="s",
                        steps="1", rms_speed="m/s", wall_seconds="s"),
     "particles": dict(time="s", U="m/s", run_time="s"),

@@ -32,11 +32,14 @@ from ..progress import NullMeter
 
 RESULTS = "results.h5"
 CHECKPOINT = "checkpoint.h5"
+# the state at the end of the last finished phase or velocity hold, without the recorded
+# time series and snapshots: small, for carrying a run to another machine (fibrejax.studies.packs)
+HOLD_CHECKPOINT = "checkpoint-hold.h5"
 RUN_FILES = (RESULTS, CHECKPOINT)
 """The files that say a folder holds a simulation run (deposition, fluidization, ensemble)."""
 # Files a simulation job writes into its folder (removed by --overwrite, nothing else is
 # touched); a job with other files names them in Job.run_files / Job.outputs.
-OUTPUTS = (RESULTS, "results.xdmf", CHECKPOINT, "pressure_drop.png", "bed_expansion.png",
+OUTPUTS = (RESULTS, "results.xdmf", CHECKPOINT, HOLD_CHECKPOINT, "pressure_drop.png", "bed_expansion.png",
            "orientation.png", "mixing.png", "deposition.png", "deformation.png", "umf.png")
 
 
@@ -69,6 +72,10 @@ class RunFolder:
     @property
     def checkpoint(self) -> str:
         return self.file(CHECKPOINT)
+
+    @property
+    def hold_checkpoint(self) -> str:
+        return self.file(HOLD_CHECKPOINT)
 
     def existing_run(self) -> list[str]:
         """Names of the run files already in the folder (results, checkpoint, ...)."""
@@ -193,9 +200,13 @@ class Checkpointer:
         """Whether output.checkpoint_interval wall-clock seconds have passed since the last."""
         return time.perf_counter() - self._last >= self.interval
 
-    def save(self, tree, meta: dict) -> None:
-        ckpt.save_checkpoint(self.path, tree, dict(meta, config=to_toml(self.cfg), job=self.job))
-        self._last = time.perf_counter()
+    def save(self, tree, meta: dict, path: str | None = None) -> None:
+        """Write the checkpoint (to ``path`` instead when given: a second checkpoint of the
+        same job, e.g. a run's state at its last hold's end)."""
+        ckpt.save_checkpoint(path or self.path, tree,
+                             dict(meta, config=to_toml(self.cfg), job=self.job))
+        if path is None:
+            self._last = time.perf_counter()
 
     def meta(self) -> dict:
         """The checkpoint's metadata, after the checks (job, config)."""

@@ -214,15 +214,32 @@ class FluidizationJob(Job):
                                     recorders=[r.to_state_dict() for r in self.recorders],
                                     capacity=[dem.table_capacity(p.state) for p in progress]))
 
-    def _save_sweep(self, deposited: list, states: list, prog: SweepProgress) -> None:
+    def _save_sweep(self, deposited: list, states: list, prog: SweepProgress,
+                    hold_end: bool = False) -> None:
+        """The sweep's checkpoint; at a hold's end (``hold_end``: no samples of a hold under
+        way) also the small one without the recorded series and snapshots
+        (fibrejax.jobs.base.HOLD_CHECKPOINT), which a resume elsewhere starts from."""
+        self._save_sweep_to(deposited, states, prog, None, records=True)
+        if hold_end:
+            self._save_sweep_to(deposited, states, prog, self.ctx.folder.hold_checkpoint,
+                                records=False)
+
+    def _save_sweep_to(self, deposited, states, prog, path, records: bool) -> None:
+        recorders = [r.to_state_dict(records) for r in self.recorders]
+        if not records:
+            # a run resumed from it records series and snapshots from this hold on; the
+            # earlier holds' are those of the file it was written beside
+            for r in recorders:
+                r["attrs"]["records_from_hold"] = prog.k
         self.checkpointer.save({"deposited": deposited, "state": states},
                                dict(stage="sweep", sweep=prog.meta(), bed=self.bed_info,
                                     clocks=[[s.dt_gas, s.n_sub] for s in self.setups],
                                     failed=member_failures(self.runner),
-                                    recorders=[r.to_state_dict() for r in self.recorders],
+                                    recorders=recorders,
                                     capacity=dict(
                                         deposited=[dem.table_capacity(d) for d in deposited],
-                                        state=[dem.table_capacity(s.dem) for s in states])))
+                                        state=[dem.table_capacity(s.dem) for s in states])),
+                               path=path)
 
     def _resume(self):
         setups = self.setups
@@ -300,7 +317,7 @@ class FluidizationJob(Job):
                                   settled=int(b.settled)) for b in beds_out]
             states = [s.start_state(d, s.velocities[0]) for s, d in zip(self.setups, deposited)]
             prog = SweepProgress.start(len(self.setups), float(states[0].time))
-            self._save_sweep(deposited, states, prog)          # the first good state
+            self._save_sweep(deposited, states, prog, hold_end=True)   # the first good state
             self.write_results(self.recorders)     # a stop in the sweep keeps the packed bed
         states, prog = self._sweep(deposited, states, prog)
         summaries = [self._finish(m, prog) for m in range(len(self.setups))]
@@ -377,7 +394,7 @@ class FluidizationJob(Job):
                 for rec, rows in zip(self.recorders, prog.rows):
                     rec.set_summary(as_arrays(rows))
                 self.write_results(self.recorders)    # a stop loses no finished U
-                self._save_sweep(deposited, states, prog)
+                self._save_sweep(deposited, states, prog, hold_end=True)
         return states, prog
 
     def _records_theta_fraction(self, m: int) -> bool:

@@ -7,10 +7,14 @@ fresh clone, because its checkpoint stayed behind. A *pack* carries it:
 
     <summaries>/resume/<run folder name>.ckpt.xz
 
-is the run's ``checkpoint.h5`` compressed with LZMA (xz), bit for bit; the checkpoint holds
-the whole state of the run, its recorded results included (fibrejax.io.checkpoint), so a
-folder holding only the unpacked checkpoint resumes with ``--resume`` where the run
-stopped and writes its results.h5 again from it. The study
+is the run's hold checkpoint (``checkpoint-hold.h5``: its state at the end of its last
+finished hold, or of its deposition, without the recorded time series and snapshots,
+fibrejax.jobs.base.HOLD_CHECKPOINT) compressed with LZMA (xz), bit for bit; a run with none
+yet (stopped in its deposition) is carried by its full ``checkpoint.h5``. A folder holding
+only the unpacked checkpoint resumes with ``--resume`` at the next hold: the hold under way
+at the stop is run again; the new results.h5 holds the series and snapshots from there on
+(its attribute ``records_from_hold``), every hold's summary row, and the study's summary
+keeps the earlier holds' gas profiles and series from the summary it had. The study
 
 - writes a unit's pack when its run stops with its checkpoint saved (Ctrl-C, SIGTERM), and
   for every stopped run with ``fibrejax study FILE --pack`` (e.g. after a run was killed
@@ -20,8 +24,9 @@ stopped and writes its results.h5 again from it. The study
 - deletes the pack once the unit is complete.
 
 The checkpoint's own checksum is verified after unpacking, so a damaged pack is refused
-with its name, never resumed from. A pack of a 10,000-sphere run is a few MB (e.g. 2.7 MB
-for the 17 MB checkpoint of case 5's packed bed).
+with its name, never resumed from. A pack of a 10,000-sphere run is a few MB (the hold
+checkpoint of case 5's packed bed, 6,912 spheres: 17 MB, 2.7 MB packed), where the full
+checkpoint grows by some 10 MB a hold (the per-fibre time series, the snapshots).
 """
 from __future__ import annotations
 
@@ -35,6 +40,7 @@ from ..io.atomic import atomic_path
 PACK_FOLDER = "resume"
 SUFFIX = ".ckpt.xz"
 CHECKPOINT = "checkpoint.h5"
+HOLD_CHECKPOINT = "checkpoint-hold.h5"      # fibrejax.jobs.base.HOLD_CHECKPOINT
 
 
 def pack_path(summaries: str, run_dir: str) -> str:
@@ -62,10 +68,12 @@ def resumable(summaries: str, run_dir: str) -> bool:
 
 
 def write_pack(run_dir: str, summaries: str) -> str | None:
-    """Compress ``run_dir``'s checkpoint into its pack, replacing any older one (atomically:
-    a pack is never half written); nothing when there is no checkpoint. Returns the pack's
-    path, or None."""
-    ckpt = os.path.join(run_dir, CHECKPOINT)
+    """Compress ``run_dir``'s hold checkpoint (else its checkpoint) into its pack, replacing
+    any older one (atomically: a pack is never half written); nothing when there is no
+    checkpoint. Returns the pack's path, or None."""
+    ckpt = os.path.join(run_dir, HOLD_CHECKPOINT)
+    if not os.path.exists(ckpt):
+        ckpt = os.path.join(run_dir, CHECKPOINT)
     if not os.path.exists(ckpt):
         return None
     path = pack_path(summaries, run_dir)

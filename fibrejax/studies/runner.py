@@ -279,9 +279,38 @@ def _write_unit_summary(p: UnitPlan, runs: str, summaries: str, peak_gb=None) ->
                          member=p.member)
     except (OSError, ValueError, KeyError):
         return None          # a file being replaced, or one without a sweep yet
-    write_summary(p.unit.summary_path(summaries), summ)
-    p.summary = summ
-    return summ
+    carried = carry_earlier_holds(summ, old)
+    write_summary(p.unit.summary_path(summaries), carried)
+    p.summary = carried
+    return carried
+
+
+def carry_earlier_holds(new: dict, old: dict) -> dict:
+    """``new`` with the gas profiles and series of the holds its results.h5 no longer has
+    taken from ``old``, the unit's summary before: a run resumed on another machine from its
+    pack records them from hold ``records_from_hold`` on (fibrejax.studies.packs). The holds
+    are matched by U; ``new`` is returned as it is for any other run."""
+    k = int((new.get("scalars") or {}).get("records_from_hold") or 0)
+    if not k or not old:
+        return new
+    earlier = [u for u in (new.get("per_U") or {}).get("U", [])[:k]]
+    out = dict(new)
+    prof_old, prof_new = old.get("profiles"), new.get("profiles")
+    if prof_old:
+        rows = {}
+        for prof in (prof_old, prof_new or {}):
+            for i, u in enumerate(prof.get("U", [])):
+                if prof is prof_new or u in earlier:
+                    rows[u] = (prof["pressure"][i], prof["porosity"][i])
+        order = [u for u in new["per_U"]["U"] if u in rows]
+        out["profiles"] = dict(y_m=(prof_new or prof_old)["y_m"], U=order,
+                               pressure=[rows[u][0] for u in order],
+                               porosity=[rows[u][1] for u in order])
+    if old.get("series") is not None and "series" in new:
+        have = {rec["U"] for rec in new["series"]}
+        kept = [rec for rec in old["series"] if rec["U"] in earlier and rec["U"] not in have]
+        out["series"] = kept + new["series"]
+    return out
 
 
 def _write_shared(p: UnitPlan, source: dict, summaries: str) -> None:

@@ -50,7 +50,7 @@ FGF_MAX, FGF_BINS = 4.0, 80   # F_gf / G_f histogram: 0-4 in steps of 0.05 (larg
 SCALARS = ("U_mf", "U_mf_method", "dP_plateau", "bed_weight_per_area", "plateau_deviation",
            "H_mf", "porosity_initial", "dt_dem", "dt_gas", "n_sub", "n_fibres",
            "spheres_per_fibre", "sphere_diameter", "rho_g", "mu_g", "rho_f", "gas_head",
-           "warnings", "fibrejax_version")
+           "warnings", "fibrejax_version", "records_from_hold")
 
 
 def _plain(v):
