@@ -171,9 +171,12 @@ def test_a_fit_on_several_beds_through_the_job(bed_folder, at_truth, tmp_path, c
     # the four beds; its table and calibration.h5 give the several-bed standard errors
     # beside the one-bed ones, which are the job's own Jacobians and residuals through
     # gauss_newton and packing_covariance (1e-10: the same numbers in another order). The
-    # error of the fit is the seed-3 bed's packing against the four's: several one-bed
-    # (residual-scaled) standard errors, within the several-bed ones' reach (3 s.e.:
-    # P(|t_3| > 3) = 0.058; the linearised tests above are the statistical statement).
+    # error of the fit is the seed-3 bed's packing against the four's: within the
+    # several-bed standard errors' reach (3 s.e.: P(|t_3| > 3) = 0.058), and the packing
+    # scatter the four beds measure is several one-bed (residual-scaled) standard errors.
+    # Whether this one draw's error exceeds 2 one-bed s.e. is a coin flip (they cover
+    # 44-50 % at 2 s.e., the linearised tests above: the statistical statement), so it is
+    # printed, not asserted: the deposited beds' last bits differ between CPUs.
     setup, truth, theta, dp, J = at_truth
     files = [str(bed_folder / "beds" / f"seed_{s}.h5") for s in SEEDS[1:1 + MODEL_BEDS]]
     data = np.array(dp[0])
@@ -211,7 +214,7 @@ def test_a_fit_on_several_beds_through_the_job(bed_folder, at_truth, tmp_path, c
     print(f"error {err}, one-bed s.e. {r['standard_error']}, several-bed "
           f"{r['standard_error_total']}: {err / r['standard_error']} and "
           f"{err / r['standard_error_total']} of them")
-    assert np.all(err > 2 * r["standard_error"])
+    assert np.all(r["standard_error_total"] > 2 * r["standard_error"])
     assert np.all(err < 3 * r["standard_error_total"])
 
 
