@@ -293,7 +293,7 @@ def carry_earlier_holds(new: dict, old: dict) -> dict:
     k = int((new.get("scalars") or {}).get("records_from_hold") or 0)
     if not k or not old:
         return new
-    earlier = [u for u in (new.get("per_U") or {}).get("U", [])[:k]]
+    earlier = (new.get("per_U") or {}).get("U", [])[:k]
     out = dict(new)
     prof_old, prof_new = old.get("profiles"), new.get("profiles")
     if prof_old:
@@ -404,9 +404,8 @@ class _Running:
                       file=sys.stderr)
             else:
                 if path:
-                    print(f"study: {self.name}: checkpoint packed into {path} "
-                          f"({os.path.getsize(path) / 1e6:.1f} MB; commit it with the "
-                          "summaries to resume elsewhere)", flush=True)
+                    print(_packed(self.name, path) + "; commit it with the summaries to "
+                          "resume elsewhere", flush=True)
 
     def poll(self) -> int | None:
         """The run's exit status once it has ended (its summaries then written), else None."""
@@ -490,9 +489,12 @@ def pack_stopped(study: Study, only: str | None = None, runs: str | None = None,
             path = write_pack(p.run_dir, summaries)
         finally:
             lock.release()
-        print(f"study: {p.unit.id}: checkpoint packed into {path} "
-              f"({os.path.getsize(path) / 1e6:.1f} MB)")
+        print(_packed(p.unit.id, path))
     return 0
+
+
+def _packed(name: str, path: str) -> str:
+    return f"study: {name}: checkpoint packed into {path} ({os.path.getsize(path) / 1e6:.1f} MB)"
 
 
 def _ready_units(study: Study, waiting: list, all_plans: dict, runs: str, summaries: str,
