@@ -10,7 +10,8 @@ timing is of the identical state the run fluidizes. From it, at each ``--U``: on
 ``output.series_interval`` to compile and start the flow, then best and median wall time
 per gas step over ``--repeat`` runs of ``--steps`` gas steps (the sweep's own program,
 fibrejax.runner.advance over CoupledProgram), the split of a step (dem: the n_sub DEM
-sub-steps; mapping: porosity and drag fields; gas: the projection; other; by the XLA
+sub-steps; mapping: the weights and porosity; gas: the drag fields, the projection and the
+gas force on the spheres; other; by the XLA
 profiler, benchmarks/xla_stats.py), and what that makes of the run: wall seconds per
 simulated second, and of the whole sweep (protocol.hold_time x velocities).
 The per-chunk host work of a run (samples, records, snapshots) is not in these figures:
@@ -27,6 +28,8 @@ import time
 
 import numpy as np
 
+# the named scopes of the gas exchange (fibrejax.coupling.exchange.gas_exchange)
+GAS_PARTS = ("drag_fields", "projection", "sphere_force")
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [HERE, os.path.dirname(HERE)]   # this checkout's fibrejax, not an installed one
 
@@ -63,6 +66,10 @@ def main(argv=None):
         ap.error(f"{args.checkpoint} is in stage {meta.get('stage')!r}: a sweep-stage "
                  "checkpoint holds the deposited bed")
     cap = meta["capacity"]
+    if "deposited" not in cap:
+        ap.error(f"{args.checkpoint} holds no deposited bed (a hold checkpoint of an "
+                 "ascending sweep, or a run resumed from one): give the checkpoint.h5 of the "
+                 "run that deposited it")
     template = {"deposited": [dem.with_table_capacity(setup.scene.state, *cap["deposited"][0])],
                 "state": [setup.start_state(dem.with_table_capacity(setup.scene.state,
                                                                     *cap["state"][0]),
@@ -96,7 +103,9 @@ def main(argv=None):
             jitted = jax.jit(lambda p, s: run_chunk(p, s, args.steps))
             jax.block_until_ready(jitted(program, out))
             split = {k: v / args.steps for k, v in
-                     xla_stats.profile_split(jitted, (program, out), ("dem", "mapping", "gas")).items()}
+                     xla_stats.profile_split(jitted, (program, out), ("dem", "mapping")
+                                             + GAS_PARTS).items()}
+            split["gas"] = sum(split[k] for k in GAS_PARTS)
         best = min(times) / args.steps
         rows.append(dict(U=U, first=first, best=best, median=float(np.median(times)) / args.steps,
                          split=split))
@@ -104,13 +113,15 @@ def main(argv=None):
     print(f"\n{args.steps} gas steps per timed run, best / median of {args.repeat}; peak memory "
           f"{rss:.2f} GB (this process)")
     hdr = ("| U m/s | first chunk s | best ms/gas step | median ms | split ms: dem / mapping / "
-           "gas / other | wall s per simulated s | sweep h (best) |")
+           "gas (drag fields + projection + sphere forces) / other | wall s per simulated s "
+           "| sweep h (best) |")
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
     for r in rows:
         s = r["split"]
-        parts = " / ".join(f"{s.get(k, float('nan')) * 1e3:.1f}"
-                           for k in ("dem", "mapping", "gas", "other"))
+        ms = lambda k: f"{s.get(k, float('nan')) * 1e3:.1f}"
+        gas = f"{ms('gas')} ({' + '.join(ms(k) for k in GAS_PARTS)})"
+        parts = " / ".join((ms("dem"), ms("mapping"), gas, ms("other")))
         per_s = r["best"] / setup.dt_gas
         print(f"| {r['U']} | {r['first']:.1f} | {r['best'] * 1e3:.1f} | {r['median'] * 1e3:.1f} "
               f"| {parts} | {per_s:.0f} | {per_s * sweep_time / 3600:.2f} |")

@@ -239,6 +239,18 @@ def test_bed_and_data_sources(bed, tmp_path):
                          deposition=dict(stage=-1, settled=False)))
     with pytest.raises(config.ConfigError, match="not finished"):
         bed_from_file(cfg, ck)
+    # a sweep's checkpoint (fluidization job: one member's deposited bed beside its state)
+    # gives the deposited bed, not the state; an ascending sweep's hold checkpoint keeps the
+    # state only (fibrejax.jobs.fluidization: the sweep never goes back to the bed), and a
+    # run resumed from it too: refused in one line saying what to give instead
+    moved = State(Spheres(jnp.asarray(a.x.reshape(120, 1, 3)) + 0.01))
+    bed_tree = State(Spheres(jnp.asarray(a.x.reshape(120, 1, 3))))
+    sweep = dict(job="fluidization", config=config.to_toml(cfg), stage="sweep")
+    save_checkpoint(ck, {"deposited": [bed_tree], "state": [moved]}, sweep)
+    np.testing.assert_array_equal(bed_from_file(cfg, ck).x, a.x)
+    save_checkpoint(ck, {"state": [moved]}, sweep)
+    with pytest.raises(config.ConfigError, match="holds no deposited bed .* results.h5"):
+        bed_from_file(cfg, ck)
     with pytest.raises(config.ConfigError, match="domain.size"):
         bed_from_file(config.replace(cfg, "domain.size", [0.016, 0.07, 0.016]), bed)
     # the same points inline, as CSV and as HDF5 (a fluidization results.h5's /summary layout)

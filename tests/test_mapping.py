@@ -284,6 +284,14 @@ def test_uniform_bed_through_eq_2_13_gives_ergun(eps_target):
     dpdy = np.asarray(out.beta_face[1] * u[1] / eps_f[1])
     # every y-face, boundary faces included (half control volumes), exact algebra
     np.testing.assert_allclose(dpdy, ergun, rtol=1e-12)
+    # no pressure or viscous faces at all (the implicit drag's call): the force is the drag
+    # alone, the same numbers as with fields of zeros; one given without the other: refused
+    bare = sphere_gas_forces(u, None, None, eps_c, jnp.zeros_like(x), r, rho, mu, w, grid,
+                             law="gidaspow")
+    np.testing.assert_array_equal(np.asarray(bare.force), np.asarray(out.drag))
+    np.testing.assert_array_equal(np.asarray(bare.beta_face[1]), np.asarray(out.beta_face[1]))
+    with pytest.raises(ValueError, match="both face tuples or both None"):
+        sphere_gas_forces(u, zeros, None, eps_c, jnp.zeros_like(x), r, rho, mu, w, grid)
     # with that steady pressure gradient, grad p = -Ergun, the gas force on all spheres
     # (buoyancy -V_s grad p plus drag) carries the whole pressure drop: sum F_y = Ergun * volume
     gp = (zeros[0], jnp.full(shapes[1], -ergun), zeros[2])

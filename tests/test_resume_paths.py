@@ -67,7 +67,7 @@ def assert_same_run(a, b):
         return fa["particles"][sorted(fa["particles"])[-1]]["position"].dtype
 
 
-@pytest.mark.slow   # three tiny coupled runs in this process: 290 s on 2 cores at load 8
+@pytest.mark.slow   # five tiny coupled runs in this process: 290 s on 2 cores at load 8
 def test_rigid_fibres_in_a_coupled_job_resume_bit_for_bit(tmp_path, monkeypatch):
     cfg = config.load(QUICK, RIGID)
     assert fibre_model(cfg) == "rigid"          # the run below is the rigid-body path
@@ -85,9 +85,41 @@ def test_rigid_fibres_in_a_coupled_job_resume_bit_for_bit(tmp_path, monkeypatch)
     # the coupled state carries rigid bodies (their orientation quaternions), so the
     # checkpoint round trip below is the rigid one
     assert any(p.endswith("bodies.q") and "deposited" not in p for p in paths), paths
+    # the small hold checkpoint (what a study packs) of the hold finished before the stop:
+    # the state without the deposited bed, which an ascending sweep never goes back to
+    hold = b / "checkpoint-hold.h5"
+    assert read_checkpoint_meta(str(hold))["sweep"]["k"] == 1
+    held = [p for p, _, _ in checkpoint_leaves(str(hold))]
+    assert not any("deposited" in p for p in held) and any("deposited" in p for p in paths)
+    assert {p for p in held if p.startswith("['state']")} <= set(paths)
+    c = tmp_path / "c"                         # another machine: only the hold checkpoint
+    c.mkdir()
+    shutil.copy(hold, c / "checkpoint.h5")
     monkeypatch.undo()
     assert main(["run", QUICK, "--out", str(b), "--resume"] + _sets(RIGID)) == 0
     assert assert_same_run(a, b) == np.float64
+    # resumed from it, the run goes on at the second hold bit for bit: every hold's /summary
+    # row (the first's travelled in the state), the series from the second hold on
+    assert main(["run", QUICK, "--out", str(c), "--resume"] + _sets(RIGID)) == 0
+    ra, rc = read_results(str(a / "results.h5")), read_results(str(c / "results.h5"))
+    assert rc["attrs"]["records_from_hold"] == 1
+    for k in ra["summary"]:
+        if k not in ("attrs", "wall_time"):
+            np.testing.assert_array_equal(np.asarray(rc["summary"][k]),
+                                          np.asarray(ra["summary"][k]), err_msg=k)
+    t_a, t_c = np.asarray(ra["timeseries"]["time"]), np.asarray(rc["timeseries"]["time"])
+    tail = len(t_a) - len(t_c)
+    assert 0 < tail < len(t_a)
+    for k in ("time", "pressure_drop", "bed_height"):
+        np.testing.assert_array_equal(np.asarray(rc["timeseries"][k]),
+                                      np.asarray(ra["timeseries"][k])[tail:], err_msg=k)
+    assert not any("deposited" in p for p, _, _ in checkpoint_leaves(str(c / "checkpoint.h5")))
+    # mode "independent" restarts every U from the deposited bed: its hold checkpoint keeps it
+    d = tmp_path / "d"
+    indep = RIGID[:3] + ["protocol.velocities=[0.6, 0.9]", 'protocol.mode="independent"'] \
+        + RIGID[4:]
+    assert main(["run", QUICK, "--out", str(d)] + _sets(indep)) == 0
+    assert any("deposited" in p for p, _, _ in checkpoint_leaves(str(d / "checkpoint-hold.h5")))
 
 
 def _cli(args):

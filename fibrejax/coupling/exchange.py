@@ -23,6 +23,7 @@ is clipped at eps_min). Every gas call uses the system's boundary conditions
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from .. import defaults
@@ -32,7 +33,7 @@ from ..cfd.grid import Grid
 from ..cfd.projection import GasParams, GasState, gas_step, pressure_gradient, viscous_term
 from .mapping import (EPS_MIN, CouplingWeights, PorosityKnobs, coupling_weights,
                       interpolate_faces_to_spheres, porosity_cells, porosity_faces,
-                      sphere_gas_forces, sphere_volume)
+                      pressure_viscous_force, sphere_gas_forces)
 from .system import CoupledSystem
 
 
@@ -111,10 +112,10 @@ def implicit_drag(gas: GasState, geom: BedGeometry, sphere_velocity, radius, gas
     Felice) at the interpolated gas velocity of ``gas``; beta_f = sum W eps_s C_s / V_f
     and vs_f its drag-weighted sphere velocity (mapping.implicit_drag_fields, eq 2.16).
     Returns the :class:`SphereGasCoupling` of mapping (only eps, coefficient,
-    beta_face, vs_face are meant to be used: its pressure/viscous parts are 0 here).
+    beta_face, vs_face are meant to be used: its force is the drag alone here, nothing
+    of the pressure or viscous stress being interpolated).
     """
-    zeros = grid.zeros_faces(dtype=gas.p.dtype)
-    return sphere_gas_forces(gas.velocity, zeros, zeros, geom.eps_c, sphere_velocity, radius,
+    return sphere_gas_forces(gas.velocity, None, None, geom.eps_c, sphere_velocity, radius,
                              gas_params.rho_g, gas_params.mu_g, geom.weights, grid, law=drag,
                              law_params=drag_params, knobs=geom.knobs)
 
@@ -134,17 +135,17 @@ def gas_force_with_coefficient(gas: GasState, weights: CouplingWeights, eps_s, c
                                bc: GasBC):
     """Eq 2.13 with a given drag coefficient: F = -V_s grad p + V_s div tau + eps_s C_s (u_s - v_s).
 
-    u_s, grad p and div tau are interpolated from the faces of ``gas`` with the
+    u_s and div tau - grad p are interpolated from the faces of ``gas`` with the
     weights W (:func:`gas_pressure_gradient`, cfd.viscous_term, both with the gas
-    boundary conditions ``bc``). With the W, eps_s, C_s and v_s that built beta_f
+    boundary conditions ``bc``; mapping.pressure_viscous_force). With the W, eps_s, C_s and v_s that built beta_f
     and vs_f, the drag returned is exactly minus sum_f V_f beta_f (u_f - vs_f) of
     the gas. Returns (force, drag), [N, 3] (N).
     """
     u_s = interpolate_faces_to_spheres(gas.velocity, weights)
-    gp_s = interpolate_faces_to_spheres(gas_pressure_gradient(gas, grid, bc), weights)
-    dt_s = interpolate_faces_to_spheres(viscous_term(gas, grid, gas_params, bc), weights)
     drag = (eps_s * coefficient)[:, None] * (u_s - sphere_velocity)
-    return sphere_volume(radius) * (dt_s - gp_s) + drag, drag
+    rest = pressure_viscous_force(gas_pressure_gradient(gas, grid, bc),
+                                  viscous_term(gas, grid, gas_params, bc), radius, weights)
+    return rest + drag, drag
 
 
 def gas_exchange(gas: GasState, eps_c_old, geom: BedGeometry, sphere_velocity, radius,
@@ -160,13 +161,18 @@ def gas_exchange(gas: GasState, eps_c_old, geom: BedGeometry, sphere_velocity, r
     Returns (GasState at t_{n+1}, :class:`Exchange`).
     """
     grid, bc = csys.grid, csys.gas_bc(gas_params)
-    out = implicit_drag(gas, geom, sphere_velocity, radius, gas_params, grid, csys.drag,
-                        drag_params)
-    gas_new, info = gas_step(gas, grid, gas_params, eps_c_old, geom.eps_c, geom.eps_f,
-                             out.beta_face, out.vs_face, None, dt_gas, bc=bc, tol=csys.gas_tol,
-                             maxiter=csys.maxiter, advection_damping=csys.advection_damping)
-    force, drag = gas_force_with_coefficient(gas_new, geom.weights, out.eps, out.coefficient,
-                                             sphere_velocity, radius, gas_params, grid, bc)
+    with jax.named_scope("drag_fields"):
+        out = implicit_drag(gas, geom, sphere_velocity, radius, gas_params, grid, csys.drag,
+                            drag_params)
+    with jax.named_scope("projection"):
+        gas_new, info = gas_step(gas, grid, gas_params, eps_c_old, geom.eps_c, geom.eps_f,
+                                 out.beta_face, out.vs_face, None, dt_gas, bc=bc,
+                                 tol=csys.gas_tol, maxiter=csys.maxiter,
+                                 advection_damping=csys.advection_damping)
+    with jax.named_scope("sphere_force"):
+        force, drag = gas_force_with_coefficient(gas_new, geom.weights, out.eps,
+                                                 out.coefficient, sphere_velocity, radius,
+                                                 gas_params, grid, bc)
     ex = Exchange(eps_f=geom.eps_f, beta_face=out.beta_face, vs_face=out.vs_face, force=force,
                   drag=drag, eps_s=out.eps, coefficient=out.coefficient,
                   sphere_velocity=sphere_velocity, gas_info=info)

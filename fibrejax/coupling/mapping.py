@@ -397,6 +397,19 @@ def implicit_drag_fields(eps_c_s, sphere_velocity, weights: CouplingWeights, gri
     return tuple(beta), tuple(vsf)
 
 
+def pressure_viscous_force(grad_p_faces, div_tau_faces, radius, weights: CouplingWeights):
+    """The pressure and viscous parts of eq 2.13 on every sphere, [N, 3] (N):
+
+        F_s = V_s (div tau - grad p)_s
+
+    with (div tau - grad p) formed on the faces and interpolated once (the
+    interpolation is linear: the same as interpolating each and subtracting, in one
+    gather instead of two).
+    """
+    net = tuple(t - g for t, g in zip(div_tau_faces, grad_p_faces))
+    return sphere_volume(radius) * interpolate_faces_to_spheres(net, weights)
+
+
 def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells,
                       sphere_velocity, radius, rho_g, mu_g, weights: CouplingWeights, grid,
                       law: str = defaults.DRAG_LAW, law_params=None,
@@ -413,6 +426,8 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
     Args:
       gas_velocity_faces: interstitial gas velocity face tuple (m/s).
       grad_p_faces: grad p face tuple (Pa/m). div_tau_faces: div tau face tuple (N/m^3).
+        None for both: no pressure or viscous part (the drag alone, as the implicit drag
+        fields need it), and nothing of them is interpolated.
       eps_cells: cell porosity (nx, ny, nz), e.g. :func:`porosity_cells`.
       sphere_velocity: v_s [N, 3] (m/s). radius: r_s (m). rho_g, mu_g: gas density, viscosity.
       weights: :func:`coupling_weights` of the current positions.
@@ -422,10 +437,9 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
     """
     drag_law = DRAG_LAWS.get(law)
     params = drag_law.default_params() if law_params is None else law_params
-    vs = sphere_volume(radius)
+    if (grad_p_faces is None) != (div_tau_faces is None):
+        raise ValueError("grad_p_faces and div_tau_faces are both face tuples or both None")
     u_s = interpolate_faces_to_spheres(gas_velocity_faces, weights)
-    gp_s = interpolate_faces_to_spheres(grad_p_faces, weights)
-    dt_s = interpolate_faces_to_spheres(div_tau_faces, weights)
     eps_s = interpolate_cells_to_spheres(eps_cells, weights)
     if knobs is not None:
         eps_s = knobs.drag_porosity(eps_s)
@@ -433,7 +447,9 @@ def sphere_gas_forces(gas_velocity_faces, grad_p_faces, div_tau_faces, eps_cells
     c = drag_law.coefficient(params, slip, eps_s, 2.0 * radius, rho_g, mu_g)
     ec = eps_s * c
     drag = ec[:, None] * slip
-    force = vs * (dt_s - gp_s) + drag
+    force = drag
+    if grad_p_faces is not None:
+        force = force + pressure_viscous_force(grad_p_faces, div_tau_faces, radius, weights)
     beta, vsf = implicit_drag_fields(ec, sphere_velocity, weights, grid)
     return SphereGasCoupling(force=force, drag=drag, eps=eps_s, coefficient=c,
                              gas_velocity=u_s, beta_face=beta, vs_face=vsf)
@@ -446,5 +462,5 @@ __all__ = [
     "interpolate_cells_to_spheres", "spread_spheres_to_faces", "spread_scalar_to_faces",
     "spread_spheres_to_cells", "check_cell_size", "sphere_volume", "solid_fraction_cells",
     "solid_fraction_faces", "porosity_cells", "porosity_faces", "implicit_drag_fields",
-    "sphere_gas_forces",
+    "pressure_viscous_force", "sphere_gas_forces",
 ]

@@ -325,6 +325,12 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
             stored = loads(meta["config"])
             dep = meta.get("deposition")
             dep = dep[0] if isinstance(dep, list) and len(dep) == 1 else dep
+            if meta.get("stage") == "sweep" and not any(
+                    p.startswith("['deposited']") for p, _, _ in ckpt.checkpoint_leaves(path)):
+                raise ConfigError("calibration.bed", f"{path} holds no deposited bed (a hold "
+                                  "checkpoint of an ascending sweep, or a run resumed from "
+                                  "one): give the results.h5 or checkpoint.h5 of the run that "
+                                  "deposited it, or \"deposit\"")
             if meta.get("stage") == "sweep":
                 which, root = "deposited bed", "['deposited']"
             elif meta.get("job") == "deposition" and isinstance(dep, dict) \

@@ -214,15 +214,22 @@ class FluidizationJob(Job):
                                     recorders=[r.to_state_dict() for r in self.recorders],
                                     capacity=[dem.table_capacity(p.state) for p in progress]))
 
-    def _save_sweep(self, deposited: list, states: list, prog: SweepProgress,
+    def _save_sweep(self, deposited: list | None, states: list, prog: SweepProgress,
                     hold_end: bool = False) -> None:
         """The sweep's checkpoint; at a hold's end (``hold_end``: no samples of a hold under
         way) also the small one without the recorded series and snapshots
-        (fibrejax.jobs.base.HOLD_CHECKPOINT), which a resume elsewhere starts from."""
+        (fibrejax.jobs.base.HOLD_CHECKPOINT), which a resume elsewhere starts from.
+
+        The small one keeps the deposited bed only where the sweep needs it again (mode
+        "independent" starts every U from it): an "ascending" sweep never goes back to it,
+        and it is half of the state. ``deposited`` is None in a run resumed from such a
+        checkpoint; its own checkpoints then hold no deposited bed either (its packed
+        porosity and height stay in the meta's ``bed``)."""
         self._save_sweep_to(deposited, states, prog, None, records=True)
         if hold_end:
-            self._save_sweep_to(deposited, states, prog, self.ctx.folder.hold_checkpoint,
-                                records=False)
+            needed = self.cfg.protocol.mode == "independent"
+            self._save_sweep_to(deposited if needed else None, states, prog,
+                                self.ctx.folder.hold_checkpoint, records=False)
 
     def _save_sweep_to(self, deposited, states, prog, path, records: bool) -> None:
         recorders = [r.to_state_dict(records) for r in self.recorders]
@@ -231,14 +238,15 @@ class FluidizationJob(Job):
             # earlier holds' are those of the file it was written beside
             for r in recorders:
                 r["attrs"]["records_from_hold"] = prog.k
-        self.checkpointer.save({"deposited": deposited, "state": states},
-                               dict(stage="sweep", sweep=prog.meta(), bed=self.bed_info,
-                                    clocks=[[s.dt_gas, s.n_sub] for s in self.setups],
-                                    failed=member_failures(self.runner),
-                                    recorders=recorders,
-                                    capacity=dict(
-                                        deposited=[dem.table_capacity(d) for d in deposited],
-                                        state=[dem.table_capacity(s.dem) for s in states])),
+        tree = {"state": states}
+        capacity = dict(state=[dem.table_capacity(s.dem) for s in states])
+        if deposited is not None:
+            tree["deposited"] = deposited
+            capacity["deposited"] = [dem.table_capacity(d) for d in deposited]
+        self.checkpointer.save(tree, dict(stage="sweep", sweep=prog.meta(), bed=self.bed_info,
+                                          clocks=[[s.dt_gas, s.n_sub] for s in self.setups],
+                                          failed=member_failures(self.runner),
+                                          recorders=recorders, capacity=capacity),
                                path=path)
 
     def _resume(self):
@@ -249,11 +257,13 @@ class FluidizationJob(Job):
             if meta["stage"] == "deposition":
                 return {"state": [dem.with_table_capacity(s.scene.state, *c)
                                   for s, c in zip(setups, cap)]}
-            return {"deposited": [dem.with_table_capacity(s.scene.state, *c)
-                                  for s, c in zip(setups, cap["deposited"])],
-                    "state": [s.start_state(dem.with_table_capacity(s.scene.state, *c),
+            tree = {"state": [s.start_state(dem.with_table_capacity(s.scene.state, *c),
                                             s.velocities[0])
                               for s, c in zip(setups, cap["state"])]}
+            if "deposited" in cap:      # not in an ascending sweep's hold checkpoint
+                tree["deposited"] = [dem.with_table_capacity(s.scene.state, *c)
+                                     for s, c in zip(setups, cap["deposited"])]
+            return tree
 
         tree, meta = self.checkpointer.load(template)
         if meta["stage"] == "sweep":
@@ -299,7 +309,9 @@ class FluidizationJob(Job):
                                 for st, m in zip(tree["state"], meta["deposition"])]
                 self.phase.restore(meta["phase"])
             else:
-                deposited, states = tree["deposited"], tree["state"]
+                # no deposited bed in an ascending sweep's hold checkpoint (the config
+                # check of the resume keeps the mode that wrote it)
+                deposited, states = tree.get("deposited"), tree["state"]
                 prog = SweepProgress.from_meta(meta["sweep"])
                 self.bed_info = meta["bed"]
                 if not os.path.exists(self.ctx.folder.results):
