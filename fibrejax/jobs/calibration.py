@@ -291,9 +291,10 @@ def _check_bed_box(cfg: Config, path: str, box, diameter: float) -> None:
                           "made with")
 
 
-def _checkpoint_positions(path: str, root: str) -> np.ndarray:
+def _checkpoint_positions(path: str, root: str, missing: str | None = None) -> np.ndarray:
     """The sphere centres stored under ``root`` of a checkpoint: a run's one member
-    (``root[0]``, as jobs store them) or a plain state; the float32 low words added."""
+    (``root[0]``, as jobs store them) or a plain state; the float32 low words added.
+    ``missing``: the message where nothing is stored there (default: a generic one)."""
     leaves = {p for p, _, _ in ckpt.checkpoint_leaves(path)}
     if f"{root}[1].spheres.x" in leaves:
         raise ConfigError("calibration.bed", f"{path} holds the beds of an ensemble's members: "
@@ -304,8 +305,8 @@ def _checkpoint_positions(path: str, root: str) -> np.ndarray:
             if f"{base}.x_lo" in leaves:
                 x = x + np.asarray(ckpt.read_checkpoint_leaf(path, f"{base}.x_lo"), float)
             return x
-    raise ConfigError("calibration.bed", f"{path} holds no bed under {root}: give a "
-                      "results.h5 or bed.h5")
+    raise ConfigError("calibration.bed", missing or f"{path} holds no bed under {root}: "
+                      "give a results.h5 or bed.h5")
 
 
 def bed_from_file(cfg: Config, path: str) -> FrozenBed:
@@ -325,14 +326,12 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
             stored = loads(meta["config"])
             dep = meta.get("deposition")
             dep = dep[0] if isinstance(dep, list) and len(dep) == 1 else dep
-            if meta.get("stage") == "sweep" and not any(
-                    p.startswith("['deposited']") for p, _, _ in ckpt.checkpoint_leaves(path)):
-                raise ConfigError("calibration.bed", f"{path} holds no deposited bed (a hold "
-                                  "checkpoint of an ascending sweep, or a run resumed from "
-                                  "one): give the results.h5 or checkpoint.h5 of the run that "
-                                  "deposited it, or \"deposit\"")
+            missing = None
             if meta.get("stage") == "sweep":
                 which, root = "deposited bed", "['deposited']"
+                missing = (f"{path} holds no deposited bed (a hold checkpoint of an ascending "
+                           "sweep, or a run resumed from one): give the results.h5 or "
+                           "checkpoint.h5 of the run that deposited it, or \"deposit\"")
             elif meta.get("job") == "deposition" and isinstance(dep, dict) \
                     and dep["stage"] >= 10 ** 6:
                 which, root = "final state", "['state']"
@@ -342,7 +341,7 @@ def bed_from_file(cfg: Config, path: str) -> FrozenBed:
             else:
                 raise ConfigError("calibration.bed", f"{path} holds a deposition that has not "
                                   "finished (continue it with fibrejax run --resume)")
-            x = _checkpoint_positions(path, root)
+            x = _checkpoint_positions(path, root, missing)
         except ckpt.CheckpointError as e:
             raise ConfigError("calibration.bed", str(e)) from None
         d = sphere_diameter(stored)
