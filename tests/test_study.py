@@ -6,6 +6,7 @@ independently with h5py); "same model" against the rule of fibrejax.scene.build.
 (E_b at or above fidelity.rigid_above -> rigid, whose bonds are unused) applied by hand.
 """
 import json
+import math
 import os
 import signal
 import subprocess
@@ -952,3 +953,36 @@ def test_fig_15c_claims_read_every_deposited_bed_partial_runs_included():
     assert groups(0.55)[trend][4] == "no"             # softest = stiffest: no fall
     missing = groups(0.626, eps15=(None,))[trend]
     assert missing[4] == "not run yet" and "case15" in missing[5]
+
+
+def test_the_presets_at_the_paper_s_scale_weigh_the_difference_by_the_seed_spread():
+    # references by hand: fast seeds U_mf 0.68 and 0.70 (s = 0.01414), balanced one seed
+    # 0.72 takes fast's spread: se = s sqrt(1/2 + 1) = 0.01732, z = (0.69 - 0.72) / se =
+    # -1.73 (inside), the difference -4.2 %; H/H_mf at 1.5 U_mf of the 0.70 seed is read
+    # between its holds at 0.8 and 1.2 m/s (1.0 and 1.1) at 1.05 m/s: 1.0625
+    from fibrejax.studies import paper
+    from fibrejax.studies.report import Group
+
+    def seed(preset, umf, wall):
+        s = _fake_summary(f"case06-{preset}", "case06", umf, 0.39)
+        s["unit"]["preset"] = preset
+        s["scalars"]["deposition_porosity"] = 0.39
+        s["cost"]["sweep_wall_per_simulated_s"] = wall
+        return s
+    fast = Group("case06", "fast", "", [seed("fast", 0.68, 20.0), seed("fast", 0.70, 20.0)])
+    assert paper._at_multiple(fast.summaries[1], "H_over_Hmf", 1.5) == pytest.approx(1.0625)
+    assert math.isnan(paper._at_multiple(fast.summaries[1], "H_over_Hmf", 3.0))  # past 2 m/s
+    rel, z = paper.preset_difference([0.68, 0.70], [0.72])
+    assert rel == pytest.approx(0.69 / 0.72 - 1) and z == pytest.approx(-0.03 / (
+        0.02 ** 0.5 * 0.1 * 1.5 ** 0.5), rel=1e-9)
+    assert math.isnan(paper.preset_difference([0.7], [0.72])[1])      # no spread: no z
+    groups = {("case06", "fast", ""): fast,
+              ("case06", "balanced", ""): Group("case06", "balanced", "",
+                                                [seed("balanced", 0.72, 70.0)])}
+    rows = paper._preset_rows(groups)
+    umf = next(r for r in rows if "U_mf (m/s)" in r)
+    assert umf.split(" | ")[4:] == ["-4.2 %", "-1.7", "yes |"]
+    assert "3.5x the time at balanced" in next(r for r in rows if "wall s per" in r)
+    assert not any("vertical fraction" in r for r in rows)            # spheres: no column
+    # one preset only: no row
+    assert paper._preset_rows({("case06", "fast", ""): fast}) == []

@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .report import Group
+from .report import Group, _num
 
 ELONGATION = ("case06", "case07", "case08", "case09", "case10")          # AR 1, 2, 3, 4, 6
 AR = {"case06": 1, "case07": 2, "case08": 3, "case09": 4, "case10": 6}
@@ -1122,6 +1122,105 @@ def _plateau_rows(groups):
     return rows
 
 
+PRESET_EXPANSION_AT = 1.5
+"""The fluidized bed's expansion and orientation are compared at U = 1.5 U_mf (each seed
+against its own U_mf): well on the plateau for every case, below where the AR 6 beds reach
+the outlet (~1.8 m/s)."""
+
+
+def _at_multiple(s: dict, column: str, multiple: float) -> float:
+    """Summary ``s``'s per-U ``column`` at U = multiple x its own U_mf (linear in U between
+    the holds; NaN where the column, U_mf or the velocity range is missing)."""
+    umf = _num(s["scalars"].get("U_mf"))
+    U = np.asarray(s["per_U"].get("U", []), float)
+    y = np.asarray([_num(v) for v in s["per_U"].get(column, [])], float)
+    ok = np.isfinite(y) if y.size == U.size else np.zeros(0, bool)
+    target = multiple * umf
+    if not (math.isfinite(target) and ok.sum() >= 2 and U[ok].min() <= target <= U[ok].max()):
+        return math.nan
+    return float(np.interp(target, U[ok], y[ok]))
+
+
+def _seed_values(g: Group, what: str) -> list[float]:
+    """One value per complete seed of ``g``: a scalar (``U_mf``, ``H_mf``, ...), the plateau
+    over the bed weight (``plateau_over_W``), or ``column@m`` read at m x U_mf."""
+    vals = []
+    for s in g.complete:
+        if "@" in what:
+            col, m = what.split("@")
+            v = _at_multiple(s, col, float(m))
+        elif what == "plateau_over_W":
+            v = 1.0 + _num(s["scalars"].get("plateau_deviation"))
+        elif what == "wall_per_simulated_s":
+            v = _num((s.get("cost") or {}).get("sweep_wall_per_simulated_s"))
+        else:
+            v = _num(s["scalars"].get(what))
+        if math.isfinite(v):
+            vals.append(v)
+    return vals
+
+
+PRESET_QUANTITIES = (
+    ("U_mf", "U_mf (m/s)"),
+    ("deposition_porosity", "packed porosity"),
+    ("plateau_over_W", "plateau / W"),
+    ("H_mf", "H_mf (m)"),
+    (f"H_over_Hmf@{PRESET_EXPANSION_AT}", f"H / H_mf at {PRESET_EXPANSION_AT} U_mf"),
+    (f"vertical_fraction@{PRESET_EXPANSION_AT}",
+     f"vertical fraction at {PRESET_EXPANSION_AT} U_mf"),
+)
+
+
+def preset_difference(cheap: list[float], ref: list[float]) -> tuple[float, float]:
+    """(relative difference of the means, z): z is the difference over its standard error
+    from the seed spread, sqrt(s_c^2 / n_c + s_r^2 / n_r); a side with one seed takes the
+    other side's spread (one bed, one model: the seed-to-seed scatter is the bed's, not the
+    preset's), and with one seed on both sides z is NaN (no spread to weigh it by)."""
+    mc, mr = float(np.mean(cheap)), float(np.mean(ref))
+    sc = float(np.std(cheap, ddof=1)) if len(cheap) > 1 else math.nan
+    sr = float(np.std(ref, ddof=1)) if len(ref) > 1 else math.nan
+    sc = sr if not math.isfinite(sc) else sc
+    sr = sc if not math.isfinite(sr) else sr
+    se = math.sqrt(sc ** 2 / len(cheap) + sr ** 2 / len(ref)) if math.isfinite(sc) else math.nan
+    rel = mc / mr - 1.0 if mr else math.nan
+    z = (mc - mr) / se if math.isfinite(se) and se > 0 else math.nan
+    return rel, z
+
+
+def _preset_rows(groups) -> list[str]:
+    """The presets at the paper's scale: each case swept at more than one preset, every
+    quantity of PRESET_QUANTITIES at each cheaper preset against the most faithful one run
+    (PRESET_ORDER), and the sweep's wall time per simulated second (the price of the
+    difference)."""
+    rows = []
+    cases = sorted({g.case for g in groups.values() if not g.label})
+    for case in cases:
+        have = [groups[(case, p, "")] for p in PRESET_ORDER
+                if (case, p, "") in groups and groups[(case, p, "")].complete
+                and not groups[(case, p, "")].shared_with]
+        if len(have) < 2:
+            continue
+        ref = have[-1]
+        for cheap in have[:-1]:
+            for what, label in PRESET_QUANTITIES:
+                c, r = _seed_values(cheap, what), _seed_values(ref, what)
+                if not c or not r:
+                    continue
+                rel, z = preset_difference(c, r)
+                within = ("-" if not math.isfinite(z) else "yes" if abs(z) <= 2 else "no")
+                rows.append(f"| {case} | {label} | {np.mean(c):.4g} ({len(c)}) "
+                            f"[{cheap.preset}] | {np.mean(r):.4g} ({len(r)}) [{ref.preset}] | "
+                            f"{100 * rel:+.1f} % | "
+                            f"{'-' if not math.isfinite(z) else format(z, '+.1f')} | {within} |")
+            wc, wr = (_seed_values(cheap, "wall_per_simulated_s"),
+                      _seed_values(ref, "wall_per_simulated_s"))
+            if wc and wr:
+                rows.append(f"| {case} | sweep wall s per simulated s | {np.mean(wc):.0f} "
+                            f"[{cheap.preset}] | {np.mean(wr):.0f} [{ref.preset}] | "
+                            f"{np.mean(wr) / np.mean(wc):.1f}x the time at {ref.preset} | | |")
+    return rows
+
+
 def _shared_lines(groups) -> list[str]:
     """A sentence per run that several cases share (one model under a preset): their points
     in the figures repeat that run's."""
@@ -1197,6 +1296,19 @@ def write_report(study, groups: dict, out: str) -> list[str]:
         "| run | seeds | plateau / W | wall support / W | budget closure (+storage) |",
         "|---|---|---|---|---|",
         *_plateau_rows(groups),
+        "",
+        "## The presets at the paper's scale",
+        "",
+        "docs/accuracy.md chose the presets on beds of 240-480 particles; here each case swept",
+        "at more than one preset, at the paper's size: every quantity at the cheaper preset",
+        "against the more faithful one, z the difference over its standard error from the seed",
+        "spread (a preset run with one seed takes the other preset's spread; |z| <= 2 is inside",
+        "it), and what the faithful one cost more (fibrejax.studies.paper.preset_difference).",
+        "",
+        "| case | quantity | cheaper | faithful | difference | z | inside the seed spread |",
+        "|---|---|---|---|---|---|---|",
+        *(_preset_rows(groups) or ["| - | no case has a complete sweep at two presets yet "
+                                   "| | | | | |"]),
         "",
         "## The cost, measured",
         "",
