@@ -986,3 +986,23 @@ def test_the_presets_at_the_paper_s_scale_weigh_the_difference_by_the_seed_sprea
     assert not any("vertical fraction" in r for r in rows)            # spheres: no column
     # one preset only: no row
     assert paper._preset_rows({("case06", "fast", ""): fast}) == []
+
+
+def test_a_unit_is_priced_by_the_holds_most_like_its_own():
+    # references by hand: measured / modelled over the chosen holds (sum over sum); a fast
+    # sphere run measured at 2x eq C does not price a balanced one, whose DEM share differs
+    from types import SimpleNamespace as NS
+    from fibrejax.studies.runner import _scale_for
+
+    def unit(preset, model):
+        return NS(unit=NS(preset=preset), size=NS(fibre_model=model))
+    fast, bal, bal_new, paper_new, rigid_new = (
+        unit("fast", "spheres"), unit("balanced", "spheres"), unit("balanced", "spheres"),
+        unit("paper", "spheres"), unit("fast", "rigid"))
+    timed = [(fast, 20.0, 10.0), (fast, 40.0, 20.0),       # own ratio 60 / 30 = 2
+             (bal, 10.0, 40.0), (bal, 30.0, 40.0)]         # 40 / 80 = 0.5
+    assert _scale_for(fast, timed) == pytest.approx(2.0)
+    assert _scale_for(bal_new, timed) == pytest.approx(0.5)               # its preset's
+    assert _scale_for(paper_new, timed) == pytest.approx(100.0 / 110.0)   # spheres at any
+    assert _scale_for(rigid_new, timed) == pytest.approx(100.0 / 110.0)   # no rigid: all
+    assert _scale_for(rigid_new, []) == 1.0

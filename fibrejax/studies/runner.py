@@ -12,7 +12,8 @@
   units still to run), else *missing*;
 - before anything runs, the status table and the cost: per unit its sphere- and cell-steps
   and the wall time the measured rates make of them (the rates rescaled by the holds the
-  study has already timed), and warnings for units that are the same model;
+  study has already timed, the unit's own first, else those of its preset and fibre model:
+  :func:`_scale_for`), and warnings for units that are the same model;
 - every unit runs as its own ``python -m fibrejax run`` (so a stiff or float32 unit cannot
   change another's process), its output passed through; its summary is rewritten whenever
   its results.h5 changes (after every velocity) and at its end, so a stop loses at most
@@ -121,10 +122,10 @@ def plan(study: Study, units: list[Unit], runs: str, summaries: str) -> list[Uni
                 # a partial summary whose run folder (and pack) is gone: it starts again
                 p.lost = _holds_done(summ)
         plans.append(p)
-    scale = measured_scale(_timed_holds(plans))
+    timed = _timed_holds(plans)
     for p in plans:
         if p.state in ("missing", "partial"):
-            total = p.size.wall_seconds(**DEFAULT_RATES) * scale
+            total = p.size.wall_seconds(**DEFAULT_RATES) * _scale_for(p, timed)
             done = (_holds_done(p.summary) - p.lost) / max(1, len(p.cfg.protocol.velocities))
             p.estimate_s = total * (1.0 - done)
     by_id = {p.unit.id: p for p in plans}
@@ -205,10 +206,30 @@ def _holds_done(summary) -> int:
     return int(((summary or {}).get("cost") or {}).get("holds_done") or 0)
 
 
+def _scale_for(p: UnitPlan, timed) -> float:
+    """Measured over modelled wall time (:func:`measured_scale`) from the holds most like
+    ``p``'s: its own finished holds, else those of the runs at its preset with its fibre
+    model (spheres, rigid, bonded), else of its fibre model, else every timed hold. Eq (C)'s
+    two rates are one machine's; what a hold costs beside them differs by model and preset
+    (the DEM's share: a `balanced` sphere bed takes 60 DEM sphere-steps per gas cell-step,
+    a `fast` one 4), so one scale over all holds would price one by the others."""
+    same = (lambda q: q is p,
+            lambda q: (q.unit.preset, q.size.fibre_model) == (p.unit.preset, p.size.fibre_model),
+            lambda q: q.size.fibre_model == p.size.fibre_model,
+            lambda q: True)
+    for like in same:
+        pairs = [(m, e) for q, m, e in timed if like(q)]
+        if pairs:
+            return measured_scale(pairs)
+    return 1.0
+
+
 def _timed_holds(plans):
-    """(measured, modelled) wall seconds of every timed hold of the study's summaries."""
+    """(plan, measured, modelled wall seconds) of every timed hold of the study's summaries."""
     out = []
     for p in plans:
+        if p.state == "shared":          # its summary is another unit's run
+            continue
         cost = (p.summary or {}).get("cost") or {}
         share = 1.0 / max(1, int(cost.get("members_in_run") or 1))   # a batch's members
         walls = [w * share for w in cost.get("hold_wall_s") or [] if w]
@@ -216,7 +237,7 @@ def _timed_holds(plans):
         s = p.size
         model = (DEFAULT_RATES["c_dem"] * s.n_spheres * hold / s.dt_dem
                  + DEFAULT_RATES["c_gas"] * s.n_cells * hold / s.dt_gas)
-        out += [(w, model) for w in walls if w]
+        out += [(p, w, model) for w in walls if w]
     return out
 
 
