@@ -214,6 +214,29 @@ def test_a_study_runs_once_resumes_after_sigterm_and_skips_what_is_done(tmp_path
     assert "b-paper-s1: summary written again (= a-paper-s1)" in out
 
 
+def test_a_running_units_pack_follows_its_hold_checkpoint(tmp_path):
+    # A machine lost outright sends no signal: the pack committed mid-run is all that is
+    # left. Reference: the hold checkpoint's own bytes after each hold (the pack must give
+    # back the newest bit for bit), and no pack rewritten while the run writes none.
+    import lzma
+    from fibrejax.io.checkpoint import save_checkpoint
+    from fibrejax.studies.runner import RollingPack
+    run, summ = tmp_path / "runs" / "a-paper-s1", tmp_path / "summ"
+    hold = run / "checkpoint-hold.h5"
+    os.makedirs(run)
+    save_checkpoint(str(hold), {"x": np.zeros((500, 3))}, {"stage": "sweep", "hold": 3})
+    roll = RollingPack(str(run), str(summ))        # the one there at the start: not packed
+    pack = summ / "resume" / "a-paper-s1.ckpt.xz"
+    assert roll.refresh() is None and not pack.exists()
+    for k in (4, 5):                               # the run ends two more holds
+        save_checkpoint(str(hold), {"x": np.full((500, 3), float(k))},
+                        {"stage": "sweep", "hold": k})
+        assert roll.refresh() == str(pack)
+        assert lzma.decompress(pack.read_bytes()) == hold.read_bytes()
+        before = pack.stat().st_mtime_ns
+        assert roll.refresh() is None and pack.stat().st_mtime_ns == before
+
+
 def test_a_stopped_run_resumes_from_its_pack_where_its_folder_is_gone(tmp_path, monkeypatch,
                                                                      capsys):
     # reference: the checkpoint's own bytes (the pack must give them back bit for bit) and

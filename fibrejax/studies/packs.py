@@ -16,9 +16,13 @@ at the stop is run again; the new results.h5 holds the series and snapshots from
 (its attribute ``records_from_hold``), every hold's summary row, and the study's summary
 keeps the earlier holds' gas profiles and series from the summary it had. The study
 
+- writes a running unit's pack again after every hold it ends (the run's new hold
+  checkpoint: fibrejax.studies.runner.RollingPack), so that summaries and packs committed
+  while it runs lose at most the hold under way if the machine is lost outright;
 - writes a unit's pack when its run stops with its checkpoint saved (Ctrl-C, SIGTERM), and
   for every stopped run with ``fibrejax study FILE --pack`` (e.g. after a run was killed
-  outright: its last checkpoint, at most ``output.checkpoint_interval`` old);
+  outright on a machine that is still there: its last checkpoint, at most
+  ``output.checkpoint_interval`` old);
 - counts a unit with a pack and no checkpoint as *partial* and unpacks the pack into its
   folder before resuming it;
 - deletes the pack once the unit is complete.

@@ -17,7 +17,9 @@
 - every unit runs as its own ``python -m fibrejax run`` (so a stiff or float32 unit cannot
   change another's process), its output passed through; its summary is rewritten whenever
   its results.h5 changes (after every velocity) and at its end, so a stop loses at most
-  the velocity under way, and that is in the checkpoint;
+  the velocity under way, and that is in the checkpoint; its resume pack is written again
+  after every hold (:class:`RollingPack`), so the summaries and packs committed mid-run
+  carry it to another machine if this one is lost outright;
 - Ctrl-C or SIGTERM reaches the run, which checkpoints and exits; the study then writes
   the partial summary and the run's resume pack, and exits with the run's status (130 /
   143). Started again, here or on a clone holding the summaries and packs, it resumes that
@@ -49,7 +51,8 @@ import time
 
 from ..errors import ConfigError
 from .models import DEFAULT_RATES, measured_scale, model_key, run_size
-from .packs import drop_pack, pack_path, packed_runs, resumable, unpack, write_pack
+from .packs import (HOLD_CHECKPOINT, drop_pack, pack_path, packed_runs, resumable, unpack,
+                    write_pack)
 from .spec import Study, Unit
 from .summary import read_summary, summarize, write_summary
 
@@ -402,6 +405,7 @@ class _Running:
         self.proc = subprocess.Popen(cmd, start_new_session=True)
         self.results = os.path.join(out, "results.h5")
         self.seen = None
+        self.rolling = RollingPack(out, summaries)
 
     @property
     def name(self) -> str:
@@ -446,7 +450,44 @@ class _Running:
         if mtime and mtime != self.seen:
             self.seen = mtime
             self._summaries()
+        try:
+            self.rolling.refresh()
+        except OSError as e:           # a full disk: the run goes on, the next hold retries
+            print(f"study: {self.name}: its resume pack was not refreshed ({e})",
+                  file=sys.stderr)
         return None
+
+
+class RollingPack:
+    """A running unit's resume pack, kept at its last finished hold.
+
+    The run rewrites its hold checkpoint (atomically: a new file renamed over the old) at
+    the end of its deposition and of every hold; :meth:`refresh` packs it again whenever
+    it is a new file, so that summaries and packs committed while a run goes on lose at
+    most the hold under way if the machine is lost outright (no signal, no checkpoint at
+    the stop). A pack written mid-run is also what ``--pack`` would write after the stop.
+    """
+
+    def __init__(self, run_dir: str, summaries: str):
+        self.run_dir, self.summaries = run_dir, summaries
+        self.seen = self._stamp()          # a checkpoint there at the start is packed already
+        # (or is the one just unpacked); only the run's new ones are packed
+
+    def _stamp(self):
+        try:
+            st = os.stat(os.path.join(self.run_dir, HOLD_CHECKPOINT))
+        except OSError:
+            return None
+        return st.st_ino, st.st_mtime_ns, st.st_size
+
+    def refresh(self) -> str | None:
+        """Pack the hold checkpoint if the run wrote a new one since the last look;
+        returns the pack's path when it did."""
+        stamp = self._stamp()
+        if stamp is None or stamp == self.seen:
+            return None
+        self.seen = stamp
+        return write_pack(self.run_dir, self.summaries)
 
 
 def resummarize(study: Study, only: str | None = None, runs: str | None = None,
