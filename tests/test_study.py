@@ -686,10 +686,14 @@ def test_the_missing_seeds_of_an_entry_batch_into_one_sweep(tmp_path, monkeypatc
 
 @pytest.mark.slow   # a batched sweep of two seeds and one seed's serial run: ~2-3 min
 def test_a_batched_seed_s_summary_is_its_serial_run_s(tmp_path):
-    # reference: the serial run of seed 2 (its own unit, batching off); float64, so the
-    # batched program's member does the serial arithmetic lane by lane (tests/test_ensemble.py:
-    # 1e-14 Pa over such a horizon): asked to 1e-9 of the bed weight per area. Seeds 1 and
-    # 2 differ by ~10 % here, so a member read for the wrong seed fails
+    # reference: the serial run of seed 2 (its own unit, batching off), float64. The batched
+    # program's lanes round in the last bits unlike the serial program (2.6e-14 Pa apart in
+    # the first hold here): in a fixed bed (U = 0.6 m/s, index 0) that stays there, so it is
+    # asked to 1e-9 of the bed weight per area W; the second hold (1.2 m/s) moves the bed,
+    # which amplifies it chaotically: measured 2.1e-9 Pa on one machine and 1.9e-5 Pa
+    # (1.4e-6 W) on another (repeatable run to run here), so it is asked to 1e-4 W, 100x the
+    # larger. Seeds 1 and 2 differ by ~10 % of dP in the first hold and by 2.7e-2 W in the
+    # second, so a member read for the wrong seed fails either
     f64 = ['fidelity.precision="float64"']
     path = _study(tmp_path, _entry("a", seeds="[1, 2]", extra=f64), head='batch_seeds = "yes"')
     env = dict(os.environ, PYTHONPATH=ROOT)
@@ -710,8 +714,13 @@ def test_a_batched_seed_s_summary_is_its_serial_run_s(tmp_path):
     serial = json.loads((tmp_path / "serial" / "summ" / "a-paper-s2.json").read_text())
     W = serial["scalars"]["bed_weight_per_area"]
     for key in ("pressure_drop_plenum", "bed_height", "vertical_fraction"):
-        np.testing.assert_allclose(batched[1]["per_U"][key], serial["per_U"][key], rtol=0,
-                                   atol=1e-9 * (W if "pressure" in key else 1.0))
+        scale = W if "pressure" in key else 1.0
+        got, ref = batched[1]["per_U"][key], serial["per_U"][key]
+        assert len(got) == len(ref) == 2, key
+        assert got[0] == pytest.approx(ref[0], rel=0, abs=1e-9 * scale), key
+        assert got[1] == pytest.approx(ref[1], rel=0, abs=1e-4 * scale), key
+    assert abs(batched[0]["per_U"]["pressure_drop_plenum"][1] -
+               batched[1]["per_U"]["pressure_drop_plenum"][1]) > 1e-2 * W
     assert batched[1]["scalars"]["porosity_initial"] == \
         pytest.approx(serial["scalars"]["porosity_initial"], abs=1e-12)
     assert abs(batched[0]["per_U"]["pressure_drop_plenum"][0] /
