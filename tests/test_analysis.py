@@ -523,3 +523,40 @@ def test_umf_ignores_a_slug_dip_before_the_plateau():
     np.testing.assert_array_equal(info["packed_mask"], [1, 1, 1, 0, 0, 0, 0])
     np.testing.assert_array_equal(info["plateau_mask"], [0, 0, 0, 0, 1, 1, 1])
     np.testing.assert_allclose(got, U_mf, rtol=1e-9)
+
+
+def test_umf_of_a_branch_that_bends_over_is_where_it_meets_the_plateau():
+    # A bed that expands before it fluidizes (the paper's E_b = 4.4e2 Pa, section 5.2):
+    # its branch rises steeply and flattens below Ergun's shape, here dp = P (1 - e^(-U/u0))
+    # with u0 = 0.25 m/s. Its packed points (dp < 0.9 P: 0.2, 0.4 m/s) give an Ergun-shaped
+    # fit a U + b U^2 with b < 0 whose peak a^2 / (-4 b) lies below P: it never reaches it,
+    # so U_mf is read off the data, on the chord from the last point before the plateau
+    # (0.6 m/s) to its first (0.8 m/s) at the plateau's level, here P (by hand: the plateau
+    # points are 1.02 P and 0.98 P alternating, six of them: mean P; the expression below)
+    P, u0 = 92.0, 0.25
+    U = np.round(np.arange(0.2, 1.81, 0.2), 10)
+    dp = P * (1 - np.exp(-U / u0))
+    on = U >= 0.8
+    dp[on] = P * np.resize([1.02, 0.98], on.sum())
+    sd = np.full(U.size, 0.05 * P)                          # the holds' fluctuation
+    A = np.stack([U[:2], U[:2] ** 2], 1)
+    a, b = np.linalg.solve(A, dp[:2])
+    assert b < 0 and a * a / (-4 * b) < P                    # the fit bends over below P
+    with pytest.raises(fa.BranchBendsOver, match="never reaches the plateau"):
+        fa.minimum_fluidization_velocity(U, dp, sd)
+    U_mf, plateau, mask, how = fa.find_umf(U, dp, sd)
+    np.testing.assert_array_equal(mask, on)
+    assert plateau == pytest.approx(P, rel=1e-12)
+    d_a, d_b = dp[2], dp[3]                                  # 0.6 and 0.8 m/s
+    assert U_mf == pytest.approx(0.6 + 0.2 * (P - d_a) / (d_b - d_a), rel=1e-12)
+    assert 0.6 < U_mf < 0.8 and how.startswith("where the measured branch reaches the plateau")
+    # a first plateau point below the plateau's mean (inside the band): the chord ends on it
+    dp2 = dp.copy()
+    dp2[3] = 0.985 * P
+    dp2[4] = 1.015 * P                                       # the mean stays P
+    U2, _, _, _ = fa.find_umf(U, dp2, sd)
+    assert U2 == pytest.approx(0.8, rel=1e-12)
+    # a fit that reaches the plateau is not touched by the fallback
+    Ue = np.arange(0.1, 3.01, 0.1)
+    dpe, U_true, _, _ = synthetic_sweep(Ue)
+    assert fa.find_umf(Ue, dpe, np.zeros(Ue.size))[0] == pytest.approx(U_true, rel=1e-9)

@@ -22,6 +22,7 @@ from .pressure import (ergun_pressure_gradient, chain_sphericity, bed_weight_per
                        gas_hydrostatic_head, dimensionless_pressure_drop,
                        inlet_momentum_excess, plenum_pressure_drop)
 from .fluidization import (plateau_points, minimum_fluidization_velocity,  # noqa: F401
+                           plateau_onset_velocity, BranchBendsOver,
                            find_umf)
 from .timeseries import (probability_density, window_mean, dominant_frequency,  # noqa: F401
                          dominant_period)

@@ -66,6 +66,10 @@ def plateau_points(U, dp, dp_std):
     return mask
 
 
+class BranchBendsOver(ValueError):
+    """The packed branch's fit never reaches the plateau (its points bend over below it)."""
+
+
 _FITS = {"ergun": 2, "linear": 1}
 """The packed-branch fits of :func:`minimum_fluidization_velocity`: name -> parameters."""
 
@@ -91,9 +95,10 @@ def minimum_fluidization_velocity(U, dp, dp_std, fit="ergun", packed_fraction=0.
     Failure modes (ValueError, saying what is needed): fewer than
     ``min_plateau_points`` plateau points (a sweep that still rises at its end);
     fewer packed points than fit parameters (add lower velocities or choose
-    'linear'); a fit that never reaches P. A bed that expands before U_mf (very
-    flexible fibres, fig 20) bends its branch below Ergun's shape; the fit then
-    follows the points on average and U_mf shifts accordingly. When the measured dp
+    'linear'); a fit that never reaches P (BranchBendsOver). A bed that expands before
+    U_mf (very flexible fibres, fig 20) bends its branch below Ergun's shape; the fit then
+    follows the points on average and U_mf shifts accordingly, and where it bends over
+    below P, :func:`plateau_onset_velocity` reads U_mf off the data instead. When the measured dp
     includes the gas column's hydrostatic head, subtract it from dp first (or pass
     intercept=True, which costs one more point).
 
@@ -159,7 +164,7 @@ def minimum_fluidization_velocity(U, dp, dp_std, fit="ergun", packed_fraction=0.
     roots = np.real(roots[np.abs(np.imag(roots)) <= 1e-12 * np.maximum(1.0, np.abs(roots))])
     roots = roots[roots > 0]
     if roots.size == 0:
-        raise ValueError(
+        raise BranchBendsOver(
             f"the packed-branch fit (c, a, b) = ({c:.4g}, {a:.4g}, {b:.4g}) never reaches the "
             f"plateau {P:.4g} Pa at U > 0; the packed points do not rise towards the plateau")
     U_mf = float(roots.min())
@@ -168,6 +173,43 @@ def minimum_fluidization_velocity(U, dp, dp_std, fit="ergun", packed_fraction=0.
                    "packed_mask": packed, "plateau_mask": pmask}
         return U_mf, details
     return U_mf
+
+
+def plateau_onset_velocity(U, dp, plateau_mask) -> float:
+    """Where the measured branch reaches the plateau (m/s), read off the data, not a fit.
+
+    For a bed whose packed branch bends over below Ergun's shape and flattens onto the
+    plateau (it expands before it fluidizes: the paper's most flexible fibres, section
+    5.2, fig 20), the Ergun-shaped fit of :func:`minimum_fluidization_velocity` can stay
+    below the plateau level P. Its construction then falls back to this one: between the
+    last point before the plateau, (U_a, dp_a), and the plateau's first, (U_b, dp_b),
+
+        U_mf = U_a + (U_b - U_a) (min(P, dp_b) - dp_a) / (dp_b - dp_a),
+
+    the straight line between them at the plateau level (at the first plateau point where
+    that one lies below P: the band of :func:`plateau_points` admits it). Its error is that
+    of a chord: at most the spacing U_b - U_a, and U_a where dp_a >= P.
+
+    Args:
+      U, dp: the sweep [N] (m/s, Pa), finite where ``plateau_mask`` and below it.
+      plateau_mask: [N] boolean, :func:`plateau_points`' mask (in the input order).
+    Returns:
+      U_mf (m/s); NaN when no point lies below the plateau's first velocity.
+    """
+    U, dp, on = np.asarray(U, float), np.asarray(dp, float), np.asarray(plateau_mask, bool)
+    if not on.any():
+        raise ValueError("plateau_mask marks no plateau point")
+    P = float(np.mean(dp[on]))
+    U_b = float(U[on].min())
+    b = int(np.nonzero(on & (U == U_b))[0][0])
+    before = np.nonzero((U < U_b) & np.isfinite(dp))[0]
+    if before.size == 0:
+        return math.nan
+    a = int(before[np.argmax(U[before])])
+    level = min(P, float(dp[b]))
+    if dp[a] >= level:
+        return float(U[a])
+    return float(U[a] + (U_b - U[a]) * (level - dp[a]) / (dp[b] - dp[a]))
 
 
 def find_umf(U, dp, dp_std):
@@ -179,6 +221,8 @@ def find_umf(U, dp, dp_std):
     Ergun-shaped least-squares fit (a U + b U^2) of the rising packed branch below the
     plateau meets the plateau's mean. With fewer than MIN_PLATEAU_POINTS plateau points,
     or too few packed points, U_mf is NaN; the plateau is NaN when there is no plateau.
+    Where that fit bends over below the plateau (BranchBendsOver), U_mf is
+    :func:`plateau_onset_velocity`'s, and the description says so.
     """
     U, dp, sd = (np.asarray(a, float) for a in (U, dp, dp_std))
     ok = np.isfinite(U) & np.isfinite(dp) & np.isfinite(sd)
@@ -195,6 +239,12 @@ def find_umf(U, dp, dp_std):
     plateau = float(np.mean(dp[mask]))
     try:
         U_mf = float(minimum_fluidization_velocity(U[ok], dp[ok], sd[ok]))
+    except BranchBendsOver as e:
+        return plateau_onset_velocity(U[ok], dp[ok], sub), plateau, mask, (
+            f"where the measured branch reaches the plateau (analysis.fluidization."
+            f"plateau_onset_velocity: the chord from the last point below the plateau to its "
+            f"first, at the plateau's level), because the Ergun-shaped fit bends over below "
+            f"it: {e} (a bed that expands before it fluidizes)")
     except ValueError as e:
         return math.nan, plateau, mask, f"not found: {e}"
     return U_mf, plateau, mask, (

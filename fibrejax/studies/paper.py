@@ -484,19 +484,30 @@ def _value_claim(groups, case, want, tol, what):
             "" if verdict == "yes" else f"outside {tol:.0%}: {what}")
 
 
+ONSET = "where the measured branch reaches the plateau"
+"""How find_umf's description starts where U_mf is read off the data (its fit bent over)."""
+
+
 def _order_claim(groups, cases, test, describe):
-    vals = {}
+    vals, onset = {}, set()
     for c in cases:
-        (m, _, n), _g = _umf(groups, c)
+        (m, _, n), g = _umf(groups, c)
         if n:
             vals[c] = m
+            if any(str(s["scalars"].get("U_mf_method", "")).startswith(ONSET)
+                   for s in g.complete):
+                onset.add(c)
+
+    def text():
+        return ", ".join(f"{c} {v:.3g}" + (" (where its branch meets the plateau: its "
+                                             "Ergun-shaped fit bends over below it)"
+                                             if c in onset else "")
+                         for c, v in vals.items()) or "-"
     if len(vals) < len(cases):
         missing = [c for c in cases if c not in vals]
-        return (", ".join(f"{c} {v:.3g}" for c, v in vals.items()) or "-",
-                "not run yet", f"needs {', '.join(missing)}")
+        return text(), "not run yet", f"needs {', '.join(missing)}"
     ok = test(vals)
-    return ", ".join(f"{c} {v:.3g}" for c, v in vals.items()), "yes" if ok else "no", \
-        "" if ok else describe(vals)
+    return text(), "yes" if ok else "no", "" if ok else describe(vals)
 
 
 EPS_PACKED = 0.393
